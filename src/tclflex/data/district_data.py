@@ -1,0 +1,114 @@
+"""The loaded, validated data of one district: attributes and hourly series, no physics yet."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tclflex.data import schema
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class BuildingAttributes:
+    """One building's 2020 attributes (``attributes.json``), in physical units.
+
+    ``None`` for a nominal power means "autosize" (SPEC.md, Devices).
+    """
+
+    name: str
+    file_name: str
+    building_type: int
+    pv_installed_kw: float
+    heat_pump_nominal_kw: float | None
+    heat_pump_technical_efficiency: float
+    heat_pump_t_target_cooling_c: float
+    heater_nominal_kw: float | None
+    heater_efficiency: float
+    cooling_tank_capacity_ratio: float
+    """Tank capacity as a multiple of the peak hourly cooling load [h]."""
+    cooling_tank_loss_per_h: float
+    dhw_tank_capacity_ratio: float
+    dhw_tank_loss_per_h: float
+
+
+@dataclass(frozen=True)
+class DistrictData:
+    """Hourly data of a district of B buildings over H hours (arrays are read-only).
+
+    Attributes:
+        name: the zone number as text ("1".."4") or the data folder's name.
+        buildings: the attributes, in the order of ``attributes.json`` (building i is 1-based position i).
+        month, hour, day_type, daylight_savings: (H,) calendar columns; ``hour`` is 1..24 as in the CSVs.
+        weather: (H, 16) columns ``schema.WEATHER_COLUMNS``.
+        series: (7, H, B) columns ``schema.BUILDING_SERIES`` of every building.
+    """
+
+    name: str
+    buildings: tuple[BuildingAttributes, ...]
+    month: IntArray
+    hour: IntArray
+    day_type: IntArray
+    daylight_savings: IntArray
+    weather: FloatArray
+    series: FloatArray
+
+    @property
+    def n_hours(self) -> int:
+        return int(self.month.shape[0])
+
+    @property
+    def n_buildings(self) -> int:
+        return len(self.buildings)
+
+    def building_series(self, column: str) -> FloatArray:
+        """(H, B) values of one building column, e.g. ``schema.COOLING_LOAD``."""
+        return self.series[schema.BUILDING_SERIES.index(column)]
+
+    def weather_series(self, column: str) -> FloatArray:
+        """(H,) values of one weather column, e.g. ``schema.OUTDOOR_TEMPERATURE``."""
+        return self.weather[:, schema.WEATHER_COLUMNS.index(column)]
+
+    def take_hours(self, hours: IntArray, name: str | None = None) -> DistrictData:
+        """A district of its own made of the given absolute hours, in that order."""
+        return make_district_data(
+            name=self.name if name is None else name,
+            buildings=self.buildings,
+            month=self.month[hours],
+            hour=self.hour[hours],
+            day_type=self.day_type[hours],
+            daylight_savings=self.daylight_savings[hours],
+            weather=self.weather[hours],
+            series=self.series[:, hours],
+        )
+
+
+def make_district_data(
+    *,
+    name: str,
+    buildings: tuple[BuildingAttributes, ...],
+    month: IntArray,
+    hour: IntArray,
+    day_type: IntArray,
+    daylight_savings: IntArray,
+    weather: FloatArray,
+    series: FloatArray,
+) -> DistrictData:
+    """Build a DistrictData whose arrays are private, contiguous and read-only."""
+    arrays = []
+    for arr, dtype in (
+        (month, np.int64),
+        (hour, np.int64),
+        (day_type, np.int64),
+        (daylight_savings, np.int64),
+        (weather, np.float64),
+        (series, np.float64),
+    ):
+        own = np.array(arr, dtype=dtype, order="C", copy=True)
+        own.flags.writeable = False
+        arrays.append(own)
+    return DistrictData(name, buildings, *arrays)

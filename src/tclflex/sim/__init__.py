@@ -1,0 +1,8 @@
+"""The CityLearn 2020 district simulator: device physics, the vectorised core, Gymnasium environments."""
+
+from __future__ import annotations
+
+from tclflex.sim.core import Trajectory, simulate
+from tclflex.sim.district import COOLING, DHW, District, build_district
+
+__all__ = ["COOLING", "DHW", "District", "Trajectory", "build_district", "simulate"]

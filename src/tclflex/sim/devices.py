@@ -1,0 +1,55 @@
+"""Device physics of the 2020 CityLearn buildings: heat-pump COP, electric heater, autosizing, tank sizes.
+
+Everything here is a pure function of arrays (SPEC.md, "Devices").
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+#: The COP the 2020 release uses where its formula gives a value below 0 or above 20.
+COP_LIMIT = 20.0
+#: Smallest tank capacity [kWh] (the release's guard against dividing by zero).
+MIN_CAPACITY_KWH = 1e-5
+
+
+def cooling_cop(
+    outdoor_temperature_c: FloatArray, technical_efficiency: FloatArray, t_target_cooling_c: FloatArray
+) -> FloatArray:
+    """Hourly cooling COP of air-to-water heat pumps, (H,) x (B,) -> (H, B).
+
+    COP(t) = eta_tech * (T_target + 273.15) / (T_out(t) - T_target); a value below 0 or above 20
+    (including the division by zero at T_out = T_target) is set to 20, as the release does.
+    """
+    t_out = np.asarray(outdoor_temperature_c, dtype=np.float64)[:, None]
+    eta = np.asarray(technical_efficiency, dtype=np.float64)[None, :]
+    target = np.asarray(t_target_cooling_c, dtype=np.float64)[None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cop = eta * (target + 273.15) / (t_out - target)
+    cop = np.where(np.isnan(cop) | (cop < 0) | (cop > COP_LIMIT), COP_LIMIT, cop)
+    return np.ascontiguousarray(cop)
+
+
+def autosize_nominal_power_kw(thermal_load_kwh: FloatArray, efficiency: FloatArray) -> FloatArray:
+    """Nominal electric power that meets the peak hour: max_t load(t) / efficiency(t), (H, B) -> (B,)."""
+    return np.asarray((thermal_load_kwh / efficiency).max(axis=0), dtype=np.float64)
+
+
+def tank_capacity_kwh(thermal_load_kwh: FloatArray, capacity_ratio: FloatArray) -> FloatArray:
+    """Tank capacity = ratio * the peak hourly load over the data, at least 1e-5 kWh, (H, B) x (B,) -> (B,)."""
+    cap = thermal_load_kwh.max(axis=0) * np.asarray(capacity_ratio, dtype=np.float64)
+    return np.where(cap <= MIN_CAPACITY_KWH, MIN_CAPACITY_KWH, cap)
+
+
+def declared_action_bound(capacity_ratio: FloatArray) -> FloatArray:
+    """The release's declared action bound min(1, 1/ratio) (1 for a ratio of 0), as float32 values.
+
+    These bounds are for RL agents' action spaces; the simulator never clips to them.
+    """
+    ratio = np.asarray(capacity_ratio, dtype=np.float64)
+    with np.errstate(divide="ignore"):
+        bound = np.where(ratio > 1e-9, np.minimum(1.0 / ratio, 1.0), 1.0)
+    return bound.astype(np.float32)
