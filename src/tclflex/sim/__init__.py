@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from tclflex.sim.core import Trajectory, simulate
+from tclflex.sim.core import HourResult, Trajectory, simulate, step
 from tclflex.sim.district import COOLING, DHW, District, build_district
 
-__all__ = ["COOLING", "DHW", "District", "Trajectory", "build_district", "simulate"]
+__all__ = ["COOLING", "DHW", "District", "HourResult", "Trajectory", "build_district", "simulate", "step"]

@@ -175,3 +175,48 @@ def simulate(
         device_electricity_kwh=elec_trace if record else None,
         building_net_kwh=net_trace if record else None,
     )
+
+
+@dataclass(frozen=True)
+class HourResult:
+    """One simulated hour of S scenarios (see :func:`step`)."""
+
+    soc_kwh: FloatArray  # (S, B, 2) tank energy after the hour
+    device_electricity_kwh: FloatArray  # (S, B, 2)
+    building_net_kwh: FloatArray  # (S, B)
+    district_net_kwh: FloatArray  # (S,)
+    clipped: NDArray[np.bool_]  # (S, B, 2) the physics delivered other than action * capacity
+
+
+def step(district: District, soc_kwh: FloatArray, actions: FloatArray, hour: int) -> HourResult:
+    """Advance S scenarios by one hour: (S, B, 2) tank energy and actions at absolute ``hour`` -> the result.
+
+    The same compiled loop as :func:`simulate`; inputs are trusted (shapes and finiteness are the caller's),
+    which is what the Gymnasium environments and controllers stepping hour by hour need.
+    """
+    soc = np.array(soc_kwh, dtype=np.float64, order="C")
+    acts = np.ascontiguousarray(np.asarray(actions, dtype=np.float64)[:, None])
+    n_scen, _, n_build, n_tank = acts.shape
+    district_net = np.zeros((n_scen, 1))
+    clipped = np.zeros((n_scen, n_build, n_tank), dtype=np.int64)
+    soc_trace = np.zeros((n_scen, 1, n_build, n_tank))
+    elec = np.zeros((n_scen, 1, n_build, n_tank))
+    net = np.zeros((n_scen, 1, n_build))
+    _advance(
+        district.thermal_load_kwh,
+        district.max_supply_kwh,
+        district.efficiency,
+        district.capacity_kwh,
+        district.loss_per_h,
+        district.non_shiftable_kwh,
+        district.pv_kwh,
+        acts,
+        hour,
+        soc,
+        district_net,
+        clipped,
+        soc_trace,
+        elec,
+        net,
+    )
+    return HourResult(soc, elec[:, 0], net[:, 0], district_net[:, 0], clipped > 0)
