@@ -78,7 +78,7 @@ def build_zone(wheel: zipfile.ZipFile, zone: int, attributes: dict[str, dict[str
     solar = [row[header1.index(SOLAR_COLUMN)] for row in rows1]
     files: dict[str, bytes] = {"attributes.json": (json.dumps(attributes, indent=1) + "\n").encode()}
     files["weather.csv"] = weather
-    for name, attrs in attributes.items():
+    for attrs in attributes.values():
         file_name = str(attrs["File_Name"])
         header, rows = _read_csv(wheel.read(prefix + file_name).decode())
         idx = [header.index(c) for c in BUILDING_COLUMNS]

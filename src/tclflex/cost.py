@@ -79,4 +79,5 @@ def relative_costs(
 
 def score(relative: Mapping[str, FloatArray | float]) -> FloatArray:
     """The 2020 score: the mean of the five ratios (below 1 beats the RBC; the paper prints it x 100)."""
-    return np.mean(np.stack([np.asarray(relative[m], dtype=np.float64) for m in SCORE_METRICS]), axis=0)
+    stacked = np.stack([np.asarray(relative[m], dtype=np.float64) for m in SCORE_METRICS])
+    return np.asarray(stacked.mean(axis=0), dtype=np.float64)

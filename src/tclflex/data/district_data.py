@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -67,7 +68,8 @@ class DistrictData:
 
     def building_series(self, column: str) -> FloatArray:
         """(H, B) values of one building column, e.g. ``schema.COOLING_LOAD``."""
-        return self.series[schema.BUILDING_SERIES.index(column)]
+        out: FloatArray = self.series[schema.BUILDING_SERIES.index(column)]
+        return out
 
     def weather_series(self, column: str) -> FloatArray:
         """(H,) values of one weather column, e.g. ``schema.OUTDOOR_TEMPERATURE``."""
@@ -99,16 +101,22 @@ def make_district_data(
     series: FloatArray,
 ) -> DistrictData:
     """Build a DistrictData whose arrays are private, contiguous and read-only."""
-    arrays = []
-    for arr, dtype in (
-        (month, np.int64),
-        (hour, np.int64),
-        (day_type, np.int64),
-        (daylight_savings, np.int64),
-        (weather, np.float64),
-        (series, np.float64),
-    ):
-        own = np.array(arr, dtype=dtype, order="C", copy=True)
-        own.flags.writeable = False
-        arrays.append(own)
-    return DistrictData(name, buildings, *arrays)
+    return DistrictData(
+        name,
+        buildings,
+        _own(month, np.int64),
+        _own(hour, np.int64),
+        _own(day_type, np.int64),
+        _own(daylight_savings, np.int64),
+        _own(weather, np.float64),
+        _own(series, np.float64),
+    )
+
+
+_T = TypeVar("_T", bound=np.generic)
+
+
+def _own(arr: NDArray[np.generic], dtype: type[_T]) -> NDArray[_T]:
+    out: NDArray[_T] = np.array(arr, dtype=dtype, order="C", copy=True)
+    out.flags.writeable = False
+    return out

@@ -114,14 +114,20 @@ def _parse_table_slowly(
             try:
                 out[r, c] = float(cell)
             except ValueError:
-                raise DataError(
-                    f"{label}: column {columns[c]!r}, row {r + 1}: {cell!r} is not a number"
-                ) from None
+                raise DataError(f"{label}: column {columns[c]!r}, row {r + 1}: {cell!r} is not a number") from None
     return out
 
 
-def _number(label: str, path: str, value: object, *, low: float | None = None, high: float | None = None,
-            low_open: bool = False, high_open: bool = False) -> float:
+def _number(
+    label: str,
+    path: str,
+    value: object,
+    *,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
         raise DataError(f"{label}: {path} must be a finite number, got {value!r}")
     v = float(value)
@@ -186,35 +192,55 @@ def _parse_attributes(source: _Source) -> tuple[BuildingAttributes, ...]:
                     label, f"{name}.Heat_Pump.nominal_power", get(hp, "Heat_Pump", "nominal_power")
                 ),
                 heat_pump_technical_efficiency=_number(
-                    label, f"{name}.Heat_Pump.technical_efficiency",
-                    get(hp, "Heat_Pump", "technical_efficiency"), low=0.0, low_open=True,
+                    label,
+                    f"{name}.Heat_Pump.technical_efficiency",
+                    get(hp, "Heat_Pump", "technical_efficiency"),
+                    low=0.0,
+                    low_open=True,
                 ),
                 heat_pump_t_target_cooling_c=_number(
-                    label, f"{name}.Heat_Pump.t_target_cooling", get(hp, "Heat_Pump", "t_target_cooling"),
-                    low=-273.15, low_open=True,
+                    label,
+                    f"{name}.Heat_Pump.t_target_cooling",
+                    get(hp, "Heat_Pump", "t_target_cooling"),
+                    low=-273.15,
+                    low_open=True,
                 ),
                 heater_nominal_kw=_nominal(
-                    label, f"{name}.Electric_Water_Heater.nominal_power",
+                    label,
+                    f"{name}.Electric_Water_Heater.nominal_power",
                     get(heater, "Electric_Water_Heater", "nominal_power"),
                 ),
                 heater_efficiency=_number(
-                    label, f"{name}.Electric_Water_Heater.efficiency",
-                    get(heater, "Electric_Water_Heater", "efficiency"), low=0.0, low_open=True,
+                    label,
+                    f"{name}.Electric_Water_Heater.efficiency",
+                    get(heater, "Electric_Water_Heater", "efficiency"),
+                    low=0.0,
+                    low_open=True,
                 ),
                 cooling_tank_capacity_ratio=_number(
-                    label, f"{name}.Chilled_Water_Tank.capacity", get(cool, "Chilled_Water_Tank", "capacity"),
+                    label,
+                    f"{name}.Chilled_Water_Tank.capacity",
+                    get(cool, "Chilled_Water_Tank", "capacity"),
                     low=0.0,
                 ),
                 cooling_tank_loss_per_h=_number(
-                    label, f"{name}.Chilled_Water_Tank.loss_coefficient",
-                    get(cool, "Chilled_Water_Tank", "loss_coefficient"), low=0.0, high=1.0, high_open=True,
+                    label,
+                    f"{name}.Chilled_Water_Tank.loss_coefficient",
+                    get(cool, "Chilled_Water_Tank", "loss_coefficient"),
+                    low=0.0,
+                    high=1.0,
+                    high_open=True,
                 ),
                 dhw_tank_capacity_ratio=_number(
                     label, f"{name}.DHW_Tank.capacity", get(dhw, "DHW_Tank", "capacity"), low=0.0
                 ),
                 dhw_tank_loss_per_h=_number(
-                    label, f"{name}.DHW_Tank.loss_coefficient", get(dhw, "DHW_Tank", "loss_coefficient"),
-                    low=0.0, high=1.0, high_open=True,
+                    label,
+                    f"{name}.DHW_Tank.loss_coefficient",
+                    get(dhw, "DHW_Tank", "loss_coefficient"),
+                    low=0.0,
+                    high=1.0,
+                    high_open=True,
                 ),
             )
         )
@@ -225,7 +251,9 @@ def _check_range(label: str, column: str, values: FloatArray, low: int, high: in
     bad = (values < low) | (values > high) | (values != np.round(values))
     if bad.any():
         row = int(np.argmax(bad))
-        raise DataError(f"{label}: column {column!r}, row {row + 1}: {values[row]:g} is not an integer in {low}..{high}")
+        raise DataError(
+            f"{label}: column {column!r}, row {row + 1}: {values[row]:g} is not an integer in {low}..{high}"
+        )
 
 
 def _load(source: _Source, name: str) -> DistrictData:
@@ -234,14 +262,12 @@ def _load(source: _Source, name: str) -> DistrictData:
     n_hours = weather.shape[0]
     if n_hours < 2:
         raise DataError(f"{source.label(schema.WEATHER_FILE)}: {n_hours} rows, at least 2 hours are needed")
-    tables = []
+    tables: list[FloatArray] = []
     for b in buildings:
         label = source.label(b.file_name)
         table = _parse_table(source, b.file_name, schema.BUILDING_COLUMNS)
         if table.shape[0] != n_hours:
-            raise DataError(
-                f"{label}: {table.shape[0]} rows, expected {n_hours} (the rows of {schema.WEATHER_FILE})"
-            )
+            raise DataError(f"{label}: {table.shape[0]} rows, expected {n_hours} (the rows of {schema.WEATHER_FILE})")
         for c, column in enumerate(schema.BUILDING_COLUMNS):
             if column in schema.NON_NEGATIVE and (table[:, c] < 0).any():
                 row = int(np.argmax(table[:, c] < 0))

@@ -61,10 +61,7 @@ def _advance(
                     requested = actions[s, n, b, k] * cap
                     energy = max(-load, min(max_supply[t, b, k] - load, requested))
                     soc_init = soc[s, b, k] * (1.0 - loss[b, k])
-                    if energy >= 0.0:
-                        new_soc = soc_init + energy
-                    else:
-                        new_soc = max(0.0, soc_init + energy)
+                    new_soc = soc_init + energy if energy >= 0.0 else max(0.0, soc_init + energy)
                     new_soc = min(new_soc, cap)
                     balance = new_soc - soc_init
                     electricity = max(0.0, balance + load) / efficiency[t, b, k]
@@ -129,12 +126,12 @@ def simulate(
         acts = acts[None]
     n_build = district.n_buildings
     if acts.ndim != 4 or acts.shape[2:] != (n_build, 2):
-        raise ActionsError(f"actions must have shape (N, {n_build}, 2) or (S, N, {n_build}, 2), got {np.shape(actions)}")
-    n_scen, n_steps = acts.shape[:2]
-    if not 0 <= start or start + n_steps > district.n_hours:
         raise ActionsError(
-            f"hours {start}..{start + n_steps - 1} are outside the district's {district.n_hours} hours"
+            f"actions must have shape (N, {n_build}, 2) or (S, N, {n_build}, 2), got {np.shape(actions)}"
         )
+    n_scen, n_steps = acts.shape[:2]
+    if not start >= 0 or start + n_steps > district.n_hours:
+        raise ActionsError(f"hours {start}..{start + n_steps - 1} are outside the district's {district.n_hours} hours")
     if not np.isfinite(acts).all():
         raise ActionsError("actions contain NaN or infinity")
     acts = np.ascontiguousarray(acts)

@@ -44,7 +44,7 @@ def tank_capacity_kwh(thermal_load_kwh: FloatArray, capacity_ratio: FloatArray) 
     return np.where(cap <= MIN_CAPACITY_KWH, MIN_CAPACITY_KWH, cap)
 
 
-def declared_action_bound(capacity_ratio: FloatArray) -> FloatArray:
+def declared_action_bound(capacity_ratio: FloatArray) -> NDArray[np.float32]:
     """The release's declared action bound min(1, 1/ratio) (1 for a ratio of 0), as float32 values.
 
     These bounds are for RL agents' action spaces; the simulator never clips to them.

@@ -8,6 +8,7 @@ data given (SPEC.md): build the district from the protocol's data, never from a 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -73,14 +74,17 @@ class District:
     @property
     def n_tanks(self) -> NDArray[np.int64]:
         """(B,) number of tanks each building has."""
-        return self.has_tank.sum(axis=1).astype(np.int64)
+        return np.asarray(self.has_tank.sum(axis=1), dtype=np.int64)
 
     def no_storage_electricity_kwh(self) -> FloatArray:
         """(H, B, 2) device electricity with the tanks idle: load / efficiency."""
         return np.asarray(self.thermal_load_kwh / self.efficiency)
 
 
-def _frozen(arr: NDArray[np.generic]) -> NDArray[np.generic]:
+_T = TypeVar("_T", bound=np.generic)
+
+
+def _frozen(arr: NDArray[_T]) -> NDArray[_T]:
     out = np.ascontiguousarray(arr)
     out.flags.writeable = False
     return out
@@ -100,8 +104,12 @@ def build_district(data: DistrictData) -> District:
     dhw = data.building_series(schema.DHW_LOAD)
     auto_hp = devices.autosize_nominal_power_kw(cooling, cop)
     auto_heater = devices.autosize_nominal_power_kw(dhw, np.broadcast_to(heater_eff, dhw.shape))
-    hp_kw = np.array([a if x.heat_pump_nominal_kw is None else x.heat_pump_nominal_kw for a, x in zip(auto_hp, b, strict=True)])
-    heater_kw = np.array([a if x.heater_nominal_kw is None else x.heater_nominal_kw for a, x in zip(auto_heater, b, strict=True)])
+    hp_kw = np.array(
+        [a if x.heat_pump_nominal_kw is None else x.heat_pump_nominal_kw for a, x in zip(auto_hp, b, strict=True)]
+    )
+    heater_kw = np.array(
+        [a if x.heater_nominal_kw is None else x.heater_nominal_kw for a, x in zip(auto_heater, b, strict=True)]
+    )
     cool_ratio = np.array([x.cooling_tank_capacity_ratio for x in b])
     dhw_ratio = np.array([x.dhw_tank_capacity_ratio for x in b])
     efficiency = np.stack([cop, np.broadcast_to(heater_eff, dhw.shape)], axis=-1)
@@ -114,12 +122,16 @@ def build_district(data: DistrictData) -> District:
         efficiency=_frozen(efficiency),
         max_supply_kwh=_frozen(nominal[None, :, :] * efficiency),
         nominal_power_kw=_frozen(nominal),
-        capacity_kwh=_frozen(np.stack([devices.tank_capacity_kwh(cooling, cool_ratio),
-                                       devices.tank_capacity_kwh(dhw, dhw_ratio)], axis=-1)),
+        capacity_kwh=_frozen(
+            np.stack(
+                [devices.tank_capacity_kwh(cooling, cool_ratio), devices.tank_capacity_kwh(dhw, dhw_ratio)], axis=-1
+            )
+        ),
         loss_per_h=_frozen(np.array([[x.cooling_tank_loss_per_h, x.dhw_tank_loss_per_h] for x in b])),
         has_tank=_frozen((ratio > 0) & (load.max(axis=0) > 0)),
         non_shiftable_kwh=_frozen(np.array(data.building_series(schema.NON_SHIFTABLE))),
-        pv_kwh=_frozen(np.array([x.pv_installed_kw for x in b])[None, :]
-                       * data.building_series(schema.SOLAR_PER_KW) / 1000.0),
+        pv_kwh=_frozen(
+            np.array([x.pv_installed_kw for x in b])[None, :] * data.building_series(schema.SOLAR_PER_KW) / 1000.0
+        ),
         action_bound=_frozen(devices.declared_action_bound(ratio)),
     )

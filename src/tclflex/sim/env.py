@@ -74,7 +74,7 @@ def _weather_column_order() -> list[int]:
 def reward_2020(building_net_kwh: FloatArray) -> FloatArray:
     """(..., B) building net electricity -> (..., B) the release's rewards r_b = min(0, -price * e_b)."""
     price = np.maximum(0.0, _PRICE_PER_KWH * building_net_kwh.sum(axis=-1, keepdims=True))
-    return np.minimum(0.0, -price * building_net_kwh)
+    return np.asarray(np.minimum(0.0, -price * building_net_kwh), dtype=np.float64)
 
 
 class _DistrictEnv(gym.Env[Any, Any]):

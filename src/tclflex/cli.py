@@ -1,0 +1,136 @@
+"""The command line: ``tclflex evaluate`` (more commands join as the system grows).
+
+Every error on bad input is one line on stderr and exit code 2; nothing is written when one occurs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from tclflex import cost
+from tclflex.data import ZONES, DistrictData, load_folder, load_zone
+from tclflex.errors import TclflexError
+from tclflex.evaluate import POLICIES, Evaluation, evaluate_actions, policy_actions, protocol_district
+from tclflex.files import read_actions_csv, write_trace_csv
+from tclflex.protocol import PROTOCOLS, parse_hours
+from tclflex.sim import District, Trajectory
+
+_SHORT = {
+    "ramping": "ramping",
+    "1-load_factor": "1-load_f",
+    "average_daily_peak": "daily_pk",
+    "peak_demand": "peak",
+    "net_electricity_consumption": "net_cons",
+}
+
+
+def _districts(args: argparse.Namespace) -> list[DistrictData]:
+    if args.data is not None:
+        return [load_folder(args.data)]
+    zones = ZONES if args.zone == "all" else (int(args.zone),)
+    return [load_zone(z) for z in zones]
+
+
+def _trace_path(base: Path, zone: str, several: bool) -> Path:
+    return base.with_name(f"{base.stem}_zone{zone}{base.suffix}") if several else base
+
+
+def format_table(evaluations: Sequence[Evaluation], label: str) -> str:
+    """A readable table: score and the five metrics relative to the RBC (x 100), one row per zone/protocol."""
+    head = f"{'zone':<10} {'protocol':<11} {'hours':>5} {'policy':<14} {'score':>7}" + "".join(
+        f" {_SHORT[m]:>9}" for m in cost.SCORE_METRICS
+    )
+    lines = [head, "-" * len(head)]
+    for e in evaluations:
+        lines.append(
+            f"{e.zone:<10} {e.protocol:<11} {e.hours:>5} {label:<14} {e.score:>7.2f}"
+            + "".join(f" {e.metrics[m]:>9.2f}" for m in cost.SCORE_METRICS)
+        )
+    lines.append("(relative to the RBC over the same hours, x 100: below 100 beats it)")
+    return "\n".join(lines)
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    runs: list[tuple[Evaluation, District, Trajectory]] = []
+    warnings: list[str] = []
+    for data in _districts(args):
+        district, hours = protocol_district(data, args.protocol)
+        if args.hours is not None:
+            hours = parse_hours(args.hours, district.n_hours)
+        if args.actions is not None:
+            actions, notes = read_actions_csv(args.actions, district, hours.stop - hours.start)
+            warnings += notes
+        else:
+            actions = policy_actions(district, args.policy, hours)
+        evaluation, trajectory = evaluate_actions(
+            district, actions, hours, protocol=args.protocol, record=args.trace_out is not None
+        )
+        runs.append((evaluation, district, trajectory))
+    for note in dict.fromkeys(warnings):
+        print(f"tclflex: warning: {note}", file=sys.stderr)
+    if args.trace_out is not None:
+        for evaluation, district, trajectory in runs:
+            write_trace_csv(_trace_path(Path(args.trace_out), evaluation.zone, len(runs) > 1), district, trajectory)
+    evaluations = [r[0] for r in runs]
+    if args.json:
+        print(json.dumps([e.to_json() for e in evaluations], indent=2))
+    else:
+        label = Path(args.actions).name if args.actions is not None else args.policy
+        print(format_table(evaluations, label))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="tclflex", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    ev = sub.add_parser(
+        "evaluate",
+        help="score a baseline policy or an actions CSV on a district",
+        description="Simulate a district under a baseline policy or given actions and print the 2020 cost "
+        "relative to the RBC over the same hours.",
+    )
+    where = ev.add_mutually_exclusive_group()
+    where.add_argument(
+        "--zone",
+        choices=[*map(str, ZONES), "all"],
+        default="all",
+        help="a bundled 2020 climate zone, or all four (default all)",
+    )
+    where.add_argument("--data", metavar="DIR", help="a district folder of your own (see the README)")
+    what = ev.add_mutually_exclusive_group()
+    what.add_argument("--policy", choices=POLICIES, default="none", help="a baseline policy (default none)")
+    what.add_argument("--actions", metavar="FILE.csv", help="actions, one row per simulated hour")
+    ev.add_argument("--protocol", choices=PROTOCOLS, default="full-year", help="default full-year")
+    ev.add_argument(
+        "--hours",
+        metavar="START:END",
+        help="hours of the protocol's data to simulate, end excluded (default: all but the last)",
+    )
+    ev.add_argument("--trace-out", metavar="FILE.csv", help="write the hourly trace (one file per zone)")
+    ev.add_argument("--json", action="store_true", help="machine-readable output")
+    ev.set_defaults(func=_cmd_evaluate)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        code: int = args.func(args)
+    except TclflexError as exc:
+        print(f"tclflex: error: {exc}", file=sys.stderr)
+        return 2
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
+
+def console_main() -> None:
+    """Entry point of the ``tclflex`` console script."""
+    sys.exit(main())
