@@ -76,12 +76,12 @@ def main() -> None:
     print(f"one zone-year with the full trace recorded: {t_rec * 1e3:.2f} ms")
 
     env = DecentralisedEnv(district)
-    obs, _ = env.reset(seed=0)
+    env.reset(seed=0)
     acts = [np.zeros(sp.shape, dtype=np.float32) for sp in env.action_space]
     t0 = time.perf_counter()
     done = False
     while not done:
-        obs, _, done, _, _ = env.step(acts)
+        _, _, done, _, _ = env.step(acts)
     t_env = time.perf_counter() - t0
     print(f"Gymnasium DecentralisedEnv, one zone-year step by step: {t_env:.2f} s ({t_env / n * 1e6:.0f} us/step)")
 
