@@ -144,3 +144,9 @@ def test_bad_options_exit_2(args: list[str]) -> None:
     out = run("evaluate", *args)
     assert out.returncode == 2
     assert out.stderr.strip()
+
+
+def test_all_8760_hours() -> None:
+    out = run("evaluate", "--zone", "1", "--hours", "0:8760", "--json")
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)[0]["hours"] == 8760

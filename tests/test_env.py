@@ -104,3 +104,18 @@ def test_bad_actions_and_hours(zone1: District) -> None:
         CentralEnv(zone1, slice(0, 5)).step(np.full(16, np.nan))
     with pytest.raises(ConfigError):
         DecentralisedEnv(zone1, slice(5, 6))
+
+
+def test_same_seed_same_trajectory(zone1: District) -> None:
+    def episode(seed: int) -> list[float]:
+        env = CentralEnv(zone1, slice(500, 560))
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+        nets, done = [], False
+        while not done:
+            _, _, done, _, info = env.step(env.action_space.sample())
+            nets.append(info["district_net_kwh"])
+        return nets
+
+    assert episode(4) == episode(4)
+    assert episode(4) != episode(5)
