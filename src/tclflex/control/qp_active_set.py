@@ -18,6 +18,8 @@ problem infeasible. Each problem of a batch is solved on its own, in one compile
 from __future__ import annotations
 
 import math
+import types
+from collections.abc import Callable
 
 import numba
 import numpy as np
@@ -53,8 +55,14 @@ def _normal(cid: int, n_tank: int, decay: FloatArray, out: FloatArray) -> None:
 
 @numba.njit(cache=True)
 def _slacks(
-    u: FloatArray, lo: FloatArray, hi: FloatArray, x0: FloatArray, cap: FloatArray, decay: FloatArray,
-    n_tank: int, out: FloatArray,
+    u: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    x0: FloatArray,
+    cap: FloatArray,
+    decay: FloatArray,
+    n_tank: int,
+    out: FloatArray,
 ) -> None:
     """Slack c . u - b of every constraint (negative when violated)."""
     n_hour = u.shape[0] // n_tank
@@ -126,6 +134,7 @@ def _solve_one(
     d = np.zeros(n)
     z = np.zeros(n)
     r = np.zeros(n)
+    nz = np.zeros(n, dtype=np.int64)
     q = 0
     iterations = 0
     while True:
@@ -140,6 +149,11 @@ def _solve_one(
             return _OPTIMAL, iterations
         slack_p = slack[p]
         _normal(p, n_tank, decay, normal)
+        nnz = 0
+        for i in range(n):
+            if normal[i] != 0.0:
+                nz[nnz] = i
+                nnz += 1
         dual_p = 0.0
         while True:
             iterations += 1
@@ -148,9 +162,8 @@ def _solve_one(
             # d = J^T n_p; z = J[:, q:] d[q:]; r = R^{-1} d[:q]
             for c in range(n):
                 acc = 0.0
-                for i in range(n):
-                    if normal[i] != 0.0:
-                        acc += jac[i, c] * normal[i]
+                for j in range(nnz):
+                    acc += jac[nz[j], c] * normal[nz[j]]
                 d[c] = acc
             d2 = 0.0
             dn = 0.0
@@ -275,8 +288,7 @@ def _fallback(lo: FloatArray, hi: FloatArray, x0: float, cap: float, decay: floa
         state = kept + v
 
 
-@numba.njit(cache=True)
-def _solve_batch(
+def _solve_batch_impl(
     request: FloatArray,  # (P, T)
     efficiency: FloatArray,  # (P, T, 2)
     lo: FloatArray,  # (P, T, 2)
@@ -291,7 +303,7 @@ def _solve_batch(
     iterations: NDArray[np.int64],  # (P,)
 ) -> None:
     n_prob, n_hour = request.shape
-    for p in range(n_prob):
+    for p in numba.prange(n_prob):
         tanks = np.empty(2, dtype=np.int64)
         n_tank = 0
         for k in range(2):
@@ -355,6 +367,19 @@ def _solve_batch(
                     u_out[p, h, k] = col[h]
 
 
+def _renamed(func: Callable[..., None], name: str) -> Callable[..., None]:
+    """A copy of ``func`` under another name, so that numba caches its two compilations apart."""
+    copy = types.FunctionType(func.__code__, func.__globals__, name, func.__defaults__, func.__closure__)
+    copy.__qualname__ = name
+    return copy
+
+
+_solve_batch = numba.njit(cache=True)(_renamed(_solve_batch_impl, "_solve_batch_serial"))
+_solve_batch_parallel = numba.njit(cache=True, parallel=True)(_renamed(_solve_batch_impl, "_solve_batch_parallel"))
+#: Batches at least this large are spread over the CPU's cores.
+PARALLEL_MIN_PROBLEMS = 64
+
+
 def solve_active_set(problem: TrackingProblem) -> TrackingSolution:
     """Solve every QP of the batch exactly (see the module docstring)."""
     n_prob, n_hour = problem.n_problems, problem.horizon
@@ -365,7 +390,8 @@ def solve_active_set(problem: TrackingProblem) -> TrackingSolution:
     def f64(a: object) -> FloatArray:
         return np.ascontiguousarray(a, dtype=np.float64)
 
-    _solve_batch(
+    kernel = _solve_batch_parallel if n_prob >= PARALLEL_MIN_PROBLEMS else _solve_batch
+    kernel(
         f64(problem.request_kwh),
         f64(problem.efficiency),
         f64(problem.u_low_kwh),

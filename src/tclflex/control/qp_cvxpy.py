@@ -83,7 +83,9 @@ def _collect(problem: TrackingProblem, results: list[tuple[FloatArray, int, int]
     return TrackingSolution(u, status, problem.objective(u), iterations)
 
 
-def _run(cp: Any, prob: Any, var: Any, problem: TrackingProblem, p: int, tanks: list[int]) -> tuple[FloatArray, int, int]:
+def _run(
+    cp: Any, prob: Any, var: Any, problem: TrackingProblem, p: int, tanks: list[int]
+) -> tuple[FloatArray, int, int]:
     out = np.zeros((problem.horizon, 2))
     try:
         prob.solve(solver=cp.CLARABEL, **CLARABEL_SETTINGS)

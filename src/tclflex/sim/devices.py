@@ -8,10 +8,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from tclflex.physics import carnot_cop
+
 FloatArray = NDArray[np.float64]
 
-#: The COP the 2020 release uses where its formula gives a value below 0 or above 20.
-COP_LIMIT = 20.0
 #: Smallest tank capacity [kWh] (the release's guard against dividing by zero).
 MIN_CAPACITY_KWH = 1e-5
 
@@ -19,18 +19,11 @@ MIN_CAPACITY_KWH = 1e-5
 def cooling_cop(
     outdoor_temperature_c: FloatArray, technical_efficiency: FloatArray, t_target_cooling_c: FloatArray
 ) -> FloatArray:
-    """Hourly cooling COP of air-to-water heat pumps, (H,) x (B,) -> (H, B).
-
-    COP(t) = eta_tech * (T_target + 273.15) / (T_out(t) - T_target); a value below 0 or above 20
-    (including the division by zero at T_out = T_target) is set to 20, as the release does.
-    """
+    """Hourly cooling COP of air-to-water heat pumps, (H,) x (B,) -> (H, B) (see ``physics.carnot_cop``)."""
     t_out = np.asarray(outdoor_temperature_c, dtype=np.float64)[:, None]
     eta = np.asarray(technical_efficiency, dtype=np.float64)[None, :]
     target = np.asarray(t_target_cooling_c, dtype=np.float64)[None, :]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cop = eta * (target + 273.15) / (t_out - target)
-    cop = np.where(np.isnan(cop) | (cop < 0) | (cop > COP_LIMIT), COP_LIMIT, cop)
-    return np.ascontiguousarray(cop)
+    return np.ascontiguousarray(carnot_cop(t_out, eta, target))
 
 
 def autosize_nominal_power_kw(thermal_load_kwh: FloatArray, efficiency: FloatArray) -> FloatArray:

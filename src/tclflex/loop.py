@@ -1,0 +1,176 @@
+"""Closed loops that tie the building controllers to the simulator, hour by hour.
+
+The simulator side (this module) owns the district and hands each building only its own observation; the
+controllers never touch the simulator.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tclflex.control.building import BuildingControllers, LearningLogEntry
+from tclflex.control.parameters import ModelParameters
+from tclflex.control.qp import TrackingProblem, TrackingSolution
+from tclflex.data import schema
+from tclflex.forecast.base import Forecaster, OracleForecaster, window
+from tclflex.sim import District, step
+
+FloatArray = NDArray[np.float64]
+RequestSource = Callable[[int, int], FloatArray]
+"""(hour, horizon) -> (B, T) the electricity shift asked of each building over the horizon."""
+
+
+def true_parameters(district: District) -> ModelParameters:
+    """kappa as the simulator knows it (for initialising the controllers around the truth)."""
+    b = district.data.buildings
+    return ModelParameters(
+        np.array(
+            [
+                [
+                    x.heat_pump_technical_efficiency,
+                    x.heat_pump_t_target_cooling_c,
+                    district.capacity_kwh[i, 0],
+                    x.cooling_tank_loss_per_h,
+                    x.heater_efficiency,
+                    district.capacity_kwh[i, 1],
+                    x.dhw_tank_loss_per_h,
+                ]
+                for i, x in enumerate(b)
+            ]
+        )
+    )
+
+
+def controllers_for(
+    district: District, parameters: ModelParameters | None = None, **config: object
+) -> BuildingControllers:
+    """Controllers for every building of the district: rated powers and tank layout as the buildings know them."""
+    from tclflex.control.building import ControllerConfig
+
+    return BuildingControllers(
+        rated_power_kw=np.array(district.nominal_power_kw),
+        has_tank=np.array(district.has_tank),
+        initial_parameters=parameters if parameters is not None else true_parameters(district),
+        config=ControllerConfig(**config),  # type: ignore[arg-type]
+    )
+
+
+@dataclass(frozen=True)
+class TrackingRun:
+    """What happened when the buildings followed given requests.
+
+    Attributes:
+        district_net_kwh: (N,) district net electricity.
+        requested_kwh: (N, B) the first hour of each request.
+        shifted_kwh: (N, B) the electricity each building's storage actually shifted (device electricity
+            with storage minus without).
+        clipped: (N, B, 2) tank-hours in which the simulator clipped the action sent.
+        status: (N, B) the QP statuses.
+        soc_kwh: (N, B, 2) tank energy after each hour.
+        learning_log: the controllers' parameter updates.
+    """
+
+    district_net_kwh: FloatArray
+    requested_kwh: FloatArray
+    shifted_kwh: FloatArray
+    clipped: NDArray[np.bool_]
+    status: NDArray[np.int64]
+    soc_kwh: FloatArray
+    learning_log: list[LearningLogEntry]
+
+    @property
+    def tracking_error_kwh(self) -> FloatArray:
+        """(N, B) realised minus requested shift."""
+        return self.shifted_kwh - self.requested_kwh
+
+
+def track_requests(
+    district: District,
+    controllers: BuildingControllers,
+    requests: RequestSource,
+    forecaster: Forecaster,
+    hours: slice,
+) -> TrackingRun:
+    """Run the building controllers over ``hours``, each following its request, re-planning every hour."""
+    n = hours.stop - hours.start
+    b = district.n_buildings
+    horizon = controllers.config.horizon_h
+    t_out = district.data.weather_series(schema.OUTDOOR_TEMPERATURE)
+    soc = np.zeros((1, b, 2))
+    cap = district.capacity_kwh
+    net = np.zeros(n)
+    requested = np.zeros((n, b))
+    shifted = np.zeros((n, b))
+    clipped = np.zeros((n, b, 2), dtype=np.bool_)
+    status = np.zeros((n, b), dtype=np.int64)
+    soc_trace = np.zeros((n, b, 2))
+    idle = district.no_storage_electricity_kwh()
+    for i in range(n):
+        t = hours.start + i
+        soc_before = soc[0] / cap
+        request = requests(t, horizon)
+        plan = controllers.plan(
+            soc_before,
+            request,
+            forecaster.thermal_loads_kwh(t, horizon),
+            np.broadcast_to(forecaster.outdoor_temperature_c(t, horizon), (b, horizon)),
+        )
+        result = step(district, soc, plan.actions[None], t)
+        soc = result.soc_kwh
+        elec = result.device_electricity_kwh[0]
+        controllers.record(t, elec, district.thermal_load_kwh[t], np.full(b, t_out[t]), soc_before, soc[0] / cap)
+        net[i] = result.district_net_kwh[0]
+        requested[i] = request[:, 0]
+        shifted[i] = (elec - idle[t]).sum(axis=1)
+        clipped[i] = result.clipped[0] & district.has_tank
+        status[i] = plan.status
+        soc_trace[i] = soc[0]
+    return TrackingRun(net, requested, shifted, clipped, status, soc_trace, list(controllers.log))
+
+
+def moving_average_requests(district: District, taps: int = 25) -> RequestSource:
+    """The paper's initial aggregator policy with oracle forecasts (Eqs. (1a)-(1c)), as a request source.
+
+    DeltaP_t = (the mean of the no-storage aggregate over t-12 .. t+12, truncated at the data's ends) minus
+    the aggregate at t, apportioned in proportion to each building's positive no-storage net demand. The
+    learnable aggregator with its evolution strategy is :mod:`tclflex.aggregator`; this fixed version serves
+    to record realistic QP instances and to test the building layer on its own.
+    """
+    idle = district.no_storage_electricity_kwh().sum(axis=-1) + district.non_shiftable_kwh - district.pv_kwh
+    total = idle.sum(axis=1)
+    half = taps // 2
+    phi = np.clip(idle, 0, None).sum(axis=0)
+    phi = phi / phi.sum()
+    csum = np.concatenate([[0.0], np.cumsum(total)])
+
+    def requests(hour: int, horizon: int) -> FloatArray:
+        t = np.arange(hour, hour + horizon)
+        lo = np.clip(t - half, 0, len(total))
+        hi = np.clip(t + half + 1, 0, len(total))
+        delta = (csum[hi] - csum[lo]) / np.maximum(hi - lo, 1) - window(total, hour, horizon)
+        return np.asarray(phi[:, None] * delta[None, :])
+
+    return requests
+
+
+def record_qp_instances(district: District, hours: slice, requests: RequestSource | None = None) -> TrackingProblem:
+    """Every (building, hour) QP the controllers solve over ``hours`` (oracle forecasts, true parameters),
+    following ``requests`` (default: the moving-average aggregator), as one batch."""
+    controllers = controllers_for(district, learn=False)
+    recorded: list[TrackingProblem] = []
+    solve_fast = controllers._solve
+
+    def recording(problem: TrackingProblem) -> TrackingSolution:
+        recorded.append(problem)
+        return solve_fast(problem)
+
+    controllers._solve = recording
+    source = requests if requests is not None else moving_average_requests(district)
+    track_requests(district, controllers, source, OracleForecaster(district.data), hours)
+    names = ("request_kwh", "efficiency", "u_low_kwh", "u_high_kwh", "x0_kwh", "capacity_kwh", "decay", "has_tank")
+    fields = {name: np.concatenate([getattr(p, name) for p in recorded]) for name in names}
+    return TrackingProblem(**fields, eps=recorded[0].eps)
