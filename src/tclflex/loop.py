@@ -69,6 +69,8 @@ class TrackingRun:
         shifted_kwh: (N, B) the electricity each building's storage actually shifted (device electricity
             with storage minus without).
         clipped: (N, B, 2) tank-hours in which the simulator clipped the action sent.
+        asked_kwh: (N, B, 2) the energy each action asked of its tank (action x the true capacity).
+        delivered_kwh: (N, B, 2) the energy that went into the tank (negative: out of it).
         status: (N, B) the QP statuses.
         soc_kwh: (N, B, 2) tank energy after each hour.
         learning_log: the controllers' parameter updates.
@@ -78,6 +80,8 @@ class TrackingRun:
     requested_kwh: FloatArray
     shifted_kwh: FloatArray
     clipped: NDArray[np.bool_]
+    asked_kwh: FloatArray
+    delivered_kwh: FloatArray
     status: NDArray[np.int64]
     soc_kwh: FloatArray
     learning_log: list[LearningLogEntry]
@@ -86,6 +90,11 @@ class TrackingRun:
     def tracking_error_kwh(self) -> FloatArray:
         """(N, B) realised minus requested shift."""
         return self.shifted_kwh - self.requested_kwh
+
+    def clipped_energy_share(self, hours: slice = slice(None)) -> float:
+        """Of the tank energy the actions asked for, the share the physics did not deliver, over ``hours``."""
+        asked = np.abs(self.asked_kwh[hours]).sum()
+        return float(np.abs(self.asked_kwh[hours] - self.delivered_kwh[hours]).sum() / asked) if asked > 0 else 0.0
 
 
 def track_requests(
@@ -106,6 +115,9 @@ def track_requests(
     requested = np.zeros((n, b))
     shifted = np.zeros((n, b))
     clipped = np.zeros((n, b, 2), dtype=np.bool_)
+    asked = np.zeros((n, b, 2))
+    delivered = np.zeros((n, b, 2))
+    keep = 1 - district.loss_per_h
     status = np.zeros((n, b), dtype=np.int64)
     soc_trace = np.zeros((n, b, 2))
     idle = district.no_storage_electricity_kwh()
@@ -127,9 +139,11 @@ def track_requests(
         requested[i] = request[:, 0]
         shifted[i] = (elec - idle[t]).sum(axis=1)
         clipped[i] = result.clipped[0] & district.has_tank
+        asked[i] = np.where(district.has_tank, plan.actions * cap, 0.0)
+        delivered[i] = np.where(district.has_tank, soc[0] - keep * soc_before * cap, 0.0)
         status[i] = plan.status
         soc_trace[i] = soc[0]
-    return TrackingRun(net, requested, shifted, clipped, status, soc_trace, list(controllers.log))
+    return TrackingRun(net, requested, shifted, clipped, asked, delivered, status, soc_trace, list(controllers.log))
 
 
 def moving_average_requests(district: District, taps: int = 25) -> RequestSource:

@@ -11,6 +11,7 @@ CVXPY is an optional dependency (``pip install 'tclflex[cvxpy]'``); it is import
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import numpy as np
@@ -59,7 +60,7 @@ def _fallback_for(problem: TrackingProblem, p: int) -> FloatArray:
         has_tank=problem.has_tank[p : p + 1],
         eps=problem.eps,
     )
-    return solve_active_set(single).u_kwh[0]
+    return np.asarray(solve_active_set(single).u_kwh[0], dtype=np.float64)
 
 
 def _build(cp: Any, problem: TrackingProblem, p: int, tanks: list[int]) -> Any:
@@ -88,7 +89,9 @@ def _run(
 ) -> tuple[FloatArray, int, int]:
     out = np.zeros((problem.horizon, 2))
     try:
-        prob.solve(solver=cp.CLARABEL, **CLARABEL_SETTINGS)
+        with warnings.catch_warnings():  # "optimal inaccurate" at these tight tolerances is still accepted
+            warnings.simplefilter("ignore", UserWarning)
+            prob.solve(solver=cp.CLARABEL, **CLARABEL_SETTINGS)
     except cp.error.SolverError:
         return _fallback_for(problem, p), int(Status.INFEASIBLE), 0
     if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or var.value is None:

@@ -87,7 +87,8 @@ class Trajectory:
         start: absolute hour of the first simulated hour.
         district_net_kwh: (S, N) district net electricity e(t), on which every cost is computed.
         final_soc_kwh: (S, B, 2) tank energy after the last hour.
-        clipped_hours: (S, B, 2) hours in which the physics delivered other than action * capacity.
+        clipped_hours: (S, B, 2) hours in which the physics delivered other than action * capacity (0 for a
+            tank that does not exist).
         soc_kwh: (S, N, B, 2) tank energy after each hour (``record=True`` only).
         device_electricity_kwh: (S, N, B, 2) heat-pump and heater electricity (``record=True`` only).
         building_net_kwh: (S, N, B) each building's net electricity (``record=True`` only).
@@ -167,7 +168,7 @@ def simulate(
         start=start,
         district_net_kwh=district_net,
         final_soc_kwh=soc,
-        clipped_hours=clipped,
+        clipped_hours=clipped * district.has_tank,
         soc_kwh=soc_trace if record else None,
         device_electricity_kwh=elec_trace if record else None,
         building_net_kwh=net_trace if record else None,
@@ -182,7 +183,7 @@ class HourResult:
     device_electricity_kwh: FloatArray  # (S, B, 2)
     building_net_kwh: FloatArray  # (S, B)
     district_net_kwh: FloatArray  # (S,)
-    clipped: NDArray[np.bool_]  # (S, B, 2) the physics delivered other than action * capacity
+    clipped: NDArray[np.bool_]  # (S, B, 2) the physics delivered other than action * capacity (existing tanks)
 
 
 def step(district: District, soc_kwh: FloatArray, actions: FloatArray, hour: int) -> HourResult:
@@ -216,4 +217,4 @@ def step(district: District, soc_kwh: FloatArray, actions: FloatArray, hour: int
         elec,
         net,
     )
-    return HourResult(soc, elec[:, 0], net[:, 0], district_net[:, 0], clipped > 0)
+    return HourResult(soc, elec[:, 0], net[:, 0], district_net[:, 0], (clipped > 0) & district.has_tank)

@@ -1,0 +1,137 @@
+"""The tracking QP: the fast path against CVXPY (Clarabel), by hand, and on bad inputs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tclflex.control import qp_active_set
+from tclflex.control.qp import Status, TrackingProblem, solve, solver_names
+from tclflex.errors import ConfigError
+from tclflex.loop import record_qp_instances
+from tclflex.sim import District
+
+
+def random_problems(rng: np.random.Generator, n: int, horizon: int = 12) -> TrackingProblem:
+    eff = np.stack([rng.uniform(2, 12, (n, horizon)), rng.uniform(0.85, 0.95, (n, 1)).repeat(horizon, 1)], -1)
+    load = rng.uniform(0, 50, (n, horizon, 2))
+    rated = rng.uniform(5, 20, (n, 1, 2))
+    cap = rng.uniform(10, 200, (n, 2))
+    has = np.ones((n, 2), dtype=bool)
+    has[rng.uniform(size=n) < 0.3, 1] = False
+    return TrackingProblem(
+        request_kwh=rng.normal(0, 15, (n, horizon)),
+        efficiency=eff,
+        u_low_kwh=-load,
+        u_high_kwh=np.maximum(eff * rated - load, 0.0),
+        x0_kwh=rng.uniform(0, 1, (n, 2)) * cap,
+        capacity_kwh=cap,
+        decay=np.tile([0.994, 0.992], (n, 1)),
+        has_tank=has,
+    )
+
+
+def assert_agree(problem: TrackingProblem) -> None:
+    fast = solve(problem, "active-set")
+    ref = solve(problem, "cvxpy")
+    assert fast.optimal.all() and ref.optimal.all()
+    rel = np.abs(fast.objective - ref.objective) / np.maximum(np.abs(ref.objective), 1e-9)
+    assert rel.max() <= 1e-7
+    assert np.abs(fast.u_kwh - ref.u_kwh).max() <= 1e-3
+    assert problem.max_violation(fast.u_kwh).max() <= 1e-8
+
+
+def test_registry() -> None:
+    assert {"active-set", "cvxpy"} <= set(solver_names())
+    with pytest.raises(ConfigError, match="QP solver must be one of"):
+        solve(random_problems(np.random.default_rng(0), 1), "gurobi")
+
+
+@pytest.mark.parametrize("horizon", [1, 4, 12])
+def test_random_instances_agree_with_cvxpy(horizon: int) -> None:
+    assert_agree(random_problems(np.random.default_rng(horizon), 40, horizon))
+
+
+def test_real_instances_agree_with_cvxpy(zone1: District) -> None:
+    problems = record_qp_instances(zone1, slice(4300, 4320))  # summer days, the paper's initial aggregator
+    assert_agree(problems)
+
+
+def test_parallel_and_serial_kernels_are_identical(monkeypatch: pytest.MonkeyPatch) -> None:
+    problem = random_problems(np.random.default_rng(9), 100)
+    parallel = solve(problem, "active-set")
+    monkeypatch.setattr(qp_active_set, "PARALLEL_MIN_PROBLEMS", 10**9)
+    serial = solve(problem, "active-set")
+    np.testing.assert_array_equal(parallel.u_kwh, serial.u_kwh)
+
+
+def one_tank(request: list[float], lo: float, hi: float, x0: float, cap: float, eff: float = 4.0) -> TrackingProblem:
+    t = len(request)
+    return TrackingProblem(
+        request_kwh=np.array([request]),
+        efficiency=np.full((1, t, 2), eff),
+        u_low_kwh=np.full((1, t, 2), lo),
+        u_high_kwh=np.full((1, t, 2), hi),
+        x0_kwh=np.array([[x0, 0.0]]),
+        capacity_kwh=np.array([[cap, 1.0]]),
+        decay=np.array([[1.0, 1.0]]),
+        has_tank=np.array([[True, False]]),
+    )
+
+
+def test_hand_computed_solutions() -> None:
+    # unconstrained: u = m DeltaP / (m^2 + eps), m = 1/eta
+    sol = solve(one_tank([1.0, -0.5], lo=-100, hi=100, x0=50, cap=100), "active-set")
+    m, eps = 0.25, 1e-6
+    np.testing.assert_allclose(sol.u_kwh[0, :, 0], np.array([1.0, -0.5]) * m / (m * m + eps), rtol=1e-12)
+    # the device bound: asking for 10 kWh of electricity (40 kWh thermal) with 8 kWh of headroom
+    sol = solve(one_tank([10.0], lo=-5, hi=8, x0=0, cap=100), "active-set")
+    assert sol.u_kwh[0, 0, 0] == pytest.approx(8.0, abs=1e-12)
+    # the tank bound: 30 kWh thermal asked, 20 kWh of room left in the tank
+    sol = solve(one_tank([7.5], lo=-50, hi=50, x0=80, cap=100), "active-set")
+    assert sol.u_kwh[0, 0, 0] == pytest.approx(20.0, abs=1e-12)
+    # an empty tank cannot discharge
+    sol = solve(one_tank([-3.0, -3.0], lo=-50, hi=50, x0=0, cap=100), "active-set")
+    np.testing.assert_allclose(sol.u_kwh[0, :, 0], 0.0, atol=1e-12)
+
+
+def test_bad_inputs_give_status_and_feasible_fallback() -> None:
+    base = random_problems(np.random.default_rng(1), 3)
+    request = base.request_kwh.copy()
+    request[0, 4] = np.nan  # a NaN forecast
+    low = base.u_low_kwh.copy()
+    low[1, 2, 0] = base.u_high_kwh[1, 2, 0] + 1.0  # inconsistent bounds
+    high = base.u_high_kwh.copy()
+    high[2, :, 0] = -5.0  # the model says the device must discharge 5 kWh every hour: the tank runs dry
+    x0 = base.x0_kwh.copy()
+    x0[2, 0] = 10.0
+    problem = TrackingProblem(
+        request, base.efficiency, low, high, x0, base.capacity_kwh, base.decay, base.has_tank, base.eps
+    )
+    for name in ("active-set", "cvxpy"):
+        sol = solve(problem, name)
+        assert sol.status.tolist() == [Status.INVALID_INPUT, Status.INFEASIBLE, Status.INFEASIBLE]
+        assert np.isfinite(sol.u_kwh).all()
+        # the fallback keeps every constraint wherever the problem's own bounds allow it
+        assert problem.max_violation(sol.u_kwh)[0] == 0.0
+        states = problem.states(sol.u_kwh)
+        assert (states[problem.has_tank[:, None, :].repeat(12, 1)] >= -1e-12).all()
+
+
+def test_boundary_errors() -> None:
+    base = random_problems(np.random.default_rng(2), 2)
+    with pytest.raises(ConfigError, match="horizon"):
+        TrackingProblem(
+            np.zeros((2, 0)), np.zeros((2, 0, 2)), np.zeros((2, 0, 2)), np.zeros((2, 0, 2)),
+            base.x0_kwh, base.capacity_kwh, base.decay, base.has_tank,
+        )  # fmt: skip
+    with pytest.raises(ConfigError, match="eps"):
+        TrackingProblem(
+            base.request_kwh, base.efficiency, base.u_low_kwh, base.u_high_kwh,
+            base.x0_kwh, base.capacity_kwh, base.decay, base.has_tank, eps=0.0,
+        )  # fmt: skip
+    zero_cap = TrackingProblem(
+        base.request_kwh, base.efficiency, base.u_low_kwh, base.u_high_kwh,
+        base.x0_kwh, np.zeros((2, 2)), base.decay, base.has_tank,
+    )  # fmt: skip
+    assert (solve(zero_cap, "active-set").status == Status.INVALID_INPUT).all()
