@@ -111,7 +111,7 @@ def main() -> None:
     qp_active_set.PARALLEL_MIN_PROBLEMS = saved
     print(f"active-set on one core: {serial_us:8.1f} us per building-hour")
     print(
-        f"active-set (tclflex, batched): {fast_us:8.1f} us per building-hour; "
+        f"active-set (tclflex, batched over {os.cpu_count()} cores): {fast_us:8.1f} us per building-hour; "
         f"iterations mean {fast.iterations.mean():.1f}, max {fast.iterations.max()}; "
         f"status counts {np.bincount(fast.status).tolist()}"
     )
@@ -119,8 +119,14 @@ def main() -> None:
     rng = np.random.default_rng(0)
     idx = np.sort(rng.choice(n, size=min(args.reference_sample, n), replace=False))
     sample = subset(problems, idx)
+    from tclflex.control import qp_cvxpy
     from tclflex.control.qp_cvxpy import ParametrisedCvxpy
 
+    tight = dict(qp_cvxpy.CLARABEL_SETTINGS)
+    qp_cvxpy.CLARABEL_SETTINGS.clear()  # Clarabel's default tolerances (what a plain CVXPY call uses)
+    default_us = per_problem_us(lambda: solve(sample, "cvxpy"), sample.n_problems, 1)
+    loose = solve(sample, "cvxpy")
+    qp_cvxpy.CLARABEL_SETTINGS.update(tight)
     rebuilt_us = per_problem_us(lambda: solve(sample, "cvxpy"), sample.n_problems, 1)
     param = ParametrisedCvxpy()
     param(subset(sample, np.arange(5)))  # build the cached problems
@@ -128,7 +134,12 @@ def main() -> None:
     reference = solve(sample, "cvxpy")
     rel = np.abs(fast.objective[idx] - reference.objective) / np.maximum(np.abs(reference.objective), 1e-12)
     du = np.abs(fast.u_kwh[idx] - reference.u_kwh).max()
-    print(f"CVXPY rebuilt every hour (Clarabel): {rebuilt_us:8.1f} us per building-hour")
+    du_loose = np.abs(loose.u_kwh - reference.u_kwh).max()
+    print(
+        f"CVXPY rebuilt every hour, Clarabel defaults: {default_us:8.1f} us per building-hour "
+        f"(max |u - tight| {du_loose:.1e} kWh)"
+    )
+    print(f"CVXPY rebuilt every hour (Clarabel, tolerances 1e-14): {rebuilt_us:8.1f} us per building-hour")
     print(f"CVXPY with parameters (Clarabel):    {param_us:8.1f} us per building-hour")
     daqp_run = daqp_solver()
     if daqp_run is not None:
@@ -138,7 +149,8 @@ def main() -> None:
             f"DAQP called directly (dense):        {daqp_us:8.1f} us per building-hour (max |u - CVXPY| {du_daqp:.1e})"
         )
     print(
-        f"speed-up of active-set: {rebuilt_us / fast_us:.0f}x CVXPY rebuilt, {param_us / fast_us:.0f}x CVXPY with "
+        f"speed-up of active-set: {default_us / fast_us:.0f}x CVXPY rebuilt (defaults), {rebuilt_us / fast_us:.0f}x "
+        f"CVXPY rebuilt (tight), {param_us / fast_us:.0f}x CVXPY with "
         f"parameters (target: >= 250x rebuilt, <= 25 us)"
     )
     print(f"agreement with CVXPY on the sample: objective rel. diff max {rel.max():.1e}, max |u diff| {du:.1e} kWh")

@@ -91,6 +91,15 @@ class TrackingRun:
         """(N, B) realised minus requested shift."""
         return self.shifted_kwh - self.requested_kwh
 
+    def clipped_action_share(self, hours: slice = slice(None), rel: float = 0.01, abs_kwh: float = 0.01) -> float:
+        """Share of the tank-hours over ``hours`` whose delivered energy missed the asked one by more than
+        ``rel`` of it and ``abs_kwh`` (tanks that exist; the asked energy nonzero)."""
+        asked = self.asked_kwh[hours]
+        miss = np.abs(asked - self.delivered_kwh[hours])
+        counted = np.abs(asked) > 0
+        n = int(counted.sum())
+        return float(((miss > rel * np.abs(asked)) & (miss > abs_kwh) & counted).sum() / n) if n else 0.0
+
     def clipped_energy_share(self, hours: slice = slice(None)) -> float:
         """Of the tank energy the actions asked for, the share the physics did not deliver, over ``hours``."""
         asked = np.abs(self.asked_kwh[hours]).sum()
