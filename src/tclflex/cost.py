@@ -81,3 +81,37 @@ def score(relative: Mapping[str, FloatArray | float]) -> FloatArray:
     """The 2020 score: the mean of the five ratios (below 1 beats the RBC; the paper prints it x 100)."""
     stacked = np.stack([np.asarray(relative[m], dtype=np.float64) for m in SCORE_METRICS])
     return np.asarray(stacked.mean(axis=0), dtype=np.float64)
+
+
+def day_relative_cost(
+    day_kwh: FloatArray, reference_day_kwh: FloatArray, previous_kwh: float | None, reference_previous_kwh: float | None
+) -> float:
+    """One day's cost relative to the reference (the RBC) on the same day: the daily return is its negative.
+
+    The five metrics on the day's hours e(t), each divided by the reference's on the same hours, averaged:
+
+    * ramping: sum of |e(t) - e(t-1)| over the day, including the step from the previous day's last hour into
+      the day's first (so the days' rampings add up to the episode's), none before the first day;
+    * 1-load_factor: 1 - mean / max of the day;
+    * average_daily_peak and peak_demand: both the day's maximum (so the peak counts twice within a day);
+    * net_electricity_consumption: sum of max(e(t), 0) over the day.
+
+    A metric whose reference value is 0 counts as 1.
+    """
+
+    def metrics(e: FloatArray, prev: float | None) -> FloatArray:
+        ramp_series = e if prev is None else np.concatenate([[prev], e])
+        return np.array(
+            [
+                np.abs(np.diff(ramp_series)).sum(),
+                1.0 - e.mean() / e.max() if e.max() != 0 else 0.0,
+                e.max(),
+                e.max(),
+                np.clip(e, 0.0, None).sum(),
+            ]
+        )
+
+    ours = metrics(np.asarray(day_kwh, dtype=np.float64), previous_kwh)
+    ref = metrics(np.asarray(reference_day_kwh, dtype=np.float64), reference_previous_kwh)
+    ratio = np.divide(ours, ref, out=np.ones(5), where=ref != 0)
+    return float(ratio.mean())

@@ -1,6 +1,19 @@
-"""The forecaster interface, and the oracle (perfect forecasts read from the data).
+"""The forecaster interface and the simple forecasters: oracle, persistence, same-hour-yesterday.
 
-A forecast made at hour t covers hours t .. t+T-1. Hours past the end of the data repeat its last hour.
+A forecast made at hour t covers hours t .. t+T-1, for every building of the district:
+
+* ``net_demand_kwh``: each building's net electricity with its tanks idle (Eq. (3): non-shiftable load +
+  cooling and hot-water electricity at no storage - PV), what the aggregator plans on;
+* ``thermal_loads_kwh``: the cooling and hot-water loads Q0, what the building's QP needs;
+* ``outdoor_temperature_c``: the outdoor temperature, for the building's COP model.
+
+The simple forecasters read the district's data; hours before the start or past the end of the data are
+clamped to its first or last hour. Lead 0, the hour being decided, is the actual hour for all of them (the
+convention of the calibration figures of the aggregator issue: the 2020 observation already holds the current
+hour's non-shiftable load and generation, and the current hour's thermal loads are taken as metered by then).
+For the leads k >= 1, ``persistence`` repeats hour t and ``yesterday`` takes hour t+k-24; the outdoor
+temperature they give is the actual one (the data's weather "predictions" are the actual values plus small
+noise, SPEC.md), so the COP the buildings plan with is nearly exact.
 """
 
 from __future__ import annotations
@@ -11,18 +24,24 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tclflex.data import DistrictData, schema
+from tclflex.errors import ConfigError
+from tclflex.physics import carnot_cop
 
 FloatArray = NDArray[np.float64]
 
 
 def window(series: FloatArray, hour: int, horizon: int) -> FloatArray:
-    """Rows hour .. hour+horizon-1 of an (H, ...) series, the last row repeated past its end."""
-    idx = np.minimum(np.arange(hour, hour + horizon), series.shape[0] - 1)
+    """Rows hour .. hour+horizon-1 of an (H, ...) series, clamped to its first and last row."""
+    idx = np.clip(np.arange(hour, hour + horizon), 0, series.shape[0] - 1)
     return np.asarray(series[idx])
 
 
 class Forecaster(Protocol):
     """What a forecaster must answer at hour t for a horizon of T hours."""
+
+    def net_demand_kwh(self, hour: int, horizon: int) -> FloatArray:
+        """(B, T) each building's no-storage net electricity."""
+        ...
 
     def thermal_loads_kwh(self, hour: int, horizon: int) -> FloatArray:
         """(B, T, 2) cooling and hot-water loads of every building."""
@@ -33,17 +52,78 @@ class Forecaster(Protocol):
         ...
 
 
-class OracleForecaster:
-    """Perfect foresight: the actual future values of the district's data."""
+def no_storage_net_kwh(data: DistrictData) -> FloatArray:
+    """(H, B) each building's net electricity with idle tanks, from the data and the 2020 device models."""
+    b = data.buildings
+    cop = carnot_cop(
+        data.weather_series(schema.OUTDOOR_TEMPERATURE)[:, None],
+        np.array([x.heat_pump_technical_efficiency for x in b])[None, :],
+        np.array([x.heat_pump_t_target_cooling_c for x in b])[None, :],
+    )
+    heater = np.array([x.heater_efficiency for x in b])[None, :]
+    pv = np.array([x.pv_installed_kw for x in b])[None, :] * data.building_series(schema.SOLAR_PER_KW) / 1000.0
+    return np.asarray(
+        data.building_series(schema.COOLING_LOAD) / cop
+        + data.building_series(schema.DHW_LOAD) / heater
+        + data.building_series(schema.NON_SHIFTABLE)
+        - pv
+    )
 
+
+class _FromData:
     def __init__(self, data: DistrictData) -> None:
+        self._net = no_storage_net_kwh(data)  # (H, B)
         self._loads = np.stack(
             [data.building_series(schema.COOLING_LOAD), data.building_series(schema.DHW_LOAD)], axis=-1
         )  # (H, B, 2)
         self._t_out = np.asarray(data.weather_series(schema.OUTDOOR_TEMPERATURE))
 
+    def _source_hours(self, hour: int, horizon: int) -> NDArray[np.int64]:
+        raise NotImplementedError
+
+    def net_demand_kwh(self, hour: int, horizon: int) -> FloatArray:
+        idx = np.clip(self._source_hours(hour, horizon), 0, self._net.shape[0] - 1)
+        return np.ascontiguousarray(self._net[idx].T)
+
     def thermal_loads_kwh(self, hour: int, horizon: int) -> FloatArray:
-        return np.ascontiguousarray(np.moveaxis(window(self._loads, hour, horizon), 0, 1))
+        idx = np.clip(self._source_hours(hour, horizon), 0, self._net.shape[0] - 1)
+        return np.ascontiguousarray(np.moveaxis(self._loads[idx], 0, 1))
 
     def outdoor_temperature_c(self, hour: int, horizon: int) -> FloatArray:
         return window(self._t_out, hour, horizon)
+
+
+class OracleForecaster(_FromData):
+    """Perfect foresight: the actual future values."""
+
+    def _source_hours(self, hour: int, horizon: int) -> NDArray[np.int64]:
+        return np.arange(hour, hour + horizon)
+
+
+class PersistenceForecaster(_FromData):
+    """Every hour of the horizon equals the current hour t."""
+
+    def _source_hours(self, hour: int, horizon: int) -> NDArray[np.int64]:
+        return np.full(horizon, hour)
+
+
+class YesterdayForecaster(_FromData):
+    """Lead 0 is hour t; each later hour t+k the same hour of the day before, t+k-24 (leads past 24 wrap)."""
+
+    def _source_hours(self, hour: int, horizon: int) -> NDArray[np.int64]:
+        k = np.arange(horizon)
+        return np.where(k == 0, hour, hour + (k - 1) % 24 + 1 - 24)
+
+
+FORECASTERS: dict[str, type[_FromData]] = {
+    "oracle": OracleForecaster,
+    "persistence": PersistenceForecaster,
+    "yesterday": YesterdayForecaster,
+}
+
+
+def make_forecaster(name: str, data: DistrictData) -> Forecaster:
+    """A forecaster by name over the district's data (the learned ones join the registry when trained)."""
+    if name not in FORECASTERS:
+        raise ConfigError(f"forecaster must be one of {tuple(FORECASTERS)}, got {name!r}")
+    return FORECASTERS[name](data)

@@ -1,0 +1,98 @@
+"""The aggregator's policy theta = {omega, Phi} and its plan (the paper's Eqs. (1a)-(1c)).
+
+For every hour k = 0..T-1 of the QP's horizon, at hour t:
+
+    P~_{t+k} = sum_{l=-T..T} omega_l sum_i P^_{t+k+l}^(i)                     (1a)
+    DeltaP_{t+k} = P~_{t+k} - sum_i P^_{t+k}^(i)                              (1b)
+    DeltaP_{t+k}^(i) = Phi_i DeltaP_{t+k}                                     (1c)
+
+P^ is each building's no-storage net demand: its forecast for hours >= t, and for past hours what it was
+(metered net load minus what its storage shifted). Where a window reaches past the hours available (beyond
+the forecasts, or before the start of the run) the filter is truncated to the available hours and rescaled by
+sum(omega) / sum(available omega), so a full window is unchanged.
+
+Parametrisation: theta is one flat vector, the 2T+1 taps omega followed by B free parameters phi with
+Phi = softmax(phi), so Phi stays on the simplex under any perturbation. omega starts as the moving average
+1 / (2T+1); Phi starts proportional to each building's positive no-storage net demand over the training
+(odd) months.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tclflex.errors import ConfigError
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PolicyLayout:
+    """Where omega and phi sit in theta, for a horizon T and B buildings."""
+
+    horizon_h: int
+    n_buildings: int
+
+    @property
+    def n_taps(self) -> int:
+        return 2 * self.horizon_h + 1
+
+    @property
+    def size(self) -> int:
+        return self.n_taps + self.n_buildings
+
+    def omega(self, theta: FloatArray) -> FloatArray:
+        """(2T+1,) the filter taps, for l = -T..T."""
+        return np.asarray(theta[: self.n_taps])
+
+    def phi(self, theta: FloatArray) -> FloatArray:
+        """(B,) the apportioning Phi = softmax(phi), on the simplex."""
+        z = theta[self.n_taps :]
+        w = np.exp(z - z.max())
+        return np.asarray(w / w.sum())
+
+
+def initial_theta(layout: PolicyLayout, training_net_kwh: FloatArray) -> FloatArray:
+    """omega a moving average; Phi proportional to each building's positive no-storage net demand.
+
+    Args:
+        training_net_kwh: (H, B) the buildings' no-storage net demand over the training (odd) months.
+    """
+    share = np.clip(np.asarray(training_net_kwh), 0, None).sum(axis=0)
+    if share.shape != (layout.n_buildings,) or not (share > 0).all():
+        raise ConfigError("every building needs some positive no-storage demand in the training months")
+    omega = np.full(layout.n_taps, 1.0 / layout.n_taps)
+    phi = np.log(share / share.sum())
+    return np.concatenate([omega, phi - phi.mean()])
+
+
+def plan_requests(
+    layout: PolicyLayout, theta: FloatArray, past_net_kwh: FloatArray, forecast_net_kwh: FloatArray
+) -> FloatArray:
+    """Eqs. (1a)-(1c): (B, T) the shift DeltaP^(i) asked of each building over the horizon.
+
+    Args:
+        past_net_kwh: (B, T) no-storage net demand of hours t-T .. t-1 (NaN where not available).
+        forecast_net_kwh: (B, F) forecast no-storage net demand of hours t .. t+F-1 (F >= T; NaN allowed).
+    """
+    t_h = layout.horizon_h
+    if forecast_net_kwh.shape[1] < t_h or past_net_kwh.shape[1] != t_h:
+        raise ConfigError(f"need {t_h} past hours and at least {t_h} forecast hours")
+    aggregate = np.concatenate([past_net_kwh.sum(axis=0), forecast_net_kwh.sum(axis=0)])  # NaN propagates
+    omega = layout.omega(theta)
+    n_taps = layout.n_taps
+    padded = np.full(t_h + n_taps - 1, np.nan)  # hours t-T .. t+2T-1
+    m = min(padded.size, aggregate.size)
+    padded[:m] = aggregate[:m]
+    windows = np.lib.stride_tricks.sliding_window_view(padded, n_taps)[:t_h]  # (T, 2T+1)
+    available = np.isfinite(windows)
+    weights = np.where(available, omega[None, :], 0.0)
+    total = omega.sum()
+    denominator = weights.sum(axis=1)
+    scale = np.divide(total, denominator, out=np.ones(t_h), where=np.abs(denominator) > 1e-12)
+    target = (np.where(available, windows, 0.0) * weights).sum(axis=1) * scale  # (1a)
+    delta = target - padded[t_h : 2 * t_h]  # (1b)
+    return np.asarray(layout.phi(theta)[:, None] * delta[None, :])  # (1c)

@@ -1,0 +1,134 @@
+"""Configuration of a closed-loop run: frozen dataclasses, one docstring per field, read from TOML or YAML.
+
+A configuration file has the top-level keys of :class:`RunConfig`, with the sections ``[es]`` and
+``[buildings]``; an unknown key anywhere is an error. Every run writes its resolved configuration next to its
+results (``to_dict``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tclflex.aggregator.es import ESConfig
+from tclflex.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class BuildingsConfig:
+    """The building-level controllers.
+
+    Attributes:
+        learn_parameters: learn kappa by prediction error (Eq. (10)) once a day.
+        parameter_spread: initial kappa ~ Uniform(1 - spread, 1 + spread) x the truth (0: the truth).
+        pem_learning_rate: Adagrad's learning rate for kappa.
+        qp_solver: the registered QP solver (``active-set`` or ``cvxpy``).
+        qp_eps: the QP's regulariser on ||u||^2.
+    """
+
+    learn_parameters: bool = True
+    parameter_spread: float = 0.2
+    pem_learning_rate: float = 0.01
+    qp_solver: str = "active-set"
+    qp_eps: float = 1e-6
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """A run of the paper's distributed control scheme (the defaults are the paper's).
+
+    Attributes:
+        forecaster: where forecasts come from (``oracle``, ``persistence``, ``yesterday``).
+        horizon_h: T, the QP's horizon and the filter's half-width (2T + 1 taps).
+        es_enabled: train the aggregator's policy online with the evolution strategy.
+        es: the evolution strategy's hyper-parameters.
+        buildings: the building controllers' settings.
+    """
+
+    forecaster: str = "oracle"
+    horizon_h: int = 12
+    es_enabled: bool = True
+    es: ESConfig = field(default_factory=ESConfig)
+    buildings: BuildingsConfig = field(default_factory=BuildingsConfig)
+
+    def __post_init__(self) -> None:
+        if self.horizon_h < 1:
+            raise ConfigError(f"horizon_h must be at least 1, got {self.horizon_h}")
+        if not 0 <= self.buildings.parameter_spread < 1:
+            raise ConfigError(f"parameter_spread must be in [0, 1), got {self.buildings.parameter_spread}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def replace(self, **changes: Any) -> RunConfig:
+        return dataclasses.replace(self, **changes)
+
+
+def _build(cls: type[Any], values: dict[str, Any], where: str) -> Any:
+    if not isinstance(values, dict):
+        raise ConfigError(f"{where or 'the configuration'} must be a table of keys")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise ConfigError(f"unknown configuration key {where + '.' if where else ''}{unknown[0]!r}")
+    kwargs: dict[str, Any] = {}
+    for name, value in values.items():
+        nested = {"es": ESConfig, "buildings": BuildingsConfig}.get(name) if cls is RunConfig else None
+        if nested is not None:
+            kwargs[name] = _build(nested, value, name)
+            continue
+        default = getattr(cls(), name)
+        if isinstance(default, bool) and not isinstance(value, bool):
+            raise ConfigError(f"{where + '.' if where else ''}{name} must be true or false, got {value!r}")
+        if isinstance(default, (int, float)) and not isinstance(default, bool):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(f"{where + '.' if where else ''}{name} must be a number, got {value!r}")
+            if isinstance(default, int) and not isinstance(default, bool) and value != int(value):
+                raise ConfigError(f"{where + '.' if where else ''}{name} must be an integer, got {value!r}")
+            value = type(default)(value)
+        if isinstance(default, str) and not isinstance(value, str):
+            raise ConfigError(f"{where + '.' if where else ''}{name} must be text, got {value!r}")
+        kwargs[name] = value
+    return cls(**kwargs)
+
+
+def config_from_dict(values: dict[str, Any]) -> RunConfig:
+    """A RunConfig from nested plain values (unknown keys and wrong types are errors)."""
+    return _build(RunConfig, values, "")  # type: ignore[no-any-return]
+
+
+def load_config(path: str | Path) -> RunConfig:
+    """Read a TOML (``.toml``) or YAML (``.yaml``/``.yml``) configuration file."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot be read ({exc})") from exc
+    if p.suffix == ".toml":
+        try:
+            values = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{p}: not valid TOML ({exc})") from exc
+    elif p.suffix in (".yaml", ".yml"):
+        try:
+            import yaml
+        except ImportError as exc:
+            raise ConfigError("YAML configurations need PyYAML: pip install pyyaml") from exc
+        try:
+            values = yaml.safe_load(text) or {}
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{p}: not valid YAML ({exc})") from exc
+    else:
+        raise ConfigError(f"{p}: a configuration is a .toml, .yaml or .yml file")
+    try:
+        return config_from_dict(values)
+    except ConfigError as exc:
+        raise ConfigError(f"{p}: {exc}") from exc
+
+
+def config_json(config: RunConfig) -> str:
+    return json.dumps(config.to_dict(), indent=2, sort_keys=True)

@@ -1,0 +1,198 @@
+"""The paper's distributed control scheme in closed loop, online over one pass (Algorithm 1).
+
+Every hour t: each building forecasts its no-storage net demand (2T hours) and its thermal loads (T hours);
+the aggregator turns the forecasts and the past hours' no-storage demand into the commands DeltaP^(i)
+(Eqs. (1a)-(1c)); each building solves its QP (Eq. (9)) and acts; the simulator steps. Once a day the buildings
+update kappa (Eq. (10)) and the aggregator is told the day's return F_d; every N days the evolution strategy
+moves theta (Eq. (2)). The loop (this module) owns the simulator and computes F_d against the RBC over the
+same day (the RBC's trajectory over the pass is simulated beforehand: it does not depend on the scheme); the
+aggregator and the buildings see only what the paper gives them.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tclflex import cost
+from tclflex.aggregator import es
+from tclflex.aggregator.policy import PolicyLayout, initial_theta, plan_requests
+from tclflex.config import RunConfig
+from tclflex.control.building import ControllerConfig
+from tclflex.control.parameters import AdagradConfig, ModelParameters
+from tclflex.evaluate import Evaluation, rbc_raw_costs, score_district_net
+from tclflex.forecast.base import make_forecaster, no_storage_net_kwh
+from tclflex.loop import controllers_for, true_parameters
+from tclflex.sim import District, simulate, step
+
+FloatArray = NDArray[np.float64]
+Progress = Callable[[int, int, float], None]
+"""(days done, days in all, score so far) -> None."""
+
+
+@dataclass
+class TimeSplit:
+    """Seconds spent in each part of the loop."""
+
+    simulator: float = 0.0
+    forecasts: float = 0.0
+    aggregator: float = 0.0
+    qp: float = 0.0
+    learning: float = 0.0
+
+    def as_dict(self) -> dict[str, float]:
+        return dict(self.__dict__)
+
+
+@dataclass(frozen=True)
+class SchemeRun:
+    """The outcome of one online pass.
+
+    Attributes:
+        evaluation: the pass's score against the RBC over the same hours (``tclflex evaluate``'s code).
+        district_net_kwh: (N,) district net electricity.
+        daily_relative_cost: (D,) each day's cost relative to the RBC on that day (the return is its negative).
+        theta: the aggregator's final policy (unperturbed).
+        omega: the final filter taps; phi: the final apportioning (on the simplex).
+        parameter_error: (D', 7) mean relative error of kappa at each daily update (buildings that have it).
+        clipped_energy_share: share of the tank energy asked for that the physics did not deliver.
+        clipped_tank_hours: share of tank-hours with any clipping.
+        time_split: seconds per part of the loop.
+    """
+
+    evaluation: Evaluation
+    district_net_kwh: FloatArray
+    daily_relative_cost: FloatArray
+    theta: FloatArray
+    omega: FloatArray
+    phi: FloatArray
+    parameter_error: FloatArray
+    clipped_energy_share: float
+    clipped_tank_hours: float
+    time_split: dict[str, float] = field(default_factory=dict)
+
+
+def training_net_demand(full_data_net_kwh: FloatArray, month: NDArray[np.int64]) -> FloatArray:
+    """(H_odd, B) the no-storage net demand of the odd (training) months."""
+    return np.asarray(full_data_net_kwh[month % 2 == 1])
+
+
+def run_scheme(
+    district: District,
+    hours: slice,
+    config: RunConfig,
+    seed: int,
+    training_net_kwh: FloatArray,
+    *,
+    protocol: str = "full-year",
+    progress: Progress | None = None,
+) -> SchemeRun:
+    """One online pass of the scheme over ``hours`` of the district (see the module docstring)."""
+    split = TimeSplit()
+    t_h = config.horizon_h
+    n_build = district.n_buildings
+    start, stop = hours.start, hours.stop
+    n = stop - start
+    seeds = np.random.SeedSequence(seed).spawn(2)
+    kappa_rng, es_rng = (np.random.default_rng(s) for s in seeds)
+    truth = true_parameters(district)
+    spread = config.buildings.parameter_spread
+    initial = ModelParameters.perturbed(truth.values, kappa_rng, spread) if spread > 0 else truth
+    controllers = controllers_for(
+        district,
+        initial,
+        horizon_h=t_h,
+        eps=config.buildings.qp_eps,
+        solver=config.buildings.qp_solver,
+        learn=config.buildings.learn_parameters,
+        adagrad=AdagradConfig(learning_rate=config.buildings.pem_learning_rate),
+    )
+    assert isinstance(controllers.config, ControllerConfig)
+    layout = PolicyLayout(t_h, n_build)
+    state = es.init(initial_theta(layout, training_net_kwh))
+    forecaster = make_forecaster(config.forecaster, district.data)
+    idle_net = no_storage_net_kwh(district.data)  # (H, B): what each building knows its past no-storage load was
+    t_out = district.data.weather[:, 0]
+    rbc_net = simulate(
+        district, np.asarray(__import__("tclflex.baselines", fromlist=["rbc_actions"]).rbc_actions(
+            district.data.hour[hours], n_build)), start=start
+    ).district_net_kwh[0]  # fmt: skip
+    cap = district.capacity_kwh
+    keep = 1 - district.loss_per_h
+    soc = np.zeros((1, n_build, 2))
+    net = np.zeros(n)
+    asked = np.zeros((n, n_build, 2))
+    delivered = np.zeros((n, n_build, 2))
+    clipped = np.zeros((n, n_build, 2), dtype=np.bool_)
+    n_days = -(-n // 24)
+    daily = np.zeros(n_days)
+    theta_day, eps_day = state.theta, np.zeros_like(state.theta)
+    for i in range(n):
+        t = start + i
+        day, hour_of_day = divmod(i, 24)
+        c0 = time.perf_counter()
+        if hour_of_day == 0:
+            theta_day, eps_day = es.ask(state, config.es, es_rng) if config.es_enabled else (state.theta, eps_day)
+        past_idx = np.arange(t - t_h, t)
+        past = np.where((past_idx >= start)[None, :], idle_net[np.clip(past_idx, 0, None)].T, np.nan)
+        c1 = time.perf_counter()
+        forecast_net = forecaster.net_demand_kwh(t, 2 * t_h)
+        loads = forecaster.thermal_loads_kwh(t, t_h)
+        t_out_fc = np.broadcast_to(forecaster.outdoor_temperature_c(t, t_h), (n_build, t_h))
+        c2 = time.perf_counter()
+        requests = plan_requests(layout, theta_day, past, forecast_net)
+        c3 = time.perf_counter()
+        soc_before = soc[0] / cap
+        plan = controllers.plan(soc_before, requests, loads, t_out_fc)
+        c4 = time.perf_counter()
+        result = step(district, soc, plan.actions[None], t)
+        soc = result.soc_kwh
+        net[i] = result.district_net_kwh[0]
+        asked[i] = np.where(district.has_tank, plan.actions * cap, 0.0)
+        delivered[i] = np.where(district.has_tank, soc[0] - keep * soc_before * cap, 0.0)
+        clipped[i] = result.clipped[0]
+        c5 = time.perf_counter()
+        controllers.record(
+            t, result.device_electricity_kwh[0], district.thermal_load_kwh[t], np.full(n_build, t_out[t]),
+            soc_before, soc[0] / cap,
+        )  # fmt: skip
+        c6 = time.perf_counter()
+        if hour_of_day == 23 or i == n - 1:
+            first = day * 24
+            prev, prev_rbc = (net[first - 1], rbc_net[first - 1]) if day > 0 else (None, None)
+            daily[day] = cost.day_relative_cost(net[first : i + 1], rbc_net[first : i + 1], prev, prev_rbc)
+            if config.es_enabled:
+                state = es.tell(state, config.es, eps_day, -daily[day])
+            if progress is not None:
+                progress(day + 1, n_days, 100 * float(daily[: day + 1].mean()))
+        c7 = time.perf_counter()
+        split.aggregator += (c1 - c0) + (c3 - c2) + (c7 - c6)
+        split.forecasts += c2 - c1
+        split.qp += c4 - c3
+        split.simulator += c5 - c4
+        split.learning += c6 - c5
+    evaluation = score_district_net(net, rbc_raw_costs(district, hours), zone=district.name, protocol=protocol)
+    has = np.column_stack([np.ones((n_build, 4), dtype=bool), np.repeat(district.has_tank[:, 1:], 3, axis=1)])
+    errors = np.array(
+        [
+            [np.abs(e.parameters[:, j] / truth.values[:, j] - 1)[has[:, j]].mean() for j in range(7)]
+            for e in controllers.log
+        ]
+    ).reshape(-1, 7)
+    asked_total = np.abs(asked).sum()
+    return SchemeRun(
+        evaluation=evaluation,
+        district_net_kwh=net,
+        daily_relative_cost=daily,
+        theta=state.theta,
+        omega=layout.omega(state.theta),
+        phi=layout.phi(state.theta),
+        parameter_error=errors,
+        clipped_energy_share=float(np.abs(asked - delivered).sum() / asked_total) if asked_total > 0 else 0.0,
+        clipped_tank_hours=float(clipped[:, district.has_tank].mean()),
+        time_split=split.as_dict(),
+    )
