@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from tclflex import cost
 from tclflex.aggregator import es
 from tclflex.aggregator.policy import PolicyLayout, initial_theta, plan_requests
+from tclflex.baselines import rbc_actions
 from tclflex.config import RunConfig
 from tclflex.control.building import ControllerConfig
 from tclflex.control.parameters import AdagradConfig, ModelParameters
@@ -117,10 +118,7 @@ def run_scheme(
     forecaster = make_forecaster(config.forecaster, district.data)
     idle_net = no_storage_net_kwh(district.data)  # (H, B): what each building knows its past no-storage load was
     t_out = district.data.weather[:, 0]
-    rbc_net = simulate(
-        district, np.asarray(__import__("tclflex.baselines", fromlist=["rbc_actions"]).rbc_actions(
-            district.data.hour[hours], n_build)), start=start
-    ).district_net_kwh[0]  # fmt: skip
+    rbc_net = simulate(district, rbc_actions(district.data.hour[hours], n_build), start=start).district_net_kwh[0]
     cap = district.capacity_kwh
     keep = 1 - district.loss_per_h
     soc = np.zeros((1, n_build, 2))

@@ -62,10 +62,8 @@ def init(theta: FloatArray) -> ESState:
 def ask(state: ESState, config: ESConfig, rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
     """The next day's parameters theta + sigma eps and the eps drawn."""
     k = len(state.returns)
-    if config.antithetic and k % 2 == 1:
-        eps = -state.noise[k - 1]
-    else:
-        eps = rng.standard_normal(state.theta.shape)
+    antithetic_pair = config.antithetic and k % 2 == 1
+    eps = -state.noise[k - 1] if antithetic_pair else rng.standard_normal(state.theta.shape)
     return state.theta + config.sigma * eps, eps
 
 
