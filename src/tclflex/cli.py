@@ -7,15 +7,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from tclflex import cost
 from tclflex.data import ZONES, DistrictData, load_folder, load_zone
-from tclflex.errors import TclflexError
+from tclflex.errors import ConfigError, TclflexError
 from tclflex.evaluate import POLICIES, Evaluation, evaluate_actions, policy_actions, protocol_district
 from tclflex.files import read_actions_csv, write_trace_csv
+from tclflex.forecast.base import FORECASTERS, make_forecaster
 from tclflex.protocol import PROTOCOLS, parse_hours
 from tclflex.sim import District, Trajectory
 
@@ -84,6 +86,52 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_run(args: argparse.Namespace) -> int:
+    from tclflex import experiment
+    from tclflex.config import RunConfig, load_config
+
+    config = load_config(args.config) if args.config else RunConfig()
+    if args.forecaster is not None:
+        config = config.replace(forecaster=args.forecaster)
+    if args.seeds < 1:
+        raise ConfigError(f"--seeds must be at least 1, got {args.seeds}")
+    zones = [args.data] if args.data is not None else (list(map(str, ZONES)) if args.zone == "all" else [args.zone])
+    for zone in zones:  # fail early on bad data or hours, before any long work
+        data = load_folder(zone) if args.data is not None else load_zone(int(zone))
+        if args.hours is not None:
+            district, _ = protocol_district(data, args.protocol)
+            parse_hours(args.hours, district.n_hours)
+    make_forecaster(config.forecaster, load_zone(1) if args.data is None else load_folder(args.data))
+    jobs = experiment.jobs_for(zones, [args.protocol], args.seeds, args.hours)
+    out = Path(args.out) if args.out else None
+    todo = experiment.prepare_out(out, config, jobs, args.resume) if out is not None else jobs
+
+    def report(message: str) -> None:
+        print(message, file=sys.stderr, flush=True)
+
+    if out is not None and len(todo) < len(jobs):
+        report(f"resuming: {len(jobs) - len(todo)} of {len(jobs)} passes already done in {out}")
+    workers = args.jobs if args.jobs is not None else min(len(todo), os.cpu_count() or 1)
+    results = list(experiment.run_all(todo, config, out, n_workers=workers, report=report))
+    if out is not None:
+        results = experiment.load_results(out, jobs)
+    order = {j: k for k, j in enumerate(jobs)}
+    results.sort(key=lambda item: order[item[0]])
+    rows = experiment.summarise(results)
+    table = experiment.format_summary(rows, f"ours ({config.forecaster})")
+    if out is not None:
+        experiment.write_summary(out, rows, table)
+    if args.json:
+        print(json.dumps([r | {"seed": job.seed} for job, r in results for r in [_evaluate_keys(r)]], indent=2))
+    else:
+        print(table)
+    return 0
+
+
+def _evaluate_keys(result: dict[str, object]) -> dict[str, object]:
+    return {k: result[k] for k in ("zone", "protocol", "hours", "score", "metrics", "raw")}
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tclflex", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -113,6 +161,26 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--trace-out", metavar="FILE.csv", help="write the hourly trace (one file per zone)")
     ev.add_argument("--json", action="store_true", help="machine-readable output")
     ev.set_defaults(func=_cmd_evaluate)
+
+    run = sub.add_parser(
+        "run",
+        help="run the paper's distributed control scheme online over one pass",
+        description="Run the aggregator (filter + apportioning, trained by the evolution strategy) and the "
+        "building controllers (tracking QP, parameter learning) online over one pass, for each seed.",
+    )
+    where = run.add_mutually_exclusive_group()
+    where.add_argument("--zone", choices=[*map(str, ZONES), "all"], default="1", help="default 1")
+    where.add_argument("--data", metavar="DIR", help="a district folder of your own")
+    run.add_argument("--protocol", choices=PROTOCOLS, default="full-year", help="default full-year")
+    run.add_argument("--hours", metavar="START:END", help="hours of the protocol's data (default: all but the last)")
+    run.add_argument("--seeds", type=int, default=5, help="number of seeds, 0..N-1 (default 5)")
+    run.add_argument("--forecaster", choices=list(FORECASTERS), help="overrides the configuration's (oracle)")
+    run.add_argument("--config", metavar="FILE", help="hyper-parameters, TOML or YAML (unknown keys are errors)")
+    run.add_argument("--out", metavar="DIR", help="write configuration, per-seed results and summaries here")
+    run.add_argument("--resume", action="store_true", help="finish the passes missing in --out")
+    run.add_argument("--jobs", type=int, help="worker processes (default: one per core, at most one per pass)")
+    run.add_argument("--json", action="store_true", help="machine-readable output (one object per seed)")
+    run.set_defaults(func=_cmd_run)
     return parser
 
 
@@ -124,6 +192,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except TclflexError as exc:
         print(f"tclflex: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("tclflex: interrupted; finished passes are on disk (--resume finishes the rest)", file=sys.stderr)
+        return 130
     return code
 
 

@@ -74,7 +74,7 @@ def _build(cls: type[Any], values: dict[str, Any], where: str) -> Any:
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - set(fields))
     if unknown:
-        raise ConfigError(f"unknown configuration key {where + '.' if where else ''}{unknown[0]!r}")
+        raise ConfigError(f"unknown configuration key {(where + '.' if where else '') + unknown[0]!r}")
     kwargs: dict[str, Any] = {}
     for name, value in values.items():
         nested = {"es": ESConfig, "buildings": BuildingsConfig}.get(name) if cls is RunConfig else None

@@ -57,6 +57,7 @@ class SchemeRun:
         evaluation: the pass's score against the RBC over the same hours (``tclflex evaluate``'s code).
         district_net_kwh: (N,) district net electricity.
         daily_relative_cost: (D,) each day's cost relative to the RBC on that day (the return is its negative).
+        score_so_far: (D,) the pass's score (x 100) over the hours up to the end of each day.
         theta: the aggregator's final policy (unperturbed).
         omega: the final filter taps; phi: the final apportioning (on the simplex).
         parameter_error: (D', 7) mean relative error of kappa at each daily update (buildings that have it).
@@ -68,6 +69,7 @@ class SchemeRun:
     evaluation: Evaluation
     district_net_kwh: FloatArray
     daily_relative_cost: FloatArray
+    score_so_far: FloatArray
     theta: FloatArray
     omega: FloatArray
     phi: FloatArray
@@ -128,6 +130,8 @@ def run_scheme(
     clipped = np.zeros((n, n_build, 2), dtype=np.bool_)
     n_days = -(-n // 24)
     daily = np.zeros(n_days)
+    score_so_far = np.full(n_days, np.nan)
+    record_scores = True
     theta_day, eps_day = state.theta, np.zeros_like(state.theta)
     for i in range(n):
         t = start + i
@@ -165,8 +169,11 @@ def run_scheme(
             daily[day] = cost.day_relative_cost(net[first : i + 1], rbc_net[first : i + 1], prev, prev_rbc)
             if config.es_enabled:
                 state = es.tell(state, config.es, eps_day, -daily[day])
-            if progress is not None:
-                progress(day + 1, n_days, 100 * float(daily[: day + 1].mean()))
+            if progress is not None or record_scores:
+                so_far = cost.relative_costs(cost.raw_costs(net[: i + 1]), cost.raw_costs(rbc_net[: i + 1]))
+                score_so_far[day] = 100 * float(cost.score(so_far))
+                if progress is not None:
+                    progress(day + 1, n_days, score_so_far[day])
         c7 = time.perf_counter()
         split.aggregator += (c1 - c0) + (c3 - c2) + (c7 - c6)
         split.forecasts += c2 - c1
@@ -186,6 +193,7 @@ def run_scheme(
         evaluation=evaluation,
         district_net_kwh=net,
         daily_relative_cost=daily,
+        score_so_far=score_so_far,
         theta=state.theta,
         omega=layout.omega(state.theta),
         phi=layout.phi(state.theta),

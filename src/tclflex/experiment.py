@@ -1,0 +1,262 @@
+"""Runs of the scheme over zones, protocols and seeds, with results written as they finish.
+
+Output folder layout (all plain text):
+
+    OUT/config.json                              the resolved configuration and the run's options
+    OUT/zone{Z}_{protocol}/seed{S}/result.json   the evaluation (``tclflex evaluate --json`` keys + seed) and
+                                                 the final policy, clipping and the time split
+    OUT/zone{Z}_{protocol}/seed{S}/learning_curve.csv     day, day_relative_cost (the day's five metrics vs the
+                                                 RBC's on that day, x 100: minus the ES return), score_so_far
+                                                 (the pass's score over the hours up to that day's end)
+    OUT/zone{Z}_{protocol}/seed{S}/parameter_error.csv    day, each parameter's mean relative error
+    OUT/summary.json, OUT/summary.csv            mean and std over seeds of the score and each objective,
+                                                 with the no-storage row beside
+    OUT/table.txt                                the printed table
+
+A seed's folder is written only when the seed has finished (``result.json`` last, atomically), so an
+interrupted run leaves every finished seed on disk and ``resume`` finishes the rest.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import time
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tclflex import cost
+from tclflex.config import RunConfig, config_from_dict
+from tclflex.control.parameters import PARAMETER_NAMES
+from tclflex.data import DistrictData, load_folder, load_zone
+from tclflex.errors import ConfigError
+from tclflex.evaluate import evaluate_actions, policy_actions, protocol_district
+from tclflex.forecast.base import no_storage_net_kwh
+from tclflex.protocol import parse_hours
+from tclflex.scheme import SchemeRun, run_scheme, training_net_demand
+
+Report = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class Job:
+    """One pass: a district (bundled zone or folder), a protocol, a seed."""
+
+    zone: str  # "1".."4", or the folder's path for --data
+    protocol: str
+    seed: int
+    hours: str | None  # START:END of the protocol's data, or None for the default period
+
+    @property
+    def key(self) -> str:
+        name = self.zone if self.zone.isdigit() else Path(self.zone).name
+        return f"zone{name}_{self.protocol}/seed{self.seed}"
+
+
+def _data(zone: str) -> DistrictData:
+    return load_zone(int(zone)) if zone.isdigit() else load_folder(zone)
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def run_job(
+    job: Job, config: RunConfig, out: Path | None, progress: Callable[[int, int, float], None] | None
+) -> dict[str, Any]:
+    """Run one pass and write its folder; returns the result object of ``result.json``."""
+    data = _data(job.zone)
+    district, hours = protocol_district(data, job.protocol)
+    if job.hours is not None:
+        hours = parse_hours(job.hours, district.n_hours)
+    training = training_net_demand(no_storage_net_kwh(data), data.month)
+    t0 = time.perf_counter()
+    run: SchemeRun = run_scheme(district, hours, config, job.seed, training, protocol=job.protocol, progress=progress)
+    seconds = time.perf_counter() - t0
+    result = run.evaluation.to_json() | {
+        "seed": job.seed,
+        "seconds": seconds,
+        "clipped_energy_share": run.clipped_energy_share,
+        "clipped_tank_hours": run.clipped_tank_hours,
+        "time_split_s": run.time_split,
+        "policy": {"omega": run.omega.tolist(), "phi": run.phi.tolist()},
+    }
+    if out is not None:
+        folder = out / job.key
+        folder.mkdir(parents=True, exist_ok=True)
+        daily = run.daily_relative_cost
+        with (folder / "learning_curve.csv").open("w", newline="") as handle:
+            writer = csv.writer(handle)
+            writer.writerow(["day", "day_relative_cost", "score_so_far"])
+            for d, value in enumerate(daily):
+                writer.writerow([d, f"{100 * value:.6g}", f"{run.score_so_far[d]:.6g}"])
+        with (folder / "parameter_error.csv").open("w", newline="") as handle:
+            writer = csv.writer(handle)
+            writer.writerow(["day", *PARAMETER_NAMES])
+            for d, row in enumerate(run.parameter_error):
+                writer.writerow([d, *(f"{v:.6g}" for v in row)])
+        _write_atomic(folder / "result.json", json.dumps(result, indent=2))
+    return result
+
+
+def _run_job_in_worker(job: Job, config_dict: dict[str, Any], out: str | None) -> dict[str, Any]:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    return run_job(job, config_from_dict(config_dict), Path(out) if out else None, None)
+
+
+def jobs_for(zones: Sequence[str], protocols: Sequence[str], seeds: int, hours: str | None) -> list[Job]:
+    return [Job(z, p, s, hours) for z in zones for p in protocols for s in range(seeds)]
+
+
+def _options(jobs: Sequence[Job]) -> dict[str, Any]:
+    return {
+        "zones": sorted({j.zone for j in jobs}),
+        "protocols": sorted({j.protocol for j in jobs}),
+        "seeds": max(j.seed for j in jobs) + 1,
+        "hours": jobs[0].hours,
+    }
+
+
+def prepare_out(out: Path, config: RunConfig, jobs: Sequence[Job], resume: bool) -> list[Job]:
+    """Check the output folder; the jobs still to run (all of them unless resuming)."""
+    meta = {"config": config.to_dict(), "options": _options(jobs)}
+    config_path = out / "config.json"
+    done = [j for j in jobs if (out / j.key / "result.json").is_file()]
+    if config_path.is_file():
+        stored = json.loads(config_path.read_text())
+        if not resume and done:
+            raise ConfigError(f"{out} already holds results: use --resume to finish them, or another --out")
+        if resume and stored.get("config") != meta["config"]:
+            raise ConfigError(f"{out} holds results of another configuration; --resume needs the same one")
+    out.mkdir(parents=True, exist_ok=True)
+    _write_atomic(config_path, json.dumps(meta, indent=2, sort_keys=True))
+    return [j for j in jobs if j not in done] if resume else list(jobs)
+
+
+def run_all(
+    jobs: Sequence[Job], config: RunConfig, out: Path | None, *, n_workers: int = 1, report: Report | None = None
+) -> Iterator[tuple[Job, dict[str, Any]]]:
+    """Run the jobs (in worker processes when n_workers > 1), yielding each result as it finishes."""
+    say = report or (lambda _msg: None)
+    if n_workers <= 1 or len(jobs) <= 1:
+        for k, job in enumerate(jobs):
+            last = [0.0]
+
+            def progress(day: int, days: int, score: float, job: Job = job, last: list[float] = last) -> None:
+                now = time.perf_counter()
+                if now - last[0] > 2.0 or day == days:
+                    last[0] = now
+                    say(f"  {job.key}: day {day}/{days}, score so far {score:.2f}")
+
+            result = run_job(job, config, out, progress)
+            say(f"[{k + 1}/{len(jobs)}] {job.key}: score {result['score']:.2f} ({result['seconds']:.1f} s)")
+            yield job, result
+        return
+    with ProcessPoolExecutor(max_workers=n_workers) as pool:
+        futures = {
+            pool.submit(_run_job_in_worker, job, config.to_dict(), str(out) if out else None): job for job in jobs
+        }
+        try:
+            for k, future in enumerate(as_completed(futures)):
+                job = futures[future]
+                result = future.result()
+                say(f"[{k + 1}/{len(jobs)}] {job.key}: score {result['score']:.2f} ({result['seconds']:.1f} s)")
+                yield job, result
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+
+
+def no_storage_row(zone: str, protocol: str, hours: str | None) -> dict[str, Any]:
+    district, period = protocol_district(_data(zone), protocol)
+    if hours is not None:
+        period = parse_hours(hours, district.n_hours)
+    evaluation, _ = evaluate_actions(district, policy_actions(district, "none", period), period, protocol=protocol)
+    return evaluation.to_json()
+
+
+def summarise(results: Sequence[tuple[Job, dict[str, Any]]]) -> list[dict[str, Any]]:
+    """Mean and std over seeds of the score and each objective, per zone and protocol."""
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    hours: dict[tuple[str, str], str | None] = {}
+    for job, result in results:
+        groups.setdefault((job.zone, job.protocol), []).append(result)
+        hours[(job.zone, job.protocol)] = job.hours
+    rows = []
+    for (zone, protocol), items in groups.items():
+        scores = np.array([r["score"] for r in items])
+        metrics = {m: np.array([r["metrics"][m] for r in items]) for m in cost.SCORE_METRICS}
+        rows.append(
+            {
+                "zone": items[0]["zone"],
+                "protocol": protocol,
+                "hours": items[0]["hours"],
+                "seeds": len(items),
+                "score_mean": float(scores.mean()),
+                "score_std": float(scores.std()),
+                "metrics_mean": {m: float(v.mean()) for m, v in metrics.items()},
+                "metrics_std": {m: float(v.std()) for m, v in metrics.items()},
+                "no_storage": no_storage_row(zone, protocol, hours[(zone, protocol)]),
+            }
+        )
+    return rows
+
+
+def format_summary(rows: Sequence[dict[str, Any]], label: str) -> str:
+    short = {"ramping": "ramping", "1-load_factor": "1-load_f", "average_daily_peak": "daily_pk",
+             "peak_demand": "peak", "net_electricity_consumption": "net_cons"}  # fmt: skip
+    head = f"{'zone':<8} {'protocol':<11} {'method':<22} {'score':>14}" + "".join(
+        f" {short[m]:>9}" for m in cost.SCORE_METRICS
+    )
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        ns = r["no_storage"]
+        lines.append(
+            f"{r['zone']!s:<8} {r['protocol']:<11} {'No storage':<22} {ns['score']:>14.2f}"
+            + "".join(f" {ns['metrics'][m]:>9.2f}" for m in cost.SCORE_METRICS)
+        )
+        lines.append(
+            f"{r['zone']!s:<8} {r['protocol']:<11} {'RBC':<22} {100.0:>14.2f}"
+            + "".join(f" {100.0:>9.2f}" for _ in cost.SCORE_METRICS)
+        )
+        score = f"{r['score_mean']:.2f} +- {r['score_std']:.2f}"
+        lines.append(
+            f"{r['zone']!s:<8} {r['protocol']:<11} {label:<22} {score:>14}"
+            + "".join(f" {r['metrics_mean'][m]:>9.2f}" for m in cost.SCORE_METRICS)
+        )
+    lines.append(f"(relative to the RBC over the same hours, x 100; mean +- std over {rows[0]['seeds']} seed(s))")
+    return "\n".join(lines)
+
+
+def write_summary(out: Path, rows: Sequence[dict[str, Any]], table: str) -> None:
+    _write_atomic(out / "summary.json", json.dumps(list(rows), indent=2))
+    with (out / "summary.csv").open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["zone", "protocol", "method", "seeds", "score_mean", "score_std",
+                         *(f"{m}_mean" for m in cost.SCORE_METRICS)])  # fmt: skip
+        for r in rows:
+            ns = r["no_storage"]
+            writer.writerow([r["zone"], r["protocol"], "no_storage", 1, ns["score"], 0.0,
+                             *(ns["metrics"][m] for m in cost.SCORE_METRICS)])  # fmt: skip
+            writer.writerow([r["zone"], r["protocol"], "scheme", r["seeds"], r["score_mean"], r["score_std"],
+                             *(r["metrics_mean"][m] for m in cost.SCORE_METRICS)])  # fmt: skip
+    _write_atomic(out / "table.txt", table + "\n")
+
+
+def load_results(out: Path, jobs: Sequence[Job]) -> list[tuple[Job, dict[str, Any]]]:
+    """The results already on disk for these jobs."""
+    found = []
+    for job in jobs:
+        path = out / job.key / "result.json"
+        if path.is_file():
+            found.append((job, json.loads(path.read_text())))
+    return found

@@ -1,0 +1,135 @@
+"""The aggregator: the NES update by hand and on a quadratic, the filter and apportioning, configuration."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tclflex.aggregator import es
+from tclflex.aggregator.policy import PolicyLayout, initial_theta, plan_requests
+from tclflex.config import RunConfig, config_from_dict, load_config
+from tclflex.errors import ConfigError
+from tclflex.forecast.base import OracleForecaster, no_storage_net_kwh
+from tclflex.loop import moving_average_requests
+from tclflex.sim import District
+
+
+def test_one_update_by_hand() -> None:
+    config = es.ESConfig(learning_rate=0.5, sigma=0.1, population=2)
+    state = es.init(np.array([1.0, 2.0]))
+    e1, e2 = np.array([1.0, 0.0]), np.array([0.0, 2.0])
+    state = es.tell(state, config, e1, 3.0)
+    assert state.updates == 0 and np.array_equal(state.theta, [1.0, 2.0])
+    state = es.tell(state, config, e2, 1.0)
+    # mean F = 2, sigma_R = 1: theta + 0.5 / (2 * 1) * ((3 - 2) e1 + (1 - 2) e2) = [1.25, 1.5]
+    np.testing.assert_allclose(state.theta, [1.25, 1.5])
+    assert state.updates == 1 and state.returns == ()
+
+
+def test_no_step_when_returns_are_equal() -> None:
+    config = es.ESConfig(population=2)
+    state = es.init(np.zeros(3))
+    for eps in (np.ones(3), -np.ones(3)):
+        state = es.tell(state, config, eps, 5.0)
+    assert np.array_equal(state.theta, np.zeros(3)) and state.updates == 1
+
+
+def test_antithetic_pairs() -> None:
+    config = es.ESConfig(population=4, antithetic=True, sigma=0.5)
+    state = es.init(np.zeros(4))
+    rng = np.random.default_rng(0)
+    theta1, eps1 = es.ask(state, config, rng)
+    state = es.tell(state, config, eps1, 1.0)
+    theta2, eps2 = es.ask(state, config, rng)
+    np.testing.assert_array_equal(eps2, -eps1)
+    np.testing.assert_allclose(theta1 + theta2, 0.0)
+    with pytest.raises(ConfigError, match="even"):
+        es.ESConfig(population=3, antithetic=True)
+
+
+def test_converges_on_a_quadratic() -> None:
+    target = np.array([0.5, -1.0, 2.0])
+    config = es.ESConfig(learning_rate=0.05, sigma=0.1, population=8, antithetic=True)
+    rng = np.random.default_rng(1)
+    state = es.init(np.zeros(3))
+    for _ in range(8 * 400):
+        theta, eps = es.ask(state, config, rng)
+        state = es.tell(state, config, eps, -float(((theta - target) ** 2).sum()))
+    assert np.linalg.norm(state.theta - target) < 0.1
+
+
+def test_same_seed_same_trajectory() -> None:
+    def run(seed: int) -> np.ndarray:
+        config, rng, state = es.ESConfig(), np.random.default_rng(seed), es.init(np.ones(5))
+        for _ in range(12):
+            theta, eps = es.ask(state, config, rng)
+            state = es.tell(state, config, eps, float(-np.abs(theta).sum()))
+        return state.theta
+
+    np.testing.assert_array_equal(run(2), run(2))
+    assert not np.array_equal(run(2), run(3))
+
+
+def test_initial_policy(zone1: District) -> None:
+    layout = PolicyLayout(12, 9)
+    net = no_storage_net_kwh(zone1.data)
+    training = net[zone1.data.month % 2 == 1]
+    theta = initial_theta(layout, training)
+    np.testing.assert_allclose(layout.omega(theta), 1 / 25)
+    share = np.clip(training, 0, None).sum(axis=0)
+    np.testing.assert_allclose(layout.phi(theta), share / share.sum(), rtol=1e-12)
+    # any perturbation keeps Phi on the simplex
+    noisy = theta + np.random.default_rng(0).normal(0, 3, theta.shape)
+    phi = layout.phi(noisy)
+    assert (phi > 0).all() and phi.sum() == pytest.approx(1.0)
+
+
+def test_plan_requests_by_hand() -> None:
+    layout = PolicyLayout(horizon_h=1, n_buildings=2)  # 3 taps, horizon 1
+    theta = np.array([0.2, 0.5, 0.3, 0.0, np.log(3.0)])  # Phi = [1/4, 3/4]
+    past = np.array([[1.0], [3.0]])  # aggregate 4 at t-1
+    forecast = np.array([[2.0, 1.0], [4.0, 5.0]])  # aggregate 6 at t, 6 at t+1
+    requests = plan_requests(layout, theta, past, forecast)
+    delta = 0.2 * 4 + 0.5 * 6 + 0.3 * 6 - 6  # (1a) - (1b)
+    np.testing.assert_allclose(requests[:, 0], [delta / 4, 3 * delta / 4])
+
+
+def test_plan_requests_truncates_and_rescales() -> None:
+    layout = PolicyLayout(horizon_h=1, n_buildings=1)
+    theta = np.array([0.2, 0.5, 0.3, 0.0])
+    past = np.array([[np.nan]])  # before the start of the run
+    forecast = np.array([[6.0, 2.0]])
+    delta = (0.5 * 6 + 0.3 * 2) * (1.0 / 0.8) - 6
+    np.testing.assert_allclose(plan_requests(layout, theta, past, forecast)[0, 0], delta)
+
+
+def test_filter_equals_the_fixed_moving_average(zone1: District) -> None:
+    # two implementations of the paper's initial policy with oracle forecasts agree (away from the edges)
+    layout = PolicyLayout(12, 9)
+    net = no_storage_net_kwh(zone1.data)
+    theta = initial_theta(layout, net)  # Phi over the whole year, as moving_average_requests uses
+    fixed = moving_average_requests(zone1)
+    oracle = OracleForecaster(zone1.data)
+    for t in (100, 3000, 7000):
+        ours = plan_requests(layout, theta, net[t - 12 : t].T, oracle.net_demand_kwh(t, 24))
+        np.testing.assert_allclose(ours, fixed(t, 12), rtol=1e-9, atol=1e-9)
+
+
+def test_config_files(tmp_path: Path) -> None:
+    toml = tmp_path / "c.toml"
+    toml.write_text('forecaster = "yesterday"\nes_enabled = false\n[es]\nsigma = 0.05\n[buildings]\nqp_eps = 1e-5\n')
+    config = load_config(toml)
+    assert config.forecaster == "yesterday" and not config.es_enabled
+    assert config.es.sigma == 0.05 and config.buildings.qp_eps == 1e-5
+    yaml_file = tmp_path / "c.yaml"
+    yaml_file.write_text("es:\n  population: 6\n")
+    assert load_config(yaml_file).es.population == 6
+    with pytest.raises(ConfigError, match="unknown configuration key 'es.sigmaa'"):
+        config_from_dict({"es": {"sigmaa": 1}})
+    with pytest.raises(ConfigError, match="must be a number"):
+        config_from_dict({"horizon_h": "twelve"})
+    with pytest.raises(ConfigError, match="unknown configuration key 'foo'"):
+        config_from_dict({"foo": 1})
+    assert config_from_dict(RunConfig().to_dict()) == RunConfig()

@@ -1,0 +1,102 @@
+"""The closed loop of the paper's scheme: invariants, the calibration figures, determinism, ``tclflex run``."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tclflex.config import BuildingsConfig, RunConfig
+from tclflex.data import load_zone
+from tclflex.evaluate import protocol_district, rbc_raw_costs, score_district_net
+from tclflex.forecast.base import no_storage_net_kwh
+from tclflex.scheme import run_scheme, training_net_demand
+from tclflex.sim import District
+
+# Measured outside the project (the aggregator issue): exact 2020 dynamics, full year, the paper's structure
+# with its initial policy, no ES update, true building parameters, no parameter learning.
+CALIBRATION = {
+    "oracle": {1: 64.5, 2: 68.5, 3: 70.0, 4: 68.1},
+    "yesterday": {1: 73.1, 2: 78.7, 3: 81.5, 4: 75.9},
+}
+FIXED = RunConfig(es_enabled=False, buildings=BuildingsConfig(learn_parameters=False, parameter_spread=0.0))
+
+
+def _training(zone: int) -> np.ndarray:
+    data = load_zone(zone)
+    return training_net_demand(no_storage_net_kwh(data), data.month)
+
+
+@pytest.mark.parametrize("forecaster", ["oracle", "yesterday"])
+@pytest.mark.parametrize("zone", [1, 2, 3, 4])
+def test_calibration_figures(zone: int, forecaster: str) -> None:
+    district, hours = protocol_district(load_zone(zone), "full-year")
+    run = run_scheme(district, hours, FIXED.replace(forecaster=forecaster), 0, _training(zone))
+    assert run.evaluation.score == pytest.approx(CALIBRATION[forecaster][zone], abs=1.5)
+
+
+def test_invariants_over_a_few_days(zone1: District) -> None:
+    hours = slice(4000, 4000 + 24 * 4)
+    run = run_scheme(zone1, hours, FIXED.replace(es_enabled=True), 7, _training(1))
+    assert run.phi.sum() == pytest.approx(1.0) and (run.phi > 0).all()
+    assert run.clipped_tank_hours == 0.0  # true parameters, oracle forecasts: the physics never clips
+    again = score_district_net(run.district_net_kwh, rbc_raw_costs(zone1, hours), zone="1", protocol="full-year")
+    assert again == run.evaluation  # the score is the code of `tclflex evaluate`
+    assert len(run.daily_relative_cost) == 4
+    assert run.score_so_far[-1] == pytest.approx(run.evaluation.score)
+
+
+def test_es_moves_the_policy_and_same_seed_same_run(zone1: District) -> None:
+    hours = slice(0, 24 * 8)
+    config = RunConfig()  # the paper's: ES on, kappa learned from a perturbed start
+    a = run_scheme(zone1, hours, config, 3, _training(1))
+    b = run_scheme(zone1, hours, config, 3, _training(1))
+    np.testing.assert_array_equal(a.district_net_kwh, b.district_net_kwh)
+    np.testing.assert_array_equal(a.theta, b.theta)
+    assert not np.allclose(a.omega, 1 / 25)  # two ES updates happened
+    c = run_scheme(zone1, hours, config, 4, _training(1))
+    assert not np.array_equal(a.district_net_kwh, c.district_net_kwh)
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "tclflex.cli", *args], capture_output=True, text=True, timeout=600)
+
+
+def test_cli_run_outputs_and_resume(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    base = ["run", "--zone", "2", "--seeds", "2", "--hours", "0:72", "--out", str(out), "--jobs", "1"]
+    first = run_cli(*base, "--json")
+    assert first.returncode == 0, first.stderr
+    results = json.loads(first.stdout)
+    assert [r["seed"] for r in results] == [0, 1]
+    assert set(results[0]) == {"zone", "protocol", "hours", "score", "metrics", "raw", "seed"}
+    assert results[0]["hours"] == 72 and results[0]["zone"] == 2
+    for name in ("config.json", "summary.json", "summary.csv", "table.txt"):
+        assert (out / name).is_file()
+    seed1 = out / "zone2_full-year" / "seed1"
+    for name in ("result.json", "learning_curve.csv", "parameter_error.csv"):
+        assert (seed1 / name).is_file()
+    assert "omega" in json.loads((seed1 / "result.json").read_text())["policy"]
+    assert "No storage" in (out / "table.txt").read_text()
+    # results exist: a second run must be told to resume
+    again = run_cli(*base)
+    assert again.returncode == 2 and "--resume" in again.stderr
+    # lose seed 1 (as if interrupted): --resume redoes only it, with the same numbers
+    (seed1 / "result.json").unlink()
+    resumed = run_cli(*base, "--resume", "--json")
+    assert resumed.returncode == 0, resumed.stderr
+    assert "1 of 2 passes already done" in resumed.stderr
+    assert json.loads(resumed.stdout) == results
+
+
+def test_cli_run_bad_config(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[es]\nsigmaa = 0.1\n")
+    out = run_cli("run", "--zone", "1", "--seeds", "1", "--hours", "0:48", "--config", str(bad))
+    assert out.returncode == 2 and "unknown configuration key 'es.sigmaa'" in out.stderr
+    out = run_cli("run", "--zone", "1", "--seeds", "0")
+    assert out.returncode == 2 and "--seeds" in out.stderr
