@@ -1,5 +1,6 @@
 # The two set-up commands of the README:
-#   make demo   creates .venv, installs tclflex, runs the main job on the bundled data
+#   make demo   creates .venv, installs tclflex, runs the main job on the bundled data (no storage for all
+#               zones, then the paper's scheme on zone 1, one seed, written to results/demo)
 #   make test   creates .venv, installs the development extras, runs lint, type check and tests
 PYTHON ?= python3
 VENV ?= .venv
@@ -14,7 +15,7 @@ $(BIN)/python:
 demo: $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e .
 	$(BIN)/tclflex evaluate --zone all --policy none --protocol full-year
-	$(BIN)/tclflex evaluate --zone all --policy none --protocol test-split
+	$(BIN)/tclflex run --zone 1 --seeds 1 --out results/demo --resume
 
 test: $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
@@ -32,6 +33,8 @@ pytest:
 
 bench: $(BIN)/python
 	$(BIN)/python benchmarks/bench_simulator.py
+	$(BIN)/python benchmarks/bench_qp.py
+	$(BIN)/python benchmarks/bench_scheme.py
 
 clean:
 	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache .hypothesis

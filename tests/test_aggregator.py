@@ -126,7 +126,7 @@ def test_config_files(tmp_path: Path) -> None:
     yaml_file = tmp_path / "c.yaml"
     yaml_file.write_text("es:\n  population: 6\n")
     assert load_config(yaml_file).es.population == 6
-    with pytest.raises(ConfigError, match="unknown configuration key 'es.sigmaa'"):
+    with pytest.raises(ConfigError, match=r"unknown configuration key 'es\.sigmaa'"):
         config_from_dict({"es": {"sigmaa": 1}})
     with pytest.raises(ConfigError, match="must be a number"):
         config_from_dict({"horizon_h": "twelve"})

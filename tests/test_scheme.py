@@ -12,6 +12,7 @@ import pytest
 
 from tclflex.config import BuildingsConfig, RunConfig
 from tclflex.data import load_zone
+from tclflex.errors import ConfigError
 from tclflex.evaluate import protocol_district, rbc_raw_costs, score_district_net
 from tclflex.forecast.base import no_storage_net_kwh
 from tclflex.scheme import run_scheme, training_net_demand
@@ -100,3 +101,14 @@ def test_cli_run_bad_config(tmp_path: Path) -> None:
     assert out.returncode == 2 and "unknown configuration key 'es.sigmaa'" in out.stderr
     out = run_cli("run", "--zone", "1", "--seeds", "0")
     assert out.returncode == 2 and "--seeds" in out.stderr
+
+
+def test_same_day_offline_es(zone1: District) -> None:
+    hours = slice(0, 24 * 4)
+    config = RunConfig(es_same_day_offline=True)
+    a = run_scheme(zone1, hours, config, 1, _training(1), training_data=load_zone(1))
+    b = run_scheme(zone1, hours, config, 1, _training(1), training_data=load_zone(1))
+    np.testing.assert_array_equal(a.theta, b.theta)
+    assert not np.allclose(a.omega, 1 / 25)  # one update per day, from 4 same-day rollouts
+    with pytest.raises(ConfigError, match="training_data"):
+        run_scheme(zone1, hours, config, 1, _training(1))

@@ -45,6 +45,9 @@ class RunConfig:
         forecaster: where forecasts come from (``oracle``, ``persistence``, ``yesterday``).
         horizon_h: T, the QP's horizon and the filter's half-width (2T + 1 taps).
         es_enabled: train the aggregator's policy online with the evolution strategy.
+        es_same_day_offline: evaluate the N perturbations of an update on the same day, in parallel scenarios of
+            a district built from the training months, while the online pass runs the unperturbed policy
+            (``tclflex.offline_es``); off in the paper's setup.
         es: the evolution strategy's hyper-parameters.
         buildings: the building controllers' settings.
     """
@@ -52,6 +55,7 @@ class RunConfig:
     forecaster: str = "oracle"
     horizon_h: int = 12
     es_enabled: bool = True
+    es_same_day_offline: bool = False
     es: ESConfig = field(default_factory=ESConfig)
     buildings: BuildingsConfig = field(default_factory=BuildingsConfig)
 

@@ -79,7 +79,9 @@ def run_job(
         hours = parse_hours(job.hours, district.n_hours)
     training = training_net_demand(no_storage_net_kwh(data), data.month)
     t0 = time.perf_counter()
-    run: SchemeRun = run_scheme(district, hours, config, job.seed, training, protocol=job.protocol, progress=progress)
+    run: SchemeRun = run_scheme(
+        district, hours, config, job.seed, training, protocol=job.protocol, progress=progress, training_data=data
+    )
     seconds = time.perf_counter() - t0
     result = run.evaluation.to_json() | {
         "seed": job.seed,

@@ -25,9 +25,12 @@ from tclflex.baselines import rbc_actions
 from tclflex.config import RunConfig
 from tclflex.control.building import ControllerConfig
 from tclflex.control.parameters import AdagradConfig, ModelParameters
+from tclflex.data import DistrictData
+from tclflex.errors import ConfigError
 from tclflex.evaluate import Evaluation, rbc_raw_costs, score_district_net
 from tclflex.forecast.base import make_forecaster, no_storage_net_kwh
 from tclflex.loop import controllers_for, true_parameters
+from tclflex.offline_es import SameDayRollouts, training_district
 from tclflex.sim import District, simulate, step
 
 FloatArray = NDArray[np.float64]
@@ -93,8 +96,13 @@ def run_scheme(
     *,
     protocol: str = "full-year",
     progress: Progress | None = None,
+    training_data: DistrictData | None = None,
 ) -> SchemeRun:
-    """One online pass of the scheme over ``hours`` of the district (see the module docstring)."""
+    """One online pass of the scheme over ``hours`` of the district (see the module docstring).
+
+    ``training_data`` (the zone's full data) is needed for ``config.es_same_day_offline``: its odd months make
+    the offline district.
+    """
     split = TimeSplit()
     t_h = config.horizon_h
     n_build = district.n_buildings
@@ -117,6 +125,13 @@ def run_scheme(
     assert isinstance(controllers.config, ControllerConfig)
     layout = PolicyLayout(t_h, n_build)
     state = es.init(initial_theta(layout, training_net_kwh))
+    offline: SameDayRollouts | None = None
+    if config.es_enabled and config.es_same_day_offline:
+        if training_data is None:
+            raise ConfigError("es_same_day_offline needs the zone's full data (training_data)")
+        offline = SameDayRollouts(
+            training_district(training_data), config.forecaster, layout, controllers.config, config.es
+        )
     forecaster = make_forecaster(config.forecaster, district.data)
     idle_net = no_storage_net_kwh(district.data)  # (H, B): what each building knows its past no-storage load was
     t_out = district.data.weather[:, 0]
@@ -138,7 +153,8 @@ def run_scheme(
         day, hour_of_day = divmod(i, 24)
         c0 = time.perf_counter()
         if hour_of_day == 0:
-            theta_day, eps_day = es.ask(state, config.es, es_rng) if config.es_enabled else (state.theta, eps_day)
+            online_noise = config.es_enabled and offline is None
+            theta_day, eps_day = es.ask(state, config.es, es_rng) if online_noise else (state.theta, eps_day)
         past_idx = np.arange(t - t_h, t)
         past = np.where((past_idx >= start)[None, :], idle_net[np.clip(past_idx, 0, None)].T, np.nan)
         c1 = time.perf_counter()
@@ -167,7 +183,9 @@ def run_scheme(
             first = day * 24
             prev, prev_rbc = (net[first - 1], rbc_net[first - 1]) if day > 0 else (None, None)
             daily[day] = cost.day_relative_cost(net[first : i + 1], rbc_net[first : i + 1], prev, prev_rbc)
-            if config.es_enabled:
+            if offline is not None:
+                state, _ = offline.evaluate_day(state, es_rng, controllers.parameters)
+            elif config.es_enabled:
                 state = es.tell(state, config.es, eps_day, -daily[day])
             if progress is not None or record_scores:
                 so_far = cost.relative_costs(cost.raw_costs(net[: i + 1]), cost.raw_costs(rbc_net[: i + 1]))

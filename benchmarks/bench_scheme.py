@@ -1,0 +1,46 @@
+"""The whole closed loop of the paper's scheme: one zone-year, and all four zones x 5 seeds.
+
+    python benchmarks/bench_scheme.py [--skip-all]
+
+The paper's configuration (ES on, kappa learned from a perturbed start), oracle forecasts, full year. Prints
+the seconds of one pass and their split (simulator, forecasts, QPs, aggregator, parameter learning), then the
+wall time of 4 zones x 5 seeds run in one worker process per core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+from tclflex.config import RunConfig
+from tclflex.experiment import jobs_for, run_all, run_job
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--skip-all", action="store_true", help="only the single pass")
+    args = parser.parse_args()
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
+    config = RunConfig()
+    job = jobs_for(["1"], ["full-year"], 1, None)[0]
+    run_job(jobs_for(["1"], ["full-year"], 1, "0:48")[0], config, None, None)  # warm the numba caches
+    t0 = time.perf_counter()
+    result = run_job(job, config, None, None)
+    total = time.perf_counter() - t0
+    split = ", ".join(f"{k} {v:.2f} s" for k, v in result["time_split_s"].items())
+    print(f"zone 1, seed 0, full year (8,759 h), oracle: {total:.2f} s (target <= 10 s); split: {split}")
+    print(f"  score {result['score']:.2f}")
+    if args.skip_all:
+        return
+    jobs = jobs_for(["1", "2", "3", "4"], ["full-year"], 5, None)
+    t0 = time.perf_counter()
+    results = list(run_all(jobs, config, None, n_workers=os.cpu_count() or 1))
+    wall = time.perf_counter() - t0
+    print(f"4 zones x 5 seeds, full year: {wall:.1f} s wall with {os.cpu_count()} workers (target <= 300 s); "
+          f"{sum(r['seconds'] for _, r in results):.1f} s of passes")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
