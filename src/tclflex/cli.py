@@ -17,7 +17,7 @@ from tclflex.data import ZONES, DistrictData, load_folder, load_zone
 from tclflex.errors import ConfigError, TclflexError
 from tclflex.evaluate import POLICIES, Evaluation, evaluate_actions, policy_actions, protocol_district
 from tclflex.files import read_actions_csv, write_trace_csv
-from tclflex.forecast.base import FORECASTERS, make_forecaster
+from tclflex.forecast.base import FORECASTER_NAMES
 from tclflex.protocol import PROTOCOLS, parse_hours
 from tclflex.sim import District, Trajectory
 
@@ -101,7 +101,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if args.hours is not None:
             district, _ = protocol_district(data, args.protocol)
             parse_hours(args.hours, district.n_hours)
-    make_forecaster(config.forecaster, load_zone(1) if args.data is None else load_folder(args.data))
+    if config.forecaster not in FORECASTER_NAMES:
+        raise ConfigError(f"forecaster must be one of {FORECASTER_NAMES}, got {config.forecaster!r}")
     jobs = experiment.jobs_for(zones, [args.protocol], args.seeds, args.hours)
     out = Path(args.out) if args.out else None
     todo = experiment.prepare_out(out, config, jobs, args.resume) if out is not None else jobs
@@ -130,6 +131,38 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _evaluate_keys(result: dict[str, object]) -> dict[str, object]:
     return {k: result[k] for k in ("zone", "protocol", "hours", "score", "metrics", "raw")}
+
+
+def _cmd_forecast_train(args: argparse.Namespace) -> int:
+    from tclflex.forecast.learned import shipped_weights_dir
+    from tclflex.forecast.train import TrainConfig, train_forecasters
+
+    out = Path(args.out) if args.out else shipped_weights_dir()
+    quick = {"max_epochs": args.max_epochs} if args.max_epochs else {}
+    config = TrainConfig(
+        max_minutes=args.max_minutes,
+        max_train_windows=args.max_windows,
+        seed=args.seed,
+        load=quick,
+        solar={"hidden": 32, "recurrent_dropout": 0.5, **quick},
+    )
+    metrics = train_forecasters(out, config, lambda m: print(m, file=sys.stderr, flush=True))
+    print((out / "table_ii.txt").read_text().rstrip())
+    print(f"weights, configuration and metrics written to {out}", file=sys.stderr)
+    return 0 if metrics else 1
+
+
+def _cmd_forecast_evaluate(args: argparse.Namespace) -> int:
+    from tclflex.forecast.evaluation import baseline, format_table, score, seq2seq_predictor
+    from tclflex.forecast.learned import shipped_weights_dir
+    from tclflex.forecast.train import all_series
+
+    weights = Path(args.weights) if args.weights else shipped_weights_dir()
+    predictors = {"seq2seq": seq2seq_predictor(weights), "persistence": baseline("persistence"),
+                  "yesterday": baseline("yesterday")}  # fmt: skip
+    scores = score(all_series(ZONES), predictors)
+    print(json.dumps(scores, indent=2) if args.json else format_table(scores))
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -174,13 +207,27 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--protocol", choices=PROTOCOLS, default="full-year", help="default full-year")
     run.add_argument("--hours", metavar="START:END", help="hours of the protocol's data (default: all but the last)")
     run.add_argument("--seeds", type=int, default=5, help="number of seeds, 0..N-1 (default 5)")
-    run.add_argument("--forecaster", choices=list(FORECASTERS), help="overrides the configuration's (oracle)")
+    run.add_argument("--forecaster", choices=list(FORECASTER_NAMES), help="overrides the configuration's (oracle)")
     run.add_argument("--config", metavar="FILE", help="hyper-parameters, TOML or YAML (unknown keys are errors)")
     run.add_argument("--out", metavar="DIR", help="write configuration, per-seed results and summaries here")
     run.add_argument("--resume", action="store_true", help="finish the passes missing in --out")
     run.add_argument("--jobs", type=int, help="worker processes (default: one per core, at most one per pass)")
     run.add_argument("--json", action="store_true", help="machine-readable output (one object per seed)")
     run.set_defaults(func=_cmd_run)
+
+    fc = sub.add_parser("forecast", help="train or score the seq2seq forecasters (Table II)")
+    fc_sub = fc.add_subparsers(dest="forecast_command", required=True)
+    tr = fc_sub.add_parser("train", help="train the load and solar models on the odd months of the four zones")
+    tr.add_argument("--out", metavar="DIR", help="where to write the weights (default: the package's own)")
+    tr.add_argument("--max-minutes", type=float, default=25.0, help="wall-clock budget per model (default 25)")
+    tr.add_argument("--max-epochs", type=int, help="at most this many epochs (default: the paper's 50)")
+    tr.add_argument("--max-windows", type=int, default=0, help="train on a random subset of windows (0: all)")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.set_defaults(func=_cmd_forecast_train)
+    fe = fc_sub.add_parser("evaluate", help="Table II on the even months, with persistence and yesterday")
+    fe.add_argument("--weights", metavar="DIR", help="weights to score (default: the package's own)")
+    fe.add_argument("--json", action="store_true", help="per target: rmse and mape with mean and std")
+    fe.set_defaults(func=_cmd_forecast_evaluate)
     return parser
 
 

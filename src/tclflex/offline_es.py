@@ -40,6 +40,7 @@ class SameDayRollouts:
         self,
         district: District,
         forecaster: str,
+        full_data: DistrictData,
         layout: PolicyLayout,
         controller_config: ControllerConfig,
         es_config: es.ESConfig,
@@ -48,7 +49,7 @@ class SameDayRollouts:
         self.layout = layout
         self.es_config = es_config
         self.controller_config = controller_config
-        self.forecaster = make_forecaster(forecaster, district.data)
+        self.forecaster = make_forecaster(forecaster, district.data, full_data)
         self.idle_net = no_storage_net_kwh(district.data)
         n = district.n_hours
         self.rbc_net = simulate(district, rbc_actions(district.data.hour[:n], district.n_buildings)).district_net_kwh[0]

@@ -130,9 +130,9 @@ def run_scheme(
         if training_data is None:
             raise ConfigError("es_same_day_offline needs the zone's full data (training_data)")
         offline = SameDayRollouts(
-            training_district(training_data), config.forecaster, layout, controllers.config, config.es
+            training_district(training_data), config.forecaster, training_data, layout, controllers.config, config.es
         )
-    forecaster = make_forecaster(config.forecaster, district.data)
+    forecaster = make_forecaster(config.forecaster, district.data, training_data)
     idle_net = no_storage_net_kwh(district.data)  # (H, B): what each building knows its past no-storage load was
     t_out = district.data.weather[:, 0]
     rbc_net = simulate(district, rbc_actions(district.data.hour[hours], n_build), start=start).district_net_kwh[0]

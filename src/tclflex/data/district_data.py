@@ -47,6 +47,7 @@ class DistrictData:
         month, hour, day_type, daylight_savings: (H,) calendar columns; ``hour`` is 1..24 as in the CSVs.
         weather: (H, 16) columns ``schema.WEATHER_COLUMNS``.
         series: (7, H, B) columns ``schema.BUILDING_SERIES`` of every building.
+        source_hour: (H,) each hour's index in the data it was taken from (``take_hours``), else 0..H-1.
     """
 
     name: str
@@ -57,6 +58,12 @@ class DistrictData:
     daylight_savings: IntArray
     weather: FloatArray
     series: FloatArray
+    source_hour: IntArray | None = None
+
+    @property
+    def hours_in_source(self) -> IntArray:
+        """(H,) the absolute hour of each hour in the data this district was taken from."""
+        return np.arange(self.n_hours) if self.source_hour is None else self.source_hour
 
     @property
     def n_hours(self) -> int:
@@ -86,6 +93,7 @@ class DistrictData:
             daylight_savings=self.daylight_savings[hours],
             weather=self.weather[hours],
             series=self.series[:, hours],
+            source_hour=self.hours_in_source[hours],
         )
 
 
@@ -99,6 +107,7 @@ def make_district_data(
     daylight_savings: IntArray,
     weather: FloatArray,
     series: FloatArray,
+    source_hour: IntArray | None = None,
 ) -> DistrictData:
     """Build a DistrictData whose arrays are private, contiguous and read-only."""
     return DistrictData(
@@ -110,6 +119,7 @@ def make_district_data(
         _own(daylight_savings, np.int64),
         _own(weather, np.float64),
         _own(series, np.float64),
+        None if source_hour is None else _own(source_hour, np.int64),
     )
 
 

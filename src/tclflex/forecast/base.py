@@ -122,8 +122,17 @@ FORECASTERS: dict[str, type[_FromData]] = {
 }
 
 
-def make_forecaster(name: str, data: DistrictData) -> Forecaster:
-    """A forecaster by name over the district's data (the learned ones join the registry when trained)."""
+#: Every forecaster name the closed loop accepts.
+FORECASTER_NAMES: tuple[str, ...] = (*FORECASTERS, "seq2seq")
+
+
+def make_forecaster(name: str, data: DistrictData, full_data: DistrictData | None = None) -> Forecaster:
+    """A forecaster by name over the district's data; ``seq2seq`` (the shipped learned models) also needs the
+    full data the district was taken from (the zone's year)."""
+    if name == "seq2seq":
+        from tclflex.forecast.learned import Seq2SeqForecaster
+
+        return Seq2SeqForecaster(data, full_data if full_data is not None else data)
     if name not in FORECASTERS:
-        raise ConfigError(f"forecaster must be one of {tuple(FORECASTERS)}, got {name!r}")
+        raise ConfigError(f"forecaster must be one of {FORECASTER_NAMES}, got {name!r}")
     return FORECASTERS[name](data)

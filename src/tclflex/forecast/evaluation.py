@@ -1,0 +1,115 @@
+"""Table II: the forecasters scored on the even months, beside persistence and same-hour-yesterday.
+
+See :mod:`tclflex.forecast.train` for the definitions of RMSE and MAPE and the averaging.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tclflex.forecast.features import ZoneSeries, load_batch, origins, solar_batch
+from tclflex.forecast.train import TARGET_NAMES, load_weights, normalise_load, normalise_solar, predict
+
+FloatArray = NDArray[np.float64]
+Predictor = Callable[[ZoneSeries, NDArray[np.int64], NDArray[np.int64]], FloatArray]
+"""(series, origins, building) -> (N, H, 4): total load, cooling, hot water, solar per kW."""
+MAPE_FLOOR = 0.05  # hours whose actual value is below 5 % of the series' maximum are not scored by MAPE
+
+
+def _actual(series: ZoneSeries, hours: NDArray[np.int64], b: NDArray[np.int64]) -> FloatArray:
+    h = np.minimum(hours, len(series.month) - 1)
+    return np.concatenate([series.targets[h, b[:, None]], series.solar[h][..., None]], axis=-1)
+
+
+def baseline(kind: str) -> Predictor:
+    """persistence or yesterday, on every target."""
+
+    def run(series: ZoneSeries, t: NDArray[np.int64], b: NDArray[np.int64]) -> FloatArray:
+        horizon = 12
+        lead = np.arange(1, horizon + 1)
+        src = np.repeat(t[:, None], horizon, axis=1) if kind == "persistence" else t[:, None] + lead[None, :] - 24
+        return _actual(series, np.maximum(src, 0), b)
+
+    return run
+
+
+def seq2seq_predictor(weights_dir: Path) -> Predictor:
+    load_model, load_cfg, load_norm, _ = load_weights(weights_dir / "load.pt")
+    solar_model, solar_cfg, solar_norm, _ = load_weights(weights_dir / "solar.pt")
+
+    def run(series: ZoneSeries, t: NDArray[np.int64], b: NDArray[np.int64]) -> FloatArray:
+        lb, hz = load_cfg.lookback_h, load_cfg.horizon_h
+        loads = predict(load_model, normalise_load(load_batch(series, t, b, lb, hz), series, b, load_norm))
+        ut, inverse = np.unique(t, return_inverse=True)
+        solar = predict(solar_model, normalise_solar(solar_batch(series, ut, solar_cfg.lookback_h, hz), solar_norm))
+        return np.concatenate([loads, solar[inverse]], axis=-1)
+
+    return run
+
+
+def score(series_list: list[ZoneSeries], predictors: dict[str, Predictor]) -> dict[str, Any]:
+    """Per method and target: rmse and mape, each {mean, std, n} over buildings (solar: zones)."""
+    per: dict[str, dict[str, dict[str, list[float]]]] = {
+        m: {name: {"rmse": [], "mape": []} for name in TARGET_NAMES} for m in predictors
+    }
+    for s in series_list:
+        t = origins(s, 24, 12, "test")
+        n_b = s.data.n_buildings
+        tt = np.repeat(t, n_b)
+        bb = np.tile(np.arange(n_b), len(t))
+        actual = _actual(s, tt[:, None] + np.arange(1, 13)[None, :], bb)
+        even = s.month % 2 == 0
+        for method, fn in predictors.items():
+            pred = fn(s, tt, bb)
+            for k, name in enumerate(TARGET_NAMES):
+                buildings = range(1) if name == "solar_w_per_kw" else range(n_b)
+                for b in buildings:
+                    if name == "dhw_load_kwh" and not s.has_dhw[b]:
+                        continue
+                    rows = bb == b
+                    a, p = actual[rows, :, k], pred[rows, :, k]
+                    series_max = (s.solar[even] if name == "solar_w_per_kw" else s.targets[even, b, k]).max()
+                    mask = a > MAPE_FLOOR * series_max
+                    per[method][name]["rmse"].append(float(np.sqrt(np.mean((p - a) ** 2))))
+                    per[method][name]["mape"].append(float(np.mean(np.abs(p[mask] - a[mask]) / a[mask])))
+    return {
+        m: {
+            name: {
+                metric: {"mean": float(np.mean(v)), "std": float(np.std(v)), "n": len(v)}
+                for metric, v in values.items()
+            }
+            for name, values in targets.items()
+        }
+        for m, targets in per.items()
+    }
+
+
+PAPER_TABLE_II = {
+    "total_load_kwh": {"rmse": "4.36 +- 1.19", "mape": "7.1 +- 2.9 %"},
+    "dhw_load_kwh": {"rmse": "0.07 +- 0.04", "mape": "12.2 +- 5.7 %"},
+    "cooling_load_kwh": {"rmse": "0.04 +- 0.01", "mape": "4.2 +- 1.0 %"},
+    "solar_w_per_kw": {"rmse": "47.48 +- 1.67", "mape": "3.8 +- 0.2 %"},
+}
+
+
+def format_table(scores: dict[str, Any]) -> str:
+    names = {"total_load_kwh": "total load [kWh]", "dhw_load_kwh": "hot water [kWh]",
+             "cooling_load_kwh": "cooling [kWh]", "solar_w_per_kw": "solar [W/kW]"}  # fmt: skip
+    lines = [f"{'target':<18} {'method':<12} {'RMSE':>18} {'MAPE':>18}", "-" * 69]
+    for name in ("total_load_kwh", "dhw_load_kwh", "cooling_load_kwh", "solar_w_per_kw"):
+        for method, targets in scores.items():
+            r, m = targets[name]["rmse"], targets[name]["mape"]
+            lines.append(
+                f"{names[name]:<18} {method:<12} {r['mean']:>9.2f} +- {r['std']:<5.2f}"
+                f" {100 * m['mean']:>8.1f} +- {100 * m['std']:<4.1f}%"
+            )
+        paper = PAPER_TABLE_II[name]
+        lines.append(f"{names[name]:<18} {'paper':<12} {paper['rmse']:>18} {paper['mape']:>18}")
+    lines.append("(even months, 12 h horizon, mean +- std over buildings; solar over the 4 zones; MAPE over hours")
+    lines.append(" whose actual exceeds 5 % of the series' maximum)")
+    return "\n".join(lines)

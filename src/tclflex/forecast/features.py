@@ -1,0 +1,248 @@
+"""Features and targets of the seq2seq forecasters (the paper's Table I), with no leakage by construction.
+
+A forecast made at hour t (the origin) uses only rows <= t of the data: the look-back window t-L+1..t of the
+building state and of the actual weather, and row t's 6/12/24 h weather "prediction" columns, interpolated
+linearly in the lead time with the actual weather at lead 0, for the leads 1..H. Targets are hours t+1..t+H.
+
+Per building-hour the building state is [P_total, indoor temperature, indoor humidity, unmet setpoint,
+non-shiftable load, solar per kW, cooling load, hot-water load], where P_total is the total electrical load
+without storage (non-shiftable + cooling / COP + hot water / heater efficiency, Eq. (3)). Static attributes
+(building type, PV kW, annual hot-water, cooling and electrical demand, climate zone) are estimated from the
+training (odd) months only and appended to every step; so are the time features (hour of day and day of year as
+sine and cosine, day type, daylight saving).
+
+Those statistics (and the per-building scaling of the loads) are :class:`BuildingStats`, historical knowledge
+computed once from the training months and passed in: a forecast made at t depends on the evaluated data only
+through rows <= t (a test changes every later row and checks it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tclflex.data import DistrictData, schema
+from tclflex.forecast.base import no_storage_net_kwh
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+#: Targets of the load model, per building: total load without storage, cooling load, hot-water load [kWh].
+LOAD_TARGETS: tuple[str, ...] = ("total_load_kwh", "cooling_load_kwh", "dhw_load_kwh")
+#: Target of the solar model, per zone: generation per kW installed [W/kW].
+SOLAR_TARGET = "solar_w_per_kw"
+WEATHER_BASE = (schema.OUTDOOR_TEMPERATURE, schema.OUTDOOR_HUMIDITY, schema.DIFFUSE_SOLAR, schema.DIRECT_SOLAR)
+LEADS_WITH_COLUMNS = (6, 12, 24)
+
+
+def total_load_kwh(data: DistrictData) -> FloatArray:
+    """(H, B) P_total: the building's electrical load with idle tanks, PV not subtracted."""
+    pv = np.array([x.pv_installed_kw for x in data.buildings])[None, :] * data.building_series(schema.SOLAR_PER_KW)
+    return np.asarray(no_storage_net_kwh(data) + pv / 1000.0)
+
+
+def time_features(data: DistrictData) -> FloatArray:
+    """(H, 6) hour of day (sin, cos), day of year (sin, cos), day type / 8, daylight saving."""
+    h = data.n_hours
+    hour = (data.hour - 1) / 24.0
+    day_of_year = np.arange(h) // 24 / 365.0
+    return np.column_stack(
+        [
+            np.sin(2 * np.pi * hour),
+            np.cos(2 * np.pi * hour),
+            np.sin(2 * np.pi * day_of_year),
+            np.cos(2 * np.pi * day_of_year),
+            data.day_type / 8.0,
+            data.daylight_savings,
+        ]
+    )
+
+
+def weather_forecast(data: DistrictData, origin: IntArray, horizon: int) -> FloatArray:
+    """(N, horizon, 4) the weather of leads 1..horizon from row ``origin``'s columns only.
+
+    Linear interpolation in the lead time between the actual at lead 0 and the 6, 12 and 24 h predictions;
+    leads past 24 h repeat the 24 h prediction.
+    """
+    w = data.weather
+    idx = {c: schema.WEATHER_COLUMNS.index(c) for c in schema.WEATHER_COLUMNS}
+    knots = np.array([0, *LEADS_WITH_COLUMNS], dtype=np.float64)
+    out = np.empty((len(origin), horizon, 4))
+    leads = np.arange(1, horizon + 1, dtype=np.float64)
+    for v, base in enumerate(WEATHER_BASE):
+        values = np.stack(
+            [w[origin, idx[base]]] + [w[origin, idx[f"{lead}h Prediction {base}"]] for lead in LEADS_WITH_COLUMNS],
+            axis=1,
+        )  # (N, 4)
+        for j, lead in enumerate(leads):
+            k = min(int(np.searchsorted(knots, lead)), len(knots) - 1)
+            lo, hi = knots[k - 1], knots[k]
+            frac = min((lead - lo) / (hi - lo), 1.0)
+            out[:, j, v] = values[:, k - 1] * (1 - frac) + values[:, k] * frac
+    return out
+
+
+@dataclass(frozen=True)
+class ZoneSeries:
+    """Every hourly series one zone's windows are cut from (the whole data; windows respect the origin).
+
+    Attributes:
+        zone: the zone's index (0-based) for the one-hot climate zone feature.
+        building: (H, B, 8) building state; stats and static: the historical statistics and (B, S) attributes;
+        weather: (H, 4) actual weather; time: (H, 6) time features; month: (H,).
+        targets: (H, B, 3) the load targets; solar: (H,) the zone's generation per kW.
+        has_dhw: (B,) whether the building has a hot-water load.
+    """
+
+    zone: int
+    building: FloatArray
+    stats: BuildingStats
+    static: FloatArray
+    weather: FloatArray
+    time: FloatArray
+    month: IntArray
+    targets: FloatArray
+    solar: FloatArray
+    has_dhw: NDArray[np.bool_]
+    data: DistrictData
+
+
+N_ZONES = 4
+
+
+@dataclass(frozen=True)
+class BuildingStats:
+    """Historical statistics of each building, from the training (odd) months.
+
+    Attributes:
+        static: (B, 9) building type, PV kW, annual hot-water, cooling and total demand (kWh, estimated from the
+            training months), one-hot climate zone.
+        state_mean, state_std: (B, 8) of each building-state column (scales the loads per building).
+    """
+
+    static: FloatArray
+    state_mean: FloatArray
+    state_std: FloatArray
+
+
+def _building_state(data: DistrictData) -> FloatArray:
+    return np.stack(
+        [
+            total_load_kwh(data),
+            data.building_series(schema.INDOOR_TEMPERATURE),
+            data.building_series(schema.INDOOR_HUMIDITY),
+            data.building_series(schema.UNMET_SETPOINT),
+            data.building_series(schema.NON_SHIFTABLE),
+            data.building_series(schema.SOLAR_PER_KW),
+            data.building_series(schema.COOLING_LOAD),
+            data.building_series(schema.DHW_LOAD),
+        ],
+        axis=-1,
+    )
+
+
+def building_stats(data: DistrictData, zone_index: int) -> BuildingStats:
+    """The statistics of the district's training months (its history, in the paper's protocol)."""
+    state = _building_state(data)
+    train = data.month % 2 == 1
+    hist = state[train]
+    scale = data.n_hours / max(int(train.sum()), 1)  # annual figures estimated from the training months
+    b = data.buildings
+    static = np.column_stack(
+        [
+            np.array([x.building_type for x in b], dtype=np.float64),
+            np.array([x.pv_installed_kw for x in b]),
+            hist[:, :, 7].sum(axis=0) * scale,
+            hist[:, :, 6].sum(axis=0) * scale,
+            hist[:, :, 0].sum(axis=0) * scale,
+            np.tile(np.eye(N_ZONES)[zone_index % N_ZONES], (len(b), 1)),
+        ]
+    )
+    return BuildingStats(static, hist.mean(axis=0), np.maximum(hist.std(axis=0), 1e-6))
+
+
+def zone_series(data: DistrictData, zone_index: int, stats: BuildingStats | None = None) -> ZoneSeries:
+    """Assemble the series of one district (zone_index in 0..3 for the one-hot climate zone); ``stats``
+    defaults to the district's own training months."""
+    building = _building_state(data)
+    stats = stats if stats is not None else building_stats(data, zone_index)
+    total, cooling, dhw = building[..., 0], building[..., 6], building[..., 7]
+    solar = data.building_series(schema.SOLAR_PER_KW)
+    return ZoneSeries(
+        zone=zone_index,
+        building=building,
+        stats=stats,
+        static=stats.static,
+        weather=data.weather[:, [schema.WEATHER_COLUMNS.index(c) for c in WEATHER_BASE]],
+        time=time_features(data),
+        month=data.month,
+        targets=np.stack([total, cooling, dhw], axis=-1),
+        solar=np.asarray(solar[:, 0]),
+        has_dhw=stats.static[:, 2] > 0,
+        data=data,
+    )
+
+
+def origins(series: ZoneSeries, lookback: int, horizon: int, split: str) -> IntArray:
+    """Forecast origins t with a full look-back and horizon inside the data.
+
+    ``train``: every hour of the look-back and the targets in odd months; ``test``: the targets in even months
+    (the look-back may reach into the odd months: the past is allowed); ``all``: any.
+    """
+    h = len(series.month)
+    t = np.arange(lookback - 1, h - horizon)
+    odd = series.month % 2 == 1
+    if split == "all":
+        return t
+    windows = np.lib.stride_tricks.sliding_window_view(odd, lookback + horizon)  # row j covers j..j+L+H-1
+    span = windows[t - lookback + 1]
+    if split == "train":
+        return t[span.all(axis=1)]
+    if split == "test":
+        return t[(~span[:, lookback:]).all(axis=1)]
+    raise ValueError(f"split must be train, test or all, got {split!r}")
+
+
+@dataclass(frozen=True)
+class Batch:
+    """Model inputs for N windows (numpy, float32 when converted).
+
+    weather_past: (N, L, 4 + 6); weather_future: (N, H, 4 + 6); building: (N, L, 8 + S + 6);
+    targets: (N, H, 3); last: (N, 3) the targets at the origin (the decoder's first input).
+    """
+
+    weather_past: FloatArray
+    weather_future: FloatArray
+    building: FloatArray
+    targets: FloatArray
+    last: FloatArray
+
+
+def load_batch(series: ZoneSeries, t: IntArray, b: IntArray, lookback: int, horizon: int) -> Batch:
+    """Windows for (origin t, building b) pairs: only rows <= t and row t's weather forecasts (a look-back
+    reaching before the data's first hour repeats that hour)."""
+    past = np.maximum(t[:, None] + np.arange(-lookback + 1, 1)[None, :], 0)  # (N, L)
+    future = t[:, None] + np.arange(1, horizon + 1)[None, :]  # (N, H): targets and calendar only
+    wf = weather_forecast(series.data, t, horizon)
+    time_future = series.time[np.minimum(future, len(series.month) - 1)]  # the calendar is known in advance
+    weather_past = np.concatenate([series.weather[past], series.time[past]], axis=-1)
+    weather_future = np.concatenate([wf, time_future], axis=-1)
+    static = np.repeat(series.static[b][:, None, :], lookback, axis=1)
+    building = np.concatenate([series.building[past, b[:, None]], static, series.time[past]], axis=-1)
+    targets = series.targets[np.minimum(future, len(series.month) - 1), b[:, None]]
+    return Batch(weather_past, weather_future, building, targets, series.targets[t, b])
+
+
+def solar_batch(series: ZoneSeries, t: IntArray, lookback: int, horizon: int) -> Batch:
+    """Windows of the solar model (weather only): the building fields hold the past solar per kW."""
+    past = np.maximum(t[:, None] + np.arange(-lookback + 1, 1)[None, :], 0)
+    future = t[:, None] + np.arange(1, horizon + 1)[None, :]
+    wf = weather_forecast(series.data, t, horizon)
+    time_future = series.time[np.minimum(future, len(series.month) - 1)]
+    weather_past = np.concatenate([series.weather[past], series.time[past]], axis=-1)
+    weather_future = np.concatenate([wf, time_future], axis=-1)
+    solar = series.solar
+    targets = solar[np.minimum(future, len(solar) - 1)][..., None]
+    return Batch(weather_past, weather_future, solar[past][..., None], targets, solar[t][:, None])

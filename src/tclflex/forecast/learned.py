@@ -1,0 +1,129 @@
+"""The seq2seq forecasters in the closed loop (the forecaster ``seq2seq``), with the shipped weights.
+
+Forecasts do not depend on the control (they predict the no-storage loads), so all of a district's forecasts
+are computed at once, in large batches, on the zone's full data (a test-split hour keeps its real look-back,
+across the odd months it follows), and cached on disk under ``$XDG_CACHE_HOME/tclflex`` (``~/.cache/tclflex``)
+keyed by the weights and the data. At hour t: lead 0 is the actual hour t (the convention of the simple
+forecasters); leads 1..12 come from the models; the net demand past lead 12 is NaN, so the aggregator's
+filter truncates there; the outdoor temperature is the data's own forecast (row t's 6/12/24 h columns,
+interpolated), not the actual weather.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tclflex.data import DistrictData, schema
+from tclflex.errors import ConfigError
+from tclflex.forecast.base import no_storage_net_kwh, window
+from tclflex.forecast.features import BuildingStats, building_stats, weather_forecast, zone_series
+
+FloatArray = NDArray[np.float64]
+
+
+def shipped_weights_dir() -> Path:
+    """The folder of the weights shipped inside the package."""
+    return Path(str(resources.files("tclflex.forecast").joinpath("weights")))
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "tclflex" / "forecasts"
+
+
+def _fingerprint(weights_dir: Path, data: DistrictData, stats: BuildingStats) -> str:
+    digest = hashlib.sha256()
+    for name in ("load.pt", "solar.pt"):
+        path = weights_dir / name
+        if not path.is_file():
+            raise ConfigError(f"{path}: no forecaster weights; run `tclflex forecast train` to make them")
+        digest.update(path.read_bytes())
+    for arr in (data.weather, data.series, data.month, data.hour, stats.static, stats.state_mean, stats.state_std):
+        digest.update(np.ascontiguousarray(arr).tobytes())
+    digest.update(repr([(b.name, b.pv_installed_kw) for b in data.buildings]).encode())
+    return digest.hexdigest()[:24]
+
+
+def zone_index(data: DistrictData) -> int:
+    """The climate zone's 0-based index for the one-hot feature (a folder's district counts as zone 1)."""
+    return int(data.name) - 1 if data.name.isdigit() and 1 <= int(data.name) <= 4 else 0
+
+
+def predict_all_hours(
+    full_data: DistrictData, weights_dir: Path | None = None, stats: BuildingStats | None = None
+) -> FloatArray:
+    """(H, B, 12, 4) the models' forecasts made at every hour of the full data (leads 1..12); ``stats`` default
+    to the full data's training months."""
+    from tclflex.forecast.evaluation import seq2seq_predictor
+
+    wdir = weights_dir or shipped_weights_dir()
+    stats = stats if stats is not None else building_stats(full_data, zone_index(full_data))
+    cache = _cache_dir() / f"{_fingerprint(wdir, full_data, stats)}.npy"
+    if cache.is_file():
+        return np.asarray(np.load(cache))
+    series = zone_series(full_data, zone_index(full_data), stats)
+    predictor = seq2seq_predictor(wdir)
+    h, b = full_data.n_hours, full_data.n_buildings
+    t = np.repeat(np.arange(h), b)
+    bb = np.tile(np.arange(b), h)
+    out = predictor(series, t, bb).reshape(h, b, 12, 4)
+    try:
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        tmp = cache.with_suffix(".tmp.npy")
+        np.save(tmp, out)
+        os.replace(tmp, cache)
+    except OSError:
+        pass  # a read-only home: no cache, the forecasts are recomputed next time
+    return out
+
+
+class Seq2SeqForecaster:
+    """The learned forecasts for a district that is the full data or hours taken from it (the test split)."""
+
+    def __init__(
+        self,
+        data: DistrictData,
+        full_data: DistrictData,
+        weights_dir: Path | None = None,
+        stats: BuildingStats | None = None,
+    ) -> None:
+        src = data.hours_in_source
+        if full_data.n_hours <= int(src.max()):
+            raise ConfigError("the seq2seq forecaster needs the full data the district was taken from")
+        if data.source_hour is not None and full_data.source_hour is None and full_data.n_hours == data.n_hours:
+            raise ConfigError("the seq2seq forecaster needs the full data the district was taken from")
+        pred = predict_all_hours(full_data, weights_dir, stats)[src]  # (H, B, 12, 4)
+        pv_kw = np.array([x.pv_installed_kw for x in data.buildings])
+        actual_net = no_storage_net_kwh(data)  # (H, B)
+        net_pred = pred[..., 0] - pv_kw[None, :, None] * pred[..., 3] / 1000.0  # (H, B, 12), Eq. (3)
+        self._net = np.concatenate([actual_net[:, :, None], net_pred], axis=2)  # leads 0..12
+        loads = np.stack([data.building_series(schema.COOLING_LOAD), data.building_series(schema.DHW_LOAD)], -1)
+        self._loads = np.concatenate([loads[:, :, None, :], np.maximum(pred[..., 1:3], 0.0)], axis=2)  # (H,B,13,2)
+        t_full = weather_forecast(full_data, src, 12)[..., 0]  # (H, 12) leads 1..12 from row t's columns
+        t_now = data.weather_series(schema.OUTDOOR_TEMPERATURE)
+        self._t_out = np.concatenate([t_now[:, None], t_full], axis=1)  # (H, 13)
+
+    def _lead_block(self, table: FloatArray, hour: int, horizon: int) -> FloatArray:
+        row = window(table, hour, 1)[0]  # (B, 13, ...) clamped at the data's ends
+        n = row.shape[1]
+        if horizon <= n:
+            return np.asarray(row[:, :horizon])
+        pad_shape = (row.shape[0], horizon - n, *row.shape[2:])
+        return np.concatenate([row, np.full(pad_shape, np.nan)], axis=1)
+
+    def net_demand_kwh(self, hour: int, horizon: int) -> FloatArray:
+        return np.ascontiguousarray(self._lead_block(self._net, hour, horizon))
+
+    def thermal_loads_kwh(self, hour: int, horizon: int) -> FloatArray:
+        block = self._lead_block(self._loads, hour, horizon)
+        return np.ascontiguousarray(np.where(np.isnan(block), 0.0, block))
+
+    def outdoor_temperature_c(self, hour: int, horizon: int) -> FloatArray:
+        row = window(self._t_out, hour, 1)[0]
+        return np.asarray(row[np.minimum(np.arange(horizon), len(row) - 1)])

@@ -1,0 +1,335 @@
+"""Training and evaluation of the seq2seq forecasters (Table II), and the baselines beside them.
+
+Training: the odd months of all four zones (origins whose look-back and horizon lie in odd months); the
+validation set is the origins in the last five days of each odd month. Evaluation: origins whose 12 target hours
+lie in the even months. Scores per target, averaged over the 12 leads:
+
+* RMSE in physical units (kWh; W per kW for solar);
+* MAPE = mean of |error| / actual over the target hours whose actual value exceeds 5 % of that series'
+  maximum over the even months (the definition behind SPEC.md's baseline figures, which it reproduces: same-hour-
+  yesterday 26 % total load, 37 % cooling, 59 % hot water, 55 % solar);
+* mean +- std over the buildings of the four zones (hot water: the buildings that have a hot-water load; solar:
+  over the four zones, one profile each).
+
+Baselines: persistence (every lead = the value at the origin) and same-hour-yesterday (lead k = hour t+k-24).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tclflex.data import DistrictData, load_zone
+from tclflex.errors import ConfigError
+from tclflex.forecast.features import (
+    LOAD_TARGETS,
+    SOLAR_TARGET,
+    Batch,
+    ZoneSeries,
+    load_batch,
+    origins,
+    solar_batch,
+    zone_series,
+)
+
+FloatArray = NDArray[np.float64]
+Report = Callable[[str], None]
+TARGET_NAMES: tuple[str, ...] = (*LOAD_TARGETS, SOLAR_TARGET)
+WEIGHTS_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """What to train (the model hyper-parameters are ``seq2seq.ModelConfig``'s).
+
+    Attributes:
+        zones: the bundled zones whose odd months train the models.
+        seed: seeds torch and the batch order.
+        max_minutes: a wall-clock budget per model; training stops after the epoch that passes it.
+        max_train_windows: use at most this many training windows (random subset; 0 = all), for quick runs.
+        threads: torch threads.
+    """
+
+    zones: tuple[int, ...] = (1, 2, 3, 4)
+    seed: int = 0
+    max_minutes: float = 25.0
+    max_train_windows: int = 0
+    threads: int = 2
+    load: dict[str, Any] = field(default_factory=dict)
+    solar: dict[str, Any] = field(default_factory=lambda: {"hidden": 32, "recurrent_dropout": 0.5})
+
+
+@dataclass
+class Normaliser:
+    """Standardisation of inputs (global) and of the load targets (per building, from its training months)."""
+
+    weather_mean: list[float]
+    weather_std: list[float]
+    static_mean: list[float]
+    static_std: list[float]
+
+    @staticmethod
+    def fit(series: list[ZoneSeries]) -> Normaliser:
+        rows = np.concatenate([np.column_stack([s.weather, s.time])[s.month % 2 == 1] for s in series])
+        static = np.concatenate([s.static for s in series])
+        return Normaliser(
+            weather_mean=rows.mean(axis=0).tolist(),
+            weather_std=np.maximum(rows.std(axis=0), 1e-6).tolist(),
+            static_mean=static.mean(axis=0).tolist(),
+            static_std=np.maximum(static.std(axis=0), 1e-6).tolist(),
+        )
+
+
+def building_scales(series: ZoneSeries) -> tuple[FloatArray, FloatArray]:
+    """(B, 8) mean and std of each building-state column over the training months (loads scaled per building)."""
+    return series.stats.state_mean, series.stats.state_std
+
+
+def normalise_load(batch: Batch, series: ZoneSeries, b: NDArray[np.int64], norm: Normaliser) -> dict[str, FloatArray]:
+    """Model-ready float32 arrays for the load model; targets per building standardised (cols 0, 6, 7)."""
+    mean_b, std_b = building_scales(series)
+    wm, ws = np.array(norm.weather_mean), np.array(norm.weather_std)
+    sm, ss = np.array(norm.static_mean), np.array(norm.static_std)
+    n_state = mean_b.shape[1]
+    n_static = sm.size
+    bld = batch.building.copy()
+    bld[..., :n_state] = (bld[..., :n_state] - mean_b[b][:, None, :]) / std_b[b][:, None, :]
+    bld[..., n_state : n_state + n_static] = (bld[..., n_state : n_state + n_static] - sm) / ss
+    target_cols = [0, 6, 7]
+    tm, ts = mean_b[b][:, target_cols], std_b[b][:, target_cols]
+    return {
+        "weather_past": ((batch.weather_past - wm) / ws).astype(np.float32),
+        "weather_future": ((batch.weather_future - wm) / ws).astype(np.float32),
+        "building": bld.astype(np.float32),
+        "last": ((batch.last - tm) / ts).astype(np.float32),
+        "targets": ((batch.targets - tm[:, None, :]) / ts[:, None, :]).astype(np.float32),
+        "target_mean": tm,
+        "target_std": ts,
+    }
+
+
+SOLAR_SCALE = 1000.0  # W per kW
+
+
+def normalise_solar(batch: Batch, norm: Normaliser) -> dict[str, FloatArray]:
+    wm, ws = np.array(norm.weather_mean), np.array(norm.weather_std)
+    return {
+        "weather_past": ((batch.weather_past - wm) / ws).astype(np.float32),
+        "weather_future": ((batch.weather_future - wm) / ws).astype(np.float32),
+        "building": np.zeros((batch.last.shape[0], 1, 1), dtype=np.float32),
+        "last": (batch.last / SOLAR_SCALE).astype(np.float32),
+        "targets": (batch.targets / SOLAR_SCALE).astype(np.float32),
+        "target_mean": np.zeros((batch.last.shape[0], 1)),
+        "target_std": np.full((batch.last.shape[0], 1), SOLAR_SCALE),
+    }
+
+
+def _windows(series: list[ZoneSeries], kind: str, split: str, lookback: int, horizon: int, norm: Normaliser,
+             ) -> dict[str, FloatArray]:  # fmt: skip
+    parts = []
+    for s in series:
+        t = origins(s, lookback, horizon, "train" if split in ("train", "val") else split)
+        if split in ("train", "val"):
+            day_of_month = _day_of_month(s.data)[t]
+            t = t[(day_of_month >= 26) == (split == "val")]
+        if kind == "load":
+            tt = np.repeat(t, s.data.n_buildings)
+            bb = np.tile(np.arange(s.data.n_buildings), len(t))
+            parts.append(normalise_load(load_batch(s, tt, bb, lookback, horizon), s, bb, norm))
+        else:
+            parts.append(normalise_solar(solar_batch(s, t, lookback, horizon), norm))
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def _day_of_month(data: DistrictData) -> NDArray[np.int64]:
+    first = np.concatenate([[True], data.month[1:] != data.month[:-1]])
+    start_of_month = np.maximum.accumulate(np.where(first, np.arange(data.n_hours), 0))
+    return np.asarray((np.arange(data.n_hours) - start_of_month) // 24 + 1)
+
+
+def _model_inputs(w: dict[str, FloatArray], idx: NDArray[np.int64]) -> tuple[Any, ...]:
+    import torch
+
+    return tuple(torch.from_numpy(np.ascontiguousarray(w[k][idx])) for k in
+                 ("weather_past", "weather_future", "building", "last", "targets"))  # fmt: skip
+
+
+def fit_model(
+    kind: str, series: list[ZoneSeries], norm: Normaliser, model_config: Any, config: TrainConfig, report: Report
+) -> tuple[Any, dict[str, Any]]:
+    """Train one model (``load`` or ``solar``) with Adam on the MSE, early-stopped on the validation windows."""
+    import torch
+
+    from tclflex.forecast.seq2seq import LoadModel, SolarModel
+
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    lb, hz = model_config.lookback_h, model_config.horizon_h
+    train = _windows(series, kind, "train", lb, hz, norm)
+    val = _windows(series, kind, "val", lb, hz, norm)
+    n_train = len(train["last"])
+    if config.max_train_windows and n_train > config.max_train_windows:
+        keep = rng.choice(n_train, config.max_train_windows, replace=False)
+        train = {k: v[keep] for k, v in train.items()}
+        n_train = len(keep)
+    wf = train["weather_past"].shape[-1]
+    model = (
+        LoadModel(wf, train["building"].shape[-1], train["last"].shape[-1], model_config)
+        if kind == "load"
+        else SolarModel(wf, model_config)
+    )
+    optimiser = torch.optim.Adam(model.parameters(), lr=model_config.learning_rate)
+    best, best_state, stale = math.inf, None, 0
+    history = []
+    t0 = time.perf_counter()
+    for epoch in range(model_config.max_epochs):
+        model.train()
+        order = rng.permutation(n_train)
+        total = 0.0
+        for start in range(0, n_train, model_config.batch_size):
+            wp, wfut, bld, last, tgt = _model_inputs(train, order[start : start + model_config.batch_size])
+            optimiser.zero_grad()
+            loss = torch.mean((model(wp, wfut, bld, last, tgt, model_config.teacher_forcing) - tgt) ** 2)
+            loss.backward()
+            optimiser.step()
+            total += float(loss.detach()) * len(last)
+        val_loss = _evaluate_loss(model, val)
+        minutes = (time.perf_counter() - t0) / 60
+        history.append({"epoch": epoch + 1, "train_mse": total / n_train, "val_mse": val_loss, "minutes": minutes})
+        report(f"  {kind} epoch {epoch + 1}: train MSE {total / n_train:.4f}, validation MSE {val_loss:.4f} "
+               f"({minutes:.1f} min)")  # fmt: skip
+        if val_loss < best:
+            best, stale = val_loss, 0
+            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        else:
+            stale += 1
+        if stale >= model_config.patience or minutes > config.max_minutes:
+            break
+    assert best_state is not None
+    model.load_state_dict(best_state)
+    model.eval()
+    info = {
+        "history": history,
+        "n_train": n_train,
+        "n_val": len(val["last"]),
+        "best_val_mse": best,
+        "minutes": (time.perf_counter() - t0) / 60,
+        "weather_features": wf,
+        "building_features": int(train["building"].shape[-1]),
+        "n_targets": int(train["last"].shape[-1]),
+    }
+    return model, info
+
+
+def _evaluate_loss(model: Any, w: dict[str, FloatArray], batch: int = 2048) -> float:
+    import torch
+
+    model.eval()
+    total, n = 0.0, len(w["last"])
+    with torch.no_grad():
+        for start in range(0, n, batch):
+            wp, wf, bld, last, tgt = _model_inputs(w, np.arange(start, min(n, start + batch)))
+            total += float(torch.sum((model(wp, wf, bld, last) - tgt) ** 2)) / tgt[0].numel()
+    return total / n
+
+
+def predict(model: Any, w: dict[str, FloatArray], batch: int = 4096) -> FloatArray:
+    """(N, H, K) predictions in physical units."""
+    import torch
+
+    model.eval()
+    out = []
+    with torch.no_grad():
+        for start in range(0, len(w["last"]), batch):
+            idx = np.arange(start, min(len(w["last"]), start + batch))
+            wp, wf, bld, last, _ = _model_inputs(w, idx)
+            out.append(model(wp, wf, bld, last).numpy())
+    pred = np.concatenate(out).astype(np.float64)
+    return np.asarray(pred * w["target_std"][:, None, :] + w["target_mean"][:, None, :])
+
+
+def save_weights(path: Path, kind: str, model: Any, model_config: Any, norm: Normaliser, info: dict[str, Any],
+                 metrics: dict[str, Any] | None = None) -> None:  # fmt: skip
+    import torch
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(
+        {
+            "format": WEIGHTS_FORMAT,
+            "kind": kind,
+            "state_dict": model.state_dict(),
+            "model_config": asdict(model_config),
+            "normaliser": asdict(norm),
+            "info": info,
+            "metrics": metrics or {},
+        },
+        path,
+    )
+
+
+def load_weights(path: Path) -> tuple[Any, Any, Normaliser, dict[str, Any]]:
+    """The model, its config, its normaliser and the stored metadata; a clear error if missing or mismatched."""
+    try:
+        import torch
+    except ImportError as exc:
+        raise ConfigError("the seq2seq forecaster needs PyTorch: pip install 'tclflex[forecast]'") from exc
+    from tclflex.forecast.seq2seq import LoadModel, ModelConfig, SolarModel
+
+    if not path.is_file():
+        raise ConfigError(f"{path}: no forecaster weights; run `tclflex forecast train` to make them")
+    try:
+        blob = torch.load(path, weights_only=True)
+        if blob.get("format") != WEIGHTS_FORMAT:
+            raise ValueError(f"format {blob.get('format')!r}, expected {WEIGHTS_FORMAT}")
+        config = ModelConfig(**blob["model_config"])
+        info = blob["info"]
+        if blob["kind"] == "load":
+            model = LoadModel(info["weather_features"], info["building_features"], info["n_targets"], config)
+        else:
+            model = SolarModel(info["weather_features"], config)
+        model.load_state_dict(blob["state_dict"])
+    except Exception as exc:  # a file of another version or shape
+        raise ConfigError(f"{path}: weights do not match this tclflex ({exc}); rerun `tclflex forecast train`") from exc
+    model.eval()
+    return model, config, Normaliser(**blob["normaliser"]), blob
+
+
+def all_series(zones: tuple[int, ...]) -> list[ZoneSeries]:
+    return [zone_series(load_zone(z), z - 1) for z in zones]
+
+
+def train_forecasters(out_dir: Path, config: TrainConfig, report: Report) -> dict[str, Any]:
+    """Train the load and solar models on the odd months, score them (Table II), write weights and metrics."""
+    import json
+
+    import torch
+
+    from tclflex.forecast.evaluation import baseline, format_table, score, seq2seq_predictor
+    from tclflex.forecast.seq2seq import ModelConfig
+
+    torch.set_num_threads(config.threads)
+    series = all_series(config.zones)
+    norm = Normaliser.fit(series)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    infos = {}
+    for kind, overrides in (("solar", config.solar), ("load", config.load)):
+        model_config = ModelConfig(**overrides)
+        report(f"training the {kind} model ({model_config.hidden} hidden units)")
+        model, info = fit_model(kind, series, norm, model_config, config, report)
+        save_weights(out_dir / f"{kind}.pt", kind, model, model_config, norm, info)
+        infos[kind] = info
+    report("scoring on the even months")
+    scores = score(series, {"seq2seq": seq2seq_predictor(out_dir), "persistence": baseline("persistence"),
+                            "yesterday": baseline("yesterday")})  # fmt: skip
+    table = format_table(scores)
+    metrics = {"config": asdict(config), "training": infos, "scores": scores}
+    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    (out_dir / "table_ii.txt").write_text(table + "\n")
+    return metrics

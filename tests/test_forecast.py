@@ -1,0 +1,135 @@
+"""The forecasters: no leakage, the MAPE definition, tiny seq2seq models trained in seconds, shipped weights."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tclflex.data import DistrictData, load_zone
+from tclflex.data.district_data import make_district_data
+from tclflex.errors import ConfigError
+from tclflex.forecast.base import make_forecaster
+from tclflex.forecast.evaluation import baseline, score
+from tclflex.forecast.features import building_stats, load_batch, solar_batch, zone_series
+from tclflex.forecast.train import Normaliser, TrainConfig, _windows, fit_model, load_weights, predict, save_weights
+
+torch = pytest.importorskip("torch")  # a dev install has it; a skip fails the run (conftest)
+
+from tclflex.forecast.learned import Seq2SeqForecaster  # noqa: E402
+from tclflex.forecast.seq2seq import ModelConfig  # noqa: E402
+
+TINY = ModelConfig(hidden=8, attention=8, recurrent_dropout=0.3, batch_size=32, max_epochs=3, patience=5)
+
+
+def _changed_after(data: DistrictData, t: int, rng: np.random.Generator) -> DistrictData:
+    """The same district with every row after t replaced by noise (weather forecasts included)."""
+    weather = data.weather.copy()
+    weather[t + 1 :] = rng.uniform(-50, 50, weather[t + 1 :].shape)
+    series = data.series.copy()
+    series[:, t + 1 :] = rng.uniform(0, 100, series[:, t + 1 :].shape)
+    return make_district_data(
+        name=data.name, buildings=data.buildings, month=data.month, hour=data.hour, day_type=data.day_type,
+        daylight_savings=data.daylight_savings, weather=weather, series=series,
+    )  # fmt: skip
+
+
+def test_features_use_nothing_after_the_origin() -> None:
+    data = load_zone(1)
+    t = np.array([3000, 5000])
+    changed = _changed_after(data, 5000, np.random.default_rng(0))
+    stats = building_stats(data, 0)  # the history is fixed knowledge, computed once
+    a, b = zone_series(data, 0, stats), zone_series(changed, 0, stats)
+    bb = np.array([2, 7])
+    for name in ("weather_past", "weather_future", "building", "last"):
+        np.testing.assert_array_equal(
+            getattr(load_batch(a, t, bb, 24, 12), name), getattr(load_batch(b, t, bb, 24, 12), name)
+        )
+        np.testing.assert_array_equal(
+            getattr(solar_batch(a, t, 24, 12), name), getattr(solar_batch(b, t, 24, 12), name)
+        )
+
+
+def test_mape_definition_reproduces_spec_baselines() -> None:
+    from tclflex.forecast.train import all_series
+
+    scores = score(all_series((1, 2, 3, 4)), {"yesterday": baseline("yesterday")})["yesterday"]
+    # SPEC.md: same-hour-yesterday over the even months, 12 h: 26 % total, 37 % cooling, 59 % hot water, 55 % solar
+    assert 100 * scores["total_load_kwh"]["mape"]["mean"] == pytest.approx(26, abs=0.5)
+    assert 100 * scores["cooling_load_kwh"]["mape"]["mean"] == pytest.approx(37, abs=0.5)
+    assert 100 * scores["dhw_load_kwh"]["mape"]["mean"] == pytest.approx(59, abs=0.5)
+    assert 100 * scores["solar_w_per_kw"]["mape"]["mean"] == pytest.approx(55, abs=0.5)
+    assert scores["dhw_load_kwh"]["mape"]["n"] == 28 and scores["solar_w_per_kw"]["mape"]["n"] == 4
+
+
+@pytest.fixture(scope="module")
+def tiny_weights(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Tiny load and solar models trained for a few epochs on a few hundred windows of zone 1."""
+    out = tmp_path_factory.mktemp("weights")
+    series = [zone_series(load_zone(1), 0)]
+    norm = Normaliser.fit(series)
+    config = TrainConfig(zones=(1,), max_train_windows=400, seed=0)
+    for kind in ("load", "solar"):
+        model, info = fit_model(kind, series, norm, TINY, config, lambda _m: None)
+        save_weights(out / f"{kind}.pt", kind, model, TINY, norm, info)
+    return out
+
+
+def test_tiny_training_loss_falls_and_round_trips(tiny_weights: Path) -> None:
+    model, _, norm, blob = load_weights(tiny_weights / "load.pt")
+    history = blob["info"]["history"]
+    assert history[-1]["train_mse"] < history[0]["train_mse"]
+    series = [zone_series(load_zone(1), 0)]
+    w = _windows(series, "load", "test", 24, 12, norm)
+    w = {k: v[:50] for k, v in w.items()}
+    pred = predict(model, w)
+    assert pred.shape == (50, 12, 3) and np.isfinite(pred).all()
+    again, *_ = load_weights(tiny_weights / "load.pt")
+    np.testing.assert_array_equal(predict(again, w), pred)
+
+
+def test_training_is_deterministic_under_a_seed() -> None:
+    series = [zone_series(load_zone(1), 0)]
+    norm = Normaliser.fit(series)
+    config = TrainConfig(zones=(1,), max_train_windows=150, seed=3)
+    tiny = replace(TINY, max_epochs=1)
+    a, _ = fit_model("solar", series, norm, tiny, config, lambda _m: None)
+    b, _ = fit_model("solar", series, norm, tiny, config, lambda _m: None)
+    for (ka, va), (kb, vb) in zip(a.state_dict().items(), b.state_dict().items(), strict=True):
+        assert ka == kb and torch.equal(va, vb)
+
+
+def test_learned_forecaster_has_no_leakage(tiny_weights: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    data = load_zone(1)
+    t = 4000
+    changed = _changed_after(data, t, np.random.default_rng(1))
+    stats = building_stats(data, 0)
+    a = Seq2SeqForecaster(data, data, tiny_weights, stats)
+    b = Seq2SeqForecaster(changed, changed, tiny_weights, stats)
+    np.testing.assert_array_equal(a.net_demand_kwh(t, 24), b.net_demand_kwh(t, 24))
+    np.testing.assert_array_equal(a.thermal_loads_kwh(t, 12), b.thermal_loads_kwh(t, 12))
+    np.testing.assert_array_equal(a.outdoor_temperature_c(t, 12), b.outdoor_temperature_c(t, 12))
+    assert not np.array_equal(a.net_demand_kwh(t + 1, 24), b.net_demand_kwh(t + 1, 24))
+    net = a.net_demand_kwh(t, 24)
+    assert np.isfinite(net[:, :13]).all() and np.isnan(net[:, 13:]).all()  # 12 model leads, then truncation
+
+
+def test_missing_or_mismatched_weights(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="tclflex forecast train"):
+        load_weights(tmp_path / "load.pt")
+    (tmp_path / "load.pt").write_bytes(b"not a torch file")
+    with pytest.raises(ConfigError, match="rerun `tclflex forecast train`"):
+        load_weights(tmp_path / "load.pt")
+    with pytest.raises(ConfigError, match="tclflex forecast train"):
+        Seq2SeqForecaster(load_zone(1), load_zone(1), tmp_path / "nowhere")
+
+
+def test_seq2seq_needs_the_full_data() -> None:
+    from tclflex.protocol import protocol_data
+
+    test_split = protocol_data(load_zone(1), "test-split")
+    with pytest.raises(ConfigError, match="full data"):
+        make_forecaster("seq2seq", test_split, test_split)
