@@ -56,7 +56,7 @@ class ModelConfig:
     patience: int = 2
 
 
-class BilinearAttention(nn.Module):  # type: ignore[misc]
+class BilinearAttention(nn.Module):
     """score_j = (W_q h) . (W_k e_j); returns the context sum_j softmax(score)_j e_j."""
 
     def __init__(self, query: int, key: int, hidden: int) -> None:
@@ -71,7 +71,7 @@ class BilinearAttention(nn.Module):  # type: ignore[misc]
         return torch.einsum("ns,nsk->nk", weights, keys)
 
 
-class DropoutGRUCell(nn.Module):  # type: ignore[misc]
+class DropoutGRUCell(nn.Module):
     """A GRU cell whose recurrent dropout masks the hidden state where it enters the recurrent products only
     (as Keras's ``recurrent_dropout``, after Gal and Ghahramani), never the carried state itself: masking the
     carry would scale the state by 1 / (1 - p) at every step and make it explode."""
@@ -113,7 +113,7 @@ def _encode(cell: DropoutGRUCell, x: torch.Tensor, p: float, training: bool) -> 
     return torch.stack(states, dim=1)
 
 
-class LoadModel(nn.Module):  # type: ignore[misc]
+class LoadModel(nn.Module):
     """Total load, cooling load and hot-water load over the horizon (3 outputs)."""
 
     def __init__(self, weather_features: int, building_features: int, n_targets: int, config: ModelConfig) -> None:
@@ -159,7 +159,7 @@ class LoadModel(nn.Module):  # type: ignore[misc]
         return torch.stack(outputs, dim=1)
 
 
-class SolarModel(nn.Module):  # type: ignore[misc]
+class SolarModel(nn.Module):
     """Generation per kW over the horizon, from the weather only."""
 
     def __init__(self, weather_features: int, config: ModelConfig) -> None:

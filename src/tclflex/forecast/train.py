@@ -197,7 +197,7 @@ def fit_model(
             wp, wfut, bld, last, tgt = _model_inputs(train, order[start : start + model_config.batch_size])
             optimiser.zero_grad()
             loss = torch.mean((model(wp, wfut, bld, last, tgt, model_config.teacher_forcing) - tgt) ** 2)
-            loss.backward()
+            loss.backward()  # type: ignore[no-untyped-call]
             optimiser.step()
             total += float(loss.detach()) * len(last)
         val_loss = _evaluate_loss(model, val)
@@ -290,6 +290,7 @@ def load_weights(path: Path) -> tuple[Any, Any, Normaliser, dict[str, Any]]:
             raise ValueError(f"format {blob.get('format')!r}, expected {WEIGHTS_FORMAT}")
         config = ModelConfig(**blob["model_config"])
         info = blob["info"]
+        model: LoadModel | SolarModel
         if blob["kind"] == "load":
             model = LoadModel(info["weather_features"], info["building_features"], info["n_targets"], config)
         else:
