@@ -11,6 +11,7 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from tclflex import cost
 from tclflex.data import ZONES, DistrictData, load_folder, load_zone
@@ -87,12 +88,29 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from tclflex import experiment
     from tclflex.config import RunConfig, load_config
 
     config = load_config(args.config) if args.config else RunConfig()
     if args.forecaster is not None:
         config = config.replace(forecaster=args.forecaster)
+    if config.forecaster not in FORECASTER_NAMES:
+        raise ConfigError(f"forecaster must be one of {FORECASTER_NAMES}, got {config.forecaster!r}")
+    return _run_jobs(args, config, "scheme", f"ours ({config.forecaster})")
+
+
+def _cmd_baseline(args: argparse.Namespace) -> int:
+    from tclflex.baselines.rl import RLConfig, rl_config_from_dict
+    from tclflex.config import read_table
+
+    config = rl_config_from_dict(read_table(args.config)) if args.config else RLConfig()
+    if args.passes is not None:
+        config = rl_config_from_dict(config.to_dict() | {"passes": args.passes})
+    return _run_jobs(args, config, args.method, args.method.upper())
+
+
+def _run_jobs(args: argparse.Namespace, config: Any, method: str, label: str) -> int:
+    from tclflex import experiment
+
     if args.seeds < 1:
         raise ConfigError(f"--seeds must be at least 1, got {args.seeds}")
     zones = [args.data] if args.data is not None else (list(map(str, ZONES)) if args.zone == "all" else [args.zone])
@@ -101,9 +119,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if args.hours is not None:
             district, _ = protocol_district(data, args.protocol)
             parse_hours(args.hours, district.n_hours)
-    if config.forecaster not in FORECASTER_NAMES:
-        raise ConfigError(f"forecaster must be one of {FORECASTER_NAMES}, got {config.forecaster!r}")
-    jobs = experiment.jobs_for(zones, [args.protocol], args.seeds, args.hours)
+    jobs = experiment.jobs_for(zones, [args.protocol], args.seeds, args.hours, method)
     out = Path(args.out) if args.out else None
     todo = experiment.prepare_out(out, config, jobs, args.resume) if out is not None else jobs
 
@@ -119,7 +135,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     order = {j: k for k, j in enumerate(jobs)}
     results.sort(key=lambda item: order[item[0]])
     rows = experiment.summarise(results)
-    table = experiment.format_summary(rows, f"ours ({config.forecaster})")
+    table = experiment.format_summary(rows, label)
     if out is not None:
         experiment.write_summary(out, rows, table)
     if args.json:
@@ -214,6 +230,27 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--jobs", type=int, help="worker processes (default: one per core, at most one per pass)")
     run.add_argument("--json", action="store_true", help="machine-readable output (one object per seed)")
     run.set_defaults(func=_cmd_run)
+
+    bl = sub.add_parser(
+        "baseline",
+        help="the model-free baselines: TD3 (one agent per building) or central PPO, learning online",
+        description="Train TD3 (nine agents in lockstep) or PPO (one central agent) online over the evaluated "
+        "pass(es) with the 2020 reward, and score the (last) pass.",
+    )
+    bl.add_argument("method", choices=["td3", "ppo"])
+    where = bl.add_mutually_exclusive_group()
+    where.add_argument("--zone", choices=[*map(str, ZONES), "all"], default="1", help="default 1")
+    where.add_argument("--data", metavar="DIR", help="a district folder of your own")
+    bl.add_argument("--protocol", choices=PROTOCOLS, default="full-year", help="default full-year")
+    bl.add_argument("--hours", metavar="START:END", help="hours of the protocol's data (default: all but the last)")
+    bl.add_argument("--seeds", type=int, default=5, help="number of seeds, 0..N-1 (default 5)")
+    bl.add_argument("--passes", type=int, help="passes over the period (default 1, the paper's); the last is scored")
+    bl.add_argument("--config", metavar="FILE", help="hyper-parameters, TOML or YAML ([td3], [ppo], passes)")
+    bl.add_argument("--out", metavar="DIR", help="write configuration, per-seed results and summaries here")
+    bl.add_argument("--resume", action="store_true", help="finish the passes missing in --out")
+    bl.add_argument("--jobs", type=int, help="worker processes (default: one per core, at most one per pass)")
+    bl.add_argument("--json", action="store_true", help="machine-readable output (one object per seed)")
+    bl.set_defaults(func=_cmd_baseline)
 
     fc = sub.add_parser("forecast", help="train or score the seq2seq forecasters (Table II)")
     fc_sub = fc.add_subparsers(dest="forecast_command", required=True)

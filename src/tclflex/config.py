@@ -106,7 +106,15 @@ def config_from_dict(values: dict[str, Any]) -> RunConfig:
 
 
 def load_config(path: str | Path) -> RunConfig:
-    """Read a TOML (``.toml``) or YAML (``.yaml``/``.yml``) configuration file."""
+    """Read a TOML (``.toml``) or YAML (``.yaml``/``.yml``) configuration file of the scheme."""
+    try:
+        return config_from_dict(read_table(path))
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from exc
+
+
+def read_table(path: str | Path) -> dict[str, Any]:
+    """The nested keys of a TOML (``.toml``) or YAML (``.yaml``/``.yml``) file."""
     p = Path(path)
     try:
         text = p.read_text()
@@ -128,10 +136,9 @@ def load_config(path: str | Path) -> RunConfig:
             raise ConfigError(f"{p}: not valid YAML ({exc})") from exc
     else:
         raise ConfigError(f"{p}: a configuration is a .toml, .yaml or .yml file")
-    try:
-        return config_from_dict(values)
-    except ConfigError as exc:
-        raise ConfigError(f"{p}: {exc}") from exc
+    if not isinstance(values, dict):
+        raise ConfigError(f"{p}: the configuration must be a table of keys")
+    return values
 
 
 def config_json(config: RunConfig) -> str:

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from tclflex import cost
-from tclflex.config import RunConfig, config_from_dict
+from tclflex.config import config_from_dict
 from tclflex.control.parameters import PARAMETER_NAMES
 from tclflex.data import DistrictData, load_folder, load_zone
 from tclflex.errors import ConfigError
@@ -46,12 +46,14 @@ Report = Callable[[str], None]
 
 @dataclass(frozen=True)
 class Job:
-    """One pass: a district (bundled zone or folder), a protocol, a seed."""
+    """One pass of a method (the scheme, ``td3`` or ``ppo``) on a district (bundled zone or folder), a protocol
+    and a seed."""
 
     zone: str  # "1".."4", or the folder's path for --data
     protocol: str
     seed: int
     hours: str | None  # START:END of the protocol's data, or None for the default period
+    method: str = "scheme"
 
     @property
     def key(self) -> str:
@@ -70,13 +72,15 @@ def _write_atomic(path: Path, text: str) -> None:
 
 
 def run_job(
-    job: Job, config: RunConfig, out: Path | None, progress: Callable[[int, int, float], None] | None
+    job: Job, config: Any, out: Path | None, progress: Callable[[int, int, float], None] | None
 ) -> dict[str, Any]:
     """Run one pass and write its folder; returns the result object of ``result.json``."""
     data = _data(job.zone)
     district, hours = protocol_district(data, job.protocol)
     if job.hours is not None:
         hours = parse_hours(job.hours, district.n_hours)
+    if job.method != "scheme":
+        return _run_rl_job(job, config, district, hours, out, progress)
     training = training_net_demand(no_storage_net_kwh(data), data.month)
     t0 = time.perf_counter()
     run: SchemeRun = run_scheme(
@@ -109,13 +113,51 @@ def run_job(
     return result
 
 
+def _run_rl_job(
+    job: Job,
+    config: Any,
+    district: Any,
+    hours: slice,
+    out: Path | None,
+    progress: Callable[[int, int, float], None] | None,
+) -> dict[str, Any]:
+    from tclflex.baselines.rl import RUNNERS
+
+    def steps(done: int, total: int) -> None:
+        if progress is not None:
+            progress(done, total, float("nan"))
+
+    run = RUNNERS[job.method](district, hours, config, job.seed, steps)
+    result = run.evaluation.to_json() | {
+        "seed": job.seed,
+        "seconds": run.seconds,
+        "pass_scores": run.pass_scores,
+        "method": job.method,
+    }
+    if out is not None:
+        folder = out / job.key
+        folder.mkdir(parents=True, exist_ok=True)
+        _write_atomic(folder / "result.json", json.dumps(result, indent=2))
+    return result
+
+
+def _config_from_dict(method: str, values: dict[str, Any]) -> Any:
+    if method == "scheme":
+        return config_from_dict(values)
+    from tclflex.baselines.rl import rl_config_from_dict
+
+    return rl_config_from_dict(values)
+
+
 def _run_job_in_worker(job: Job, config_dict: dict[str, Any], out: str | None) -> dict[str, Any]:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    return run_job(job, config_from_dict(config_dict), Path(out) if out else None, None)
+    return run_job(job, _config_from_dict(job.method, config_dict), Path(out) if out else None, None)
 
 
-def jobs_for(zones: Sequence[str], protocols: Sequence[str], seeds: int, hours: str | None) -> list[Job]:
-    return [Job(z, p, s, hours) for z in zones for p in protocols for s in range(seeds)]
+def jobs_for(
+    zones: Sequence[str], protocols: Sequence[str], seeds: int, hours: str | None, method: str = "scheme"
+) -> list[Job]:
+    return [Job(z, p, s, hours, method) for z in zones for p in protocols for s in range(seeds)]
 
 
 def _options(jobs: Sequence[Job]) -> dict[str, Any]:
@@ -127,7 +169,7 @@ def _options(jobs: Sequence[Job]) -> dict[str, Any]:
     }
 
 
-def prepare_out(out: Path, config: RunConfig, jobs: Sequence[Job], resume: bool) -> list[Job]:
+def prepare_out(out: Path, config: Any, jobs: Sequence[Job], resume: bool) -> list[Job]:
     """Check the output folder; the jobs still to run (all of them unless resuming)."""
     meta = {"config": config.to_dict(), "options": _options(jobs)}
     config_path = out / "config.json"
@@ -144,7 +186,7 @@ def prepare_out(out: Path, config: RunConfig, jobs: Sequence[Job], resume: bool)
 
 
 def run_all(
-    jobs: Sequence[Job], config: RunConfig, out: Path | None, *, n_workers: int = 1, report: Report | None = None
+    jobs: Sequence[Job], config: Any, out: Path | None, *, n_workers: int = 1, report: Report | None = None
 ) -> Iterator[tuple[Job, dict[str, Any]]]:
     """Run the jobs (in worker processes when n_workers > 1), yielding each result as it finishes."""
     say = report or (lambda _msg: None)
@@ -156,7 +198,10 @@ def run_all(
                 now = time.perf_counter()
                 if now - last[0] > 2.0 or day == days:
                     last[0] = now
-                    say(f"  {job.key}: day {day}/{days}, score so far {score:.2f}")
+                    if np.isnan(score):
+                        say(f"  {job.key}: step {day}/{days}")
+                    else:
+                        say(f"  {job.key}: day {day}/{days}, score so far {score:.2f}")
 
             result = run_job(job, config, out, progress)
             say(f"[{k + 1}/{len(jobs)}] {job.key}: score {result['score']:.2f} ({result['seconds']:.1f} s)")
@@ -199,6 +244,7 @@ def summarise(results: Sequence[tuple[Job, dict[str, Any]]]) -> list[dict[str, A
         metrics = {m: np.array([r["metrics"][m] for r in items]) for m in cost.SCORE_METRICS}
         rows.append(
             {
+                "method": items[0].get("method", "scheme"),
                 "zone": items[0]["zone"],
                 "protocol": protocol,
                 "hours": items[0]["hours"],
@@ -249,7 +295,7 @@ def write_summary(out: Path, rows: Sequence[dict[str, Any]], table: str) -> None
             ns = r["no_storage"]
             writer.writerow([r["zone"], r["protocol"], "no_storage", 1, ns["score"], 0.0,
                              *(ns["metrics"][m] for m in cost.SCORE_METRICS)])  # fmt: skip
-            writer.writerow([r["zone"], r["protocol"], "scheme", r["seeds"], r["score_mean"], r["score_std"],
+            writer.writerow([r["zone"], r["protocol"], r["method"], r["seeds"], r["score_mean"], r["score_std"],
                              *(r["metrics_mean"][m] for m in cost.SCORE_METRICS)])  # fmt: skip
     _write_atomic(out / "table.txt", table + "\n")
 

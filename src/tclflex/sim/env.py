@@ -114,6 +114,12 @@ class _DistrictEnv(gym.Env[Any, Any]):
         self._t = self.hours.start
         self._soc = np.zeros((1, b, 2))
         self._net: list[float] = []
+        self._actions: list[FloatArray] = []
+
+    @property
+    def episode_actions(self) -> FloatArray:
+        """(n, B, 2) the tank actions of the episode so far, as the simulator received them."""
+        return np.array(self._actions).reshape(-1, self.district.n_buildings, 2)
 
     # -- the part that differs between the two classes -------------------------------------------------
     def _to_tank_actions(self, action: Any) -> FloatArray:
@@ -135,12 +141,14 @@ class _DistrictEnv(gym.Env[Any, Any]):
         self._t = self.hours.start
         self._soc = np.zeros((1, self.district.n_buildings, 2))
         self._net = []
+        self._actions = []
         return self._observe(), {"hour": self._t}
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         if self._t >= self.hours.stop:
             raise ActionsError("the episode is over: call reset()")
         tank_actions = self._to_tank_actions(action)
+        self._actions.append(tank_actions)
         result = step(self.district, self._soc, tank_actions[None], self._t)
         self._soc = result.soc_kwh
         rewards = reward_2020(result.building_net_kwh[0])
