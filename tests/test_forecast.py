@@ -43,7 +43,7 @@ def test_features_use_nothing_after_the_origin() -> None:
     stats = building_stats(data, 0)  # the history is fixed knowledge, computed once
     a, b = zone_series(data, 0, stats), zone_series(changed, 0, stats)
     bb = np.array([2, 7])
-    for name in ("weather_past", "weather_future", "building", "last"):
+    for name in ("weather_past", "weather_future", "building", "last", "lags"):
         np.testing.assert_array_equal(
             getattr(load_batch(a, t, bb, 24, 12), name), getattr(load_batch(b, t, bb, 24, 12), name)
         )

@@ -18,6 +18,7 @@ through rows <= t (a test changes every later row and checks it).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -210,7 +211,9 @@ class Batch:
     """Model inputs for N windows (numpy, float32 when converted).
 
     weather_past: (N, L, 4 + 6); weather_future: (N, H, 4 + 6); building: (N, L, 8 + S + 6);
-    targets: (N, H, 3); last: (N, 3) the targets at the origin (the decoder's first input).
+    targets: (N, H, K); last: (N, K) the targets at the origin (the decoder's first input);
+    lags: (N, H, 4 + 2K) for each target hour t+k, the weather and the targets of the same hour a day before
+    (t+k-24) and the targets a week before (t+k-168): rows <= t for every lead up to 24 h.
     """
 
     weather_past: FloatArray
@@ -218,6 +221,14 @@ class Batch:
     building: FloatArray
     targets: FloatArray
     last: FloatArray
+    lags: FloatArray
+
+
+def _lags(weather: FloatArray, values: Callable[[IntArray], FloatArray], future: IntArray) -> FloatArray:
+    """(N, H, 4 + 2K): the weather and ``values(hours)`` at future-24, and ``values`` at future-168 (>= 0)."""
+    day = np.maximum(future - 24, 0)
+    week = np.maximum(future - 168, 0)
+    return np.concatenate([weather[day], values(day), values(week)], axis=-1)
 
 
 def load_batch(series: ZoneSeries, t: IntArray, b: IntArray, lookback: int, horizon: int) -> Batch:
@@ -232,7 +243,8 @@ def load_batch(series: ZoneSeries, t: IntArray, b: IntArray, lookback: int, hori
     static = np.repeat(series.static[b][:, None, :], lookback, axis=1)
     building = np.concatenate([series.building[past, b[:, None]], static, series.time[past]], axis=-1)
     targets = series.targets[np.minimum(future, len(series.month) - 1), b[:, None]]
-    return Batch(weather_past, weather_future, building, targets, series.targets[t, b])
+    lags = _lags(series.weather, lambda hours: series.targets[hours, b[:, None]], future)
+    return Batch(weather_past, weather_future, building, targets, series.targets[t, b], lags)
 
 
 def solar_batch(series: ZoneSeries, t: IntArray, lookback: int, horizon: int) -> Batch:
@@ -245,4 +257,5 @@ def solar_batch(series: ZoneSeries, t: IntArray, lookback: int, horizon: int) ->
     weather_future = np.concatenate([wf, time_future], axis=-1)
     solar = series.solar
     targets = solar[np.minimum(future, len(solar) - 1)][..., None]
-    return Batch(weather_past, weather_future, solar[past][..., None], targets, solar[t][:, None])
+    lags = _lags(series.weather, lambda hours: solar[hours][..., None], future)
+    return Batch(weather_past, weather_future, solar[past][..., None], targets, solar[t][:, None], lags)

@@ -3,7 +3,8 @@
 * :class:`LoadModel`: a weather encoder (GRU over the look-back's actual weather followed by the horizon's
   forecast weather, time features appended) and a building-state encoder (GRU over the look-back's building
   states with the static attributes and time features); a GRU decoder with two attention modules, one per
-  encoder, producing the H hours autoregressively (each step's output is the next step's input).
+  encoder, producing the H hours autoregressively (each step's output is the next step's input; each step also reads the
+  weather and the targets of the same hour one day and one week before, all in the past).
 * :class:`SolarModel`: a GRU encoder over the weather only and a GRU decoder with one attention module.
 
 Attention is bilinear, after Bahdanau: score_j = (W_q h) . (W_k e_j) with ``attention`` hidden units, softmax
@@ -116,13 +117,15 @@ def _encode(cell: DropoutGRUCell, x: torch.Tensor, p: float, training: bool) -> 
 class LoadModel(nn.Module):
     """Total load, cooling load and hot-water load over the horizon (3 outputs)."""
 
-    def __init__(self, weather_features: int, building_features: int, n_targets: int, config: ModelConfig) -> None:
+    def __init__(
+        self, weather_features: int, building_features: int, n_targets: int, config: ModelConfig, lag_features: int
+    ) -> None:
         super().__init__()
         self.config = config
         h = config.hidden
         self.weather_cell = DropoutGRUCell(weather_features, h)
         self.building_cell = DropoutGRUCell(building_features, h)
-        self.decoder_cell = DropoutGRUCell(n_targets + weather_features, h)
+        self.decoder_cell = DropoutGRUCell(n_targets + weather_features + lag_features, h)
         self.init = nn.Linear(2 * h, h)
         self.attend_weather = BilinearAttention(h, h, config.attention)
         self.attend_building = BilinearAttention(h, h, config.attention)
@@ -134,6 +137,7 @@ class LoadModel(nn.Module):
         weather_future: torch.Tensor,
         building: torch.Tensor,
         last: torch.Tensor,
+        lags: torch.Tensor,
         targets: torch.Tensor | None = None,
         teacher_forcing: float = 0.0,
     ) -> torch.Tensor:
@@ -148,7 +152,7 @@ class LoadModel(nn.Module):
         prev = last
         outputs = []
         for j in range(weather_future.shape[1]):
-            step_input = self.decoder_cell.input_map(torch.cat([prev, weather_future[:, j]], dim=1))
+            step_input = self.decoder_cell.input_map(torch.cat([prev, weather_future[:, j], lags[:, j]], dim=1))
             h = self.decoder_cell.step(step_input, h, mask)
             ctx_w = self.attend_weather(h, enc_w, proj_w)
             ctx_b = self.attend_building(h, enc_b, proj_b)
@@ -162,12 +166,12 @@ class LoadModel(nn.Module):
 class SolarModel(nn.Module):
     """Generation per kW over the horizon, from the weather only."""
 
-    def __init__(self, weather_features: int, config: ModelConfig) -> None:
+    def __init__(self, weather_features: int, config: ModelConfig, lag_features: int) -> None:
         super().__init__()
         self.config = config
         h = config.hidden
         self.encoder_cell = DropoutGRUCell(weather_features, h)
-        self.decoder_cell = DropoutGRUCell(1 + weather_features, h)
+        self.decoder_cell = DropoutGRUCell(1 + weather_features + lag_features, h)
         self.attend = BilinearAttention(h, h, config.attention)
         self.out = nn.Linear(2 * h, 1)
 
@@ -177,6 +181,7 @@ class SolarModel(nn.Module):
         weather_future: torch.Tensor,
         building: torch.Tensor,
         last: torch.Tensor,
+        lags: torch.Tensor,
         targets: torch.Tensor | None = None,
         teacher_forcing: float = 0.0,
     ) -> torch.Tensor:
@@ -189,7 +194,7 @@ class SolarModel(nn.Module):
         prev = last
         outputs = []
         for j in range(weather_future.shape[1]):
-            step_input = self.decoder_cell.input_map(torch.cat([prev, weather_future[:, j]], dim=1))
+            step_input = self.decoder_cell.input_map(torch.cat([prev, weather_future[:, j], lags[:, j]], dim=1))
             h = self.decoder_cell.step(step_input, h, mask)
             y = self.out(torch.cat([h, self.attend(h, enc, proj)], dim=1))
             outputs.append(y)

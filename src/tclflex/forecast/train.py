@@ -42,7 +42,7 @@ from tclflex.forecast.features import (
 FloatArray = NDArray[np.float64]
 Report = Callable[[str], None]
 TARGET_NAMES: tuple[str, ...] = (*LOAD_TARGETS, SOLAR_TARGET)
-WEIGHTS_FORMAT = 1
+WEIGHTS_FORMAT = 2
 
 
 @dataclass(frozen=True)
@@ -104,11 +104,14 @@ def normalise_load(batch: Batch, series: ZoneSeries, b: NDArray[np.int64], norm:
     bld[..., n_state : n_state + n_static] = (bld[..., n_state : n_state + n_static] - sm) / ss
     target_cols = [0, 6, 7]
     tm, ts = mean_b[b][:, target_cols], std_b[b][:, target_cols]
+    lag_mean = np.concatenate([np.broadcast_to(wm[:4], (len(b), 4)), tm, tm], axis=1)[:, None, :]
+    lag_std = np.concatenate([np.broadcast_to(ws[:4], (len(b), 4)), ts, ts], axis=1)[:, None, :]
     return {
         "weather_past": ((batch.weather_past - wm) / ws).astype(np.float32),
         "weather_future": ((batch.weather_future - wm) / ws).astype(np.float32),
         "building": bld.astype(np.float32),
         "last": ((batch.last - tm) / ts).astype(np.float32),
+        "lags": ((batch.lags - lag_mean) / lag_std).astype(np.float32),
         "targets": ((batch.targets - tm[:, None, :]) / ts[:, None, :]).astype(np.float32),
         "target_mean": tm,
         "target_std": ts,
@@ -125,6 +128,9 @@ def normalise_solar(batch: Batch, norm: Normaliser) -> dict[str, FloatArray]:
         "weather_future": ((batch.weather_future - wm) / ws).astype(np.float32),
         "building": np.zeros((batch.last.shape[0], 1, 1), dtype=np.float32),
         "last": (batch.last / SOLAR_SCALE).astype(np.float32),
+        "lags": np.concatenate(
+            [(batch.lags[..., :4] - wm[:4]) / ws[:4], batch.lags[..., 4:] / SOLAR_SCALE], axis=-1
+        ).astype(np.float32),
         "targets": (batch.targets / SOLAR_SCALE).astype(np.float32),
         "target_mean": np.zeros((batch.last.shape[0], 1)),
         "target_std": np.full((batch.last.shape[0], 1), SOLAR_SCALE),
@@ -158,7 +164,7 @@ def _model_inputs(w: dict[str, FloatArray], idx: NDArray[np.int64]) -> tuple[Any
     import torch
 
     return tuple(torch.from_numpy(np.ascontiguousarray(w[k][idx])) for k in
-                 ("weather_past", "weather_future", "building", "last", "targets"))  # fmt: skip
+                 ("weather_past", "weather_future", "building", "last", "lags", "targets"))  # fmt: skip
 
 
 def fit_model(
@@ -180,10 +186,11 @@ def fit_model(
         train = {k: v[keep] for k, v in train.items()}
         n_train = len(keep)
     wf = train["weather_past"].shape[-1]
+    n_lag = train["lags"].shape[-1]
     model = (
-        LoadModel(wf, train["building"].shape[-1], train["last"].shape[-1], model_config)
+        LoadModel(wf, train["building"].shape[-1], train["last"].shape[-1], model_config, n_lag)
         if kind == "load"
-        else SolarModel(wf, model_config)
+        else SolarModel(wf, model_config, n_lag)
     )
     optimiser = torch.optim.Adam(model.parameters(), lr=model_config.learning_rate)
     best, best_state, stale = math.inf, None, 0
@@ -194,9 +201,9 @@ def fit_model(
         order = rng.permutation(n_train)
         total = 0.0
         for start in range(0, n_train, model_config.batch_size):
-            wp, wfut, bld, last, tgt = _model_inputs(train, order[start : start + model_config.batch_size])
+            wp, wfut, bld, last, lags, tgt = _model_inputs(train, order[start : start + model_config.batch_size])
             optimiser.zero_grad()
-            loss = torch.mean((model(wp, wfut, bld, last, tgt, model_config.teacher_forcing) - tgt) ** 2)
+            loss = torch.mean((model(wp, wfut, bld, last, lags, tgt, model_config.teacher_forcing) - tgt) ** 2)
             loss.backward()  # type: ignore[no-untyped-call]
             optimiser.step()
             total += float(loss.detach()) * len(last)
@@ -224,6 +231,7 @@ def fit_model(
         "weather_features": wf,
         "building_features": int(train["building"].shape[-1]),
         "n_targets": int(train["last"].shape[-1]),
+        "lag_features": int(n_lag),
     }
     return model, info
 
@@ -235,8 +243,8 @@ def _evaluate_loss(model: Any, w: dict[str, FloatArray], batch: int = 2048) -> f
     total, n = 0.0, len(w["last"])
     with torch.no_grad():
         for start in range(0, n, batch):
-            wp, wf, bld, last, tgt = _model_inputs(w, np.arange(start, min(n, start + batch)))
-            total += float(torch.sum((model(wp, wf, bld, last) - tgt) ** 2)) / tgt[0].numel()
+            wp, wf, bld, last, lags, tgt = _model_inputs(w, np.arange(start, min(n, start + batch)))
+            total += float(torch.sum((model(wp, wf, bld, last, lags) - tgt) ** 2)) / tgt[0].numel()
     return total / n
 
 
@@ -249,8 +257,8 @@ def predict(model: Any, w: dict[str, FloatArray], batch: int = 4096) -> FloatArr
     with torch.no_grad():
         for start in range(0, len(w["last"]), batch):
             idx = np.arange(start, min(len(w["last"]), start + batch))
-            wp, wf, bld, last, _ = _model_inputs(w, idx)
-            out.append(model(wp, wf, bld, last).numpy())
+            wp, wf, bld, last, lags, _ = _model_inputs(w, idx)
+            out.append(model(wp, wf, bld, last, lags).numpy())
     pred = np.concatenate(out).astype(np.float64)
     return np.asarray(pred * w["target_std"][:, None, :] + w["target_mean"][:, None, :])
 
@@ -292,9 +300,11 @@ def load_weights(path: Path) -> tuple[Any, Any, Normaliser, dict[str, Any]]:
         info = blob["info"]
         model: LoadModel | SolarModel
         if blob["kind"] == "load":
-            model = LoadModel(info["weather_features"], info["building_features"], info["n_targets"], config)
+            model = LoadModel(
+                info["weather_features"], info["building_features"], info["n_targets"], config, info["lag_features"]
+            )
         else:
-            model = SolarModel(info["weather_features"], config)
+            model = SolarModel(info["weather_features"], config, info["lag_features"])
         model.load_state_dict(blob["state_dict"])
     except Exception as exc:  # a file of another version or shape
         raise ConfigError(f"{path}: weights do not match this tclflex ({exc}); rerun `tclflex forecast train`") from exc
