@@ -10,7 +10,8 @@ Observation scaling: each observation entry is mapped from its space's bounds to
 TD3: nine independent stable-baselines3 TD3 learners stepped in lockstep: each one sees its own building's
 observation and reward (``info["building_rewards"]``), acts with Gaussian exploration noise (uniform random
 actions for the first ``learning_starts`` steps), stores its transitions in its own replay buffer and takes
-``gradient_steps`` updates every step. PPO: one stable-baselines3 PPO policy over the central environment.
+``gradient_steps`` updates every step. PPO: one stable-baselines3 PPO policy over the central environment, its
+actions rescaled from [-1, 1] to the declared bounds (as stable-baselines3 recommends for Gaussian policies).
 """
 
 from __future__ import annotations
@@ -66,6 +67,8 @@ class PPOConfig:
     Attributes:
         learning_rate, n_steps, batch_size, n_epochs, gamma: as in stable-baselines3.
         net_arch: hidden layers of the policy and the value function.
+        log_std_init: the Gaussian policy's initial log standard deviation in the rescaled action space [-1, 1]
+            (stable-baselines3's default 0 makes the first policy nearly bang-bang between the bounds).
     """
 
     learning_rate: float = 3e-4
@@ -74,6 +77,7 @@ class PPOConfig:
     n_epochs: int = 10
     gamma: float = 0.99
     net_arch: tuple[int, ...] = (64, 64)
+    log_std_init: float = -1.0
 
 
 @dataclass(frozen=True)
@@ -245,17 +249,23 @@ def run_ppo(district: District, hours: slice, config: RLConfig, seed: int, progr
     costs: list[Evaluation] = []
     pass_actions: list[FloatArray] = []
 
+    bound = cast(spaces.Box, base.action_space).high.astype(np.float64)
+
     class Scaled(gym.Wrapper[Any, Any, Any, Any]):
+        """Observations to [-1, 1] by their bounds; actions from [-1, 1] to the declared bounds."""
+
         def __init__(self, env: CentralEnv) -> None:
             super().__init__(env)
             self.observation_space = spaces.Box(-1.0, 1.0, env.observation_space.shape, dtype=np.float32)
+            self.action_space = spaces.Box(-1.0, 1.0, env.action_space.shape, dtype=np.float32)
 
         def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
             obs, info = self.env.reset(**kwargs)
             return scaler(obs), info
 
         def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
-            obs, reward, terminated, truncated, info = self.env.step(action)
+            scaled = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0) * bound
+            obs, reward, terminated, truncated, info = self.env.step(scaled)
             if terminated:
                 costs.append(info["cost"])
                 pass_actions.append(base.episode_actions)
@@ -279,7 +289,7 @@ def run_ppo(district: District, hours: slice, config: RLConfig, seed: int, progr
         batch_size=cfg.batch_size,
         n_epochs=cfg.n_epochs,
         gamma=cfg.gamma,
-        policy_kwargs={"net_arch": list(cfg.net_arch)},
+        policy_kwargs={"net_arch": list(cfg.net_arch), "log_std_init": cfg.log_std_init},
         seed=seed,
         device="cpu",
     )
