@@ -181,6 +181,20 @@ def _cmd_forecast_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_pass_options(parser: argparse.ArgumentParser) -> None:
+    """The options shared by the commands that run online passes over zones, protocols and seeds."""
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--zone", choices=[*map(str, ZONES), "all"], default="1", help="default 1")
+    where.add_argument("--data", metavar="DIR", help="a district folder of your own")
+    parser.add_argument("--protocol", choices=PROTOCOLS, default="full-year", help="default full-year")
+    parser.add_argument("--hours", metavar="START:END", help="hours of the protocol's data (default: all but the last)")
+    parser.add_argument("--seeds", type=int, default=5, help="number of seeds, 0..N-1 (default 5)")
+    parser.add_argument("--out", metavar="DIR", help="write configuration, per-seed results and summaries here")
+    parser.add_argument("--resume", action="store_true", help="finish the passes missing in --out")
+    parser.add_argument("--jobs", type=int, help="worker processes (default: one per core, at most one per pass)")
+    parser.add_argument("--json", action="store_true", help="machine-readable output (one object per seed)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tclflex", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -217,18 +231,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run the aggregator (filter + apportioning, trained by the evolution strategy) and the "
         "building controllers (tracking QP, parameter learning) online over one pass, for each seed.",
     )
-    where = run.add_mutually_exclusive_group()
-    where.add_argument("--zone", choices=[*map(str, ZONES), "all"], default="1", help="default 1")
-    where.add_argument("--data", metavar="DIR", help="a district folder of your own")
-    run.add_argument("--protocol", choices=PROTOCOLS, default="full-year", help="default full-year")
-    run.add_argument("--hours", metavar="START:END", help="hours of the protocol's data (default: all but the last)")
-    run.add_argument("--seeds", type=int, default=5, help="number of seeds, 0..N-1 (default 5)")
+    _add_pass_options(run)
     run.add_argument("--forecaster", choices=list(FORECASTER_NAMES), help="overrides the configuration's (oracle)")
     run.add_argument("--config", metavar="FILE", help="hyper-parameters, TOML or YAML (unknown keys are errors)")
-    run.add_argument("--out", metavar="DIR", help="write configuration, per-seed results and summaries here")
-    run.add_argument("--resume", action="store_true", help="finish the passes missing in --out")
-    run.add_argument("--jobs", type=int, help="worker processes (default: one per core, at most one per pass)")
-    run.add_argument("--json", action="store_true", help="machine-readable output (one object per seed)")
     run.set_defaults(func=_cmd_run)
 
     bl = sub.add_parser(
@@ -238,18 +243,9 @@ def build_parser() -> argparse.ArgumentParser:
         "pass(es) with the 2020 reward, and score the (last) pass.",
     )
     bl.add_argument("method", choices=["td3", "ppo"])
-    where = bl.add_mutually_exclusive_group()
-    where.add_argument("--zone", choices=[*map(str, ZONES), "all"], default="1", help="default 1")
-    where.add_argument("--data", metavar="DIR", help="a district folder of your own")
-    bl.add_argument("--protocol", choices=PROTOCOLS, default="full-year", help="default full-year")
-    bl.add_argument("--hours", metavar="START:END", help="hours of the protocol's data (default: all but the last)")
-    bl.add_argument("--seeds", type=int, default=5, help="number of seeds, 0..N-1 (default 5)")
+    _add_pass_options(bl)
     bl.add_argument("--passes", type=int, help="passes over the period (default 1, the paper's); the last is scored")
     bl.add_argument("--config", metavar="FILE", help="hyper-parameters, TOML or YAML ([td3], [ppo], passes)")
-    bl.add_argument("--out", metavar="DIR", help="write configuration, per-seed results and summaries here")
-    bl.add_argument("--resume", action="store_true", help="finish the passes missing in --out")
-    bl.add_argument("--jobs", type=int, help="worker processes (default: one per core, at most one per pass)")
-    bl.add_argument("--json", action="store_true", help="machine-readable output (one object per seed)")
     bl.set_defaults(func=_cmd_baseline)
 
     fc = sub.add_parser("forecast", help="train or score the seq2seq forecasters (Table II)")
