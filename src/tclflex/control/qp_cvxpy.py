@@ -12,6 +12,7 @@ CVXPY is an optional dependency (``pip install 'tclflex[cvxpy]'``); it is import
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -101,21 +102,31 @@ def _run(
     return out, int(Status.OPTIMAL), iters
 
 
-def solve_cvxpy(problem: TrackingProblem) -> TrackingSolution:
-    """Build and solve one CVXPY problem per QP of the batch."""
-    cp = _cvxpy()
+def _each_problem(
+    problem: TrackingProblem, solve_one: Callable[[int, list[int]], tuple[FloatArray, int, int]]
+) -> TrackingSolution:
+    """Solve problem by problem: no tank -> nothing to do; bad input -> the fallback; else ``solve_one``."""
     results = []
     for p in range(problem.n_problems):
         tanks = [k for k in (0, 1) if problem.has_tank[p, k]]
         if not tanks:
             results.append((np.zeros((problem.horizon, 2)), int(Status.OPTIMAL), 0))
-            continue
-        if not _valid(problem, p, tanks):
+        elif not _valid(problem, p, tanks):
             results.append((_fallback_for(problem, p), int(Status.INVALID_INPUT), 0))
-            continue
-        prob, var = _build(cp, problem, p, tanks)
-        results.append(_run(cp, prob, var, problem, p, tanks))
+        else:
+            results.append(solve_one(p, tanks))
     return _collect(problem, results)
+
+
+def solve_cvxpy(problem: TrackingProblem) -> TrackingSolution:
+    """Build and solve one CVXPY problem per QP of the batch."""
+    cp = _cvxpy()
+
+    def one(p: int, tanks: list[int]) -> tuple[FloatArray, int, int]:
+        prob, var = _build(cp, problem, p, tanks)
+        return _run(cp, prob, var, problem, p, tanks)
+
+    return _each_problem(problem, one)
 
 
 class ParametrisedCvxpy:
@@ -151,24 +162,17 @@ class ParametrisedCvxpy:
         return self._cache[key]
 
     def __call__(self, problem: TrackingProblem) -> TrackingSolution:
-        results = []
-        for p in range(problem.n_problems):
-            tanks = [k for k in (0, 1) if problem.has_tank[p, k]]
-            if not tanks:
-                results.append((np.zeros((problem.horizon, 2)), int(Status.OPTIMAL), 0))
-                continue
-            if not _valid(problem, p, tanks):
-                results.append((_fallback_for(problem, p), int(Status.INVALID_INPUT), 0))
-                continue
-            prob, var, par = self._problem(problem.horizon, tuple(tanks), problem.eps)
-            par["request"].value = problem.request_kwh[p]
-            par["inv_eff"].value = 1.0 / problem.efficiency[p][:, tanks]
-            par["lo"].value = problem.u_low_kwh[p][:, tanks]
-            par["hi"].value = problem.u_high_kwh[p][:, tanks]
-            par["cap"].value = problem.capacity_kwh[p, tanks]
-            for j, k in enumerate(tanks):
-                a = float(problem.decay[p, k])
-                par[f"lam{j}"].value = state_matrix(a, problem.horizon)
-                par[f"off{j}"].value = state_offset(a, problem.horizon, float(problem.x0_kwh[p, k]))
-            results.append(_run(self._cp, prob, var, problem, p, tanks))
-        return _collect(problem, results)
+        return _each_problem(problem, lambda p, tanks: self._solve_one(problem, p, tanks))
+
+    def _solve_one(self, problem: TrackingProblem, p: int, tanks: list[int]) -> tuple[FloatArray, int, int]:
+        prob, var, par = self._problem(problem.horizon, tuple(tanks), problem.eps)
+        par["request"].value = problem.request_kwh[p]
+        par["inv_eff"].value = 1.0 / problem.efficiency[p][:, tanks]
+        par["lo"].value = problem.u_low_kwh[p][:, tanks]
+        par["hi"].value = problem.u_high_kwh[p][:, tanks]
+        par["cap"].value = problem.capacity_kwh[p, tanks]
+        for j, k in enumerate(tanks):
+            a = float(problem.decay[p, k])
+            par[f"lam{j}"].value = state_matrix(a, problem.horizon)
+            par[f"off{j}"].value = state_offset(a, problem.horizon, float(problem.x0_kwh[p, k]))
+        return _run(self._cp, prob, var, problem, p, tanks)
