@@ -135,3 +135,13 @@ def test_boundary_errors() -> None:
         base.x0_kwh, np.zeros((2, 2)), base.decay, base.has_tank,
     )  # fmt: skip
     assert (solve(zero_cap, "active-set").status == Status.INVALID_INPUT).all()
+
+
+def test_parametrised_cvxpy_agrees() -> None:
+    from tclflex.control.qp_cvxpy import ParametrisedCvxpy
+
+    problem = random_problems(np.random.default_rng(21), 12)
+    fast = solve(problem, "active-set")
+    param = ParametrisedCvxpy()(problem)
+    assert param.optimal.all()
+    assert np.abs(param.u_kwh - fast.u_kwh).max() <= 1e-3
