@@ -79,6 +79,21 @@ def _advance(
             district_net[s, n] = total
 
 
+def _physics(
+    district: District,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The district arrays the compiled loop reads, in its argument order."""
+    return (
+        district.thermal_load_kwh,
+        district.max_supply_kwh,
+        district.efficiency,
+        district.capacity_kwh,
+        district.loss_per_h,
+        district.non_shiftable_kwh,
+        district.pv_kwh,
+    )
+
+
 @dataclass(frozen=True)
 class Trajectory:
     """What S scenarios did over N simulated hours, from hour ``start`` of the district's data.
@@ -148,13 +163,7 @@ def simulate(
     district_net = np.zeros((n_scen, n_steps))
     clipped = np.zeros((n_scen, n_build, 2), dtype=np.int64)
     _advance(
-        district.thermal_load_kwh,
-        district.max_supply_kwh,
-        district.efficiency,
-        district.capacity_kwh,
-        district.loss_per_h,
-        district.non_shiftable_kwh,
-        district.pv_kwh,
+        *_physics(district),
         acts,
         start,
         soc,
@@ -201,13 +210,7 @@ def step(district: District, soc_kwh: FloatArray, actions: FloatArray, hour: int
     elec = np.zeros((n_scen, 1, n_build, n_tank))
     net = np.zeros((n_scen, 1, n_build))
     _advance(
-        district.thermal_load_kwh,
-        district.max_supply_kwh,
-        district.efficiency,
-        district.capacity_kwh,
-        district.loss_per_h,
-        district.non_shiftable_kwh,
-        district.pv_kwh,
+        *_physics(district),
         acts,
         hour,
         soc,
