@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -24,8 +25,11 @@ SMALL = RLConfig(td3=TD3Config(learning_starts=48, batch_size=32, net_arch=(16, 
 
 
 @pytest.mark.parametrize("runner", [run_td3, run_ppo])
-def test_runs_in_bounds_and_scored_like_evaluate(zone1: District, runner) -> None:  # type: ignore[no-untyped-def]
+def test_runs_in_bounds_and_scored_like_evaluate(zone1: District, runner, tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)
     run = runner(zone1, HOURS, SMALL, 0)
+    assert not list(tmp_path.glob("SB3-*"))  # stable-baselines3's default logger left no folder
     assert run.actions.shape == (240, 9, 2)
     bound = zone1.action_bound.astype(np.float64)
     assert (np.abs(run.actions) <= bound[None] + 1e-6).all()

@@ -165,7 +165,7 @@ def run_td3(district: District, hours: slice, config: RLConfig, seed: int, progr
     """Nine TD3 agents learning online in lockstep over ``passes`` passes of ``hours``."""
     sb3 = _sb3()
     import gymnasium as gym
-    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.logger import Logger
 
     _torch_threads()
     env = DecentralisedEnv(district, hours)
@@ -193,7 +193,7 @@ def run_td3(district: District, hours: slice, config: RLConfig, seed: int, progr
             seed=seed * 100 + i,
             device="cpu",
         )
-        agent.set_logger(configure(None, []))
+        agent.set_logger(Logger(folder=None, output_formats=[]))  # no SB3-* folder in the temp dir
         agents.append(agent)
     import torch
 
@@ -241,6 +241,7 @@ def run_ppo(district: District, hours: slice, config: RLConfig, seed: int, progr
     sb3 = _sb3()
     import gymnasium as gym
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import Logger
 
     _torch_threads()
     base = CentralEnv(district, hours)
@@ -293,6 +294,7 @@ def run_ppo(district: District, hours: slice, config: RLConfig, seed: int, progr
         seed=seed,
         device="cpu",
     )
+    model.set_logger(Logger(folder=None, output_formats=[]))  # no SB3-* folder in the temp dir
     t0 = time.perf_counter()
     model.learn(total_timesteps=total + cfg.n_steps, callback=Report())
     if len(costs) < config.passes:
