@@ -71,3 +71,10 @@ def test_cli_baseline(tmp_path: Path) -> None:
     assert result["seed"] == 0 and result["hours"] == 96 and result["zone"] == 3
     assert (tmp_path / "o" / "zone3_full-year" / "seed0" / "result.json").is_file()
     assert "PPO" in (tmp_path / "o" / "table.txt").read_text()
+    again = subprocess.run(
+        [sys.executable, "-m", "tclflex.cli", "baseline", "ppo", "--zone", "3", "--seeds", "1", "--hours", "0:96",
+         "--resume", "--out", str(tmp_path / "o")],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert again.returncode == 0, again.stderr  # the stored configuration (tuples read back as lists) matches
+    assert "1 of 1 passes already done" in again.stderr

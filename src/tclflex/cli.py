@@ -1,4 +1,4 @@
-"""The command line: ``tclflex evaluate`` (more commands join as the system grows).
+"""The command line: ``tclflex evaluate``, ``run``, ``baseline``, ``forecast``, ``reproduce``.
 
 Every error on bad input is one line on stderr and exit code 2; nothing is written when one occurs.
 """
@@ -181,6 +181,25 @@ def _cmd_forecast_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from tclflex.reproduce import main_progress, reproduce
+
+    default = "results/reproduce-quick" if args.quick else "results/reproduce"
+    out = Path(args.out) if args.out else Path(default)
+    results = reproduce(out, quick=args.quick, workers=args.jobs, say=main_progress)
+    from tclflex.report import table_iii_rows
+
+    for protocol in results["meta"]["protocols"]:
+        header, rows = table_iii_rows(results, protocol)
+        print(f"Table III, {protocol}" + (f" (hours {results['meta']['hours']})" if results["meta"]["hours"] else ""))
+        widths = [max(len(r[k]) for r in [header, *rows]) for k in range(len(header))]
+        for r in [header, *rows]:
+            cells = [c.ljust(w) if k == 0 else c.rjust(w) for k, (c, w) in enumerate(zip(r, widths, strict=True))]
+            print("  ".join(cells))
+    print(f"report: {out / 'report.md'} and {out / 'report.html'}")
+    return 0
+
+
 def _add_pass_options(parser: argparse.ArgumentParser) -> None:
     """The options shared by the commands that run online passes over zones, protocols and seeds."""
     where = parser.add_mutually_exclusive_group()
@@ -261,6 +280,19 @@ def build_parser() -> argparse.ArgumentParser:
     fe.add_argument("--weights", metavar="DIR", help="weights to score (default: the package's own)")
     fe.add_argument("--json", action="store_true", help="per target: rmse and mape with mean and std")
     fe.set_defaults(func=_cmd_forecast_evaluate)
+
+    rp = sub.add_parser(
+        "reproduce",
+        help="run every method of Table III and write the report (Tables II and III, Figure 4, plots)",
+        description="Run no storage, the RBC, ours (oracle and learned forecasts), TD3 and PPO on the four zones, "
+        "both protocols, 5 seeds (finished passes in --out are reused), then write report.md, report.html, CSV, "
+        "JSON and PNG figures to --out.",
+    )
+    rp.add_argument("--quick", action="store_true",
+                    help="zone 1, one seed, two summer weeks, no TD3 (a smoke run of a few minutes)")  # fmt: skip
+    rp.add_argument("--out", metavar="DIR", help="default results/reproduce (results/reproduce-quick with --quick)")
+    rp.add_argument("--jobs", type=int, help="worker processes (default: one per core)")
+    rp.set_defaults(func=_cmd_reproduce)
     return parser
 
 

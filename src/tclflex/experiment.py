@@ -9,6 +9,9 @@ Output folder layout (all plain text):
                                                  RBC's on that day, x 100: minus the ES return), score_so_far
                                                  (the pass's score over the hours up to that day's end)
     OUT/zone{Z}_{protocol}/seed{S}/parameter_error.csv    day, each parameter's mean relative error
+    OUT/zone{Z}_{protocol}/seed0/actions.csv    seed 0 only: the applied actions (``tclflex evaluate --actions``)
+    OUT/zone{Z}_{protocol}/seed0/trace.csv      seed 0 only: the actions replayed through the simulator, in the
+                                                 layout of ``tclflex evaluate --trace-out``
     OUT/summary.json, OUT/summary.csv            mean and std over seeds of the score and each objective,
                                                  with the no-storage row beside
     OUT/table.txt                                the printed table
@@ -37,6 +40,7 @@ from tclflex.control.parameters import PARAMETER_NAMES
 from tclflex.data import DistrictData, load_folder, load_zone
 from tclflex.errors import ConfigError
 from tclflex.evaluate import evaluate_actions, policy_actions, protocol_district
+from tclflex.files import write_actions_csv, write_trace_csv
 from tclflex.forecast.base import no_storage_net_kwh
 from tclflex.protocol import parse_hours
 from tclflex.scheme import SchemeRun, run_scheme, training_net_demand
@@ -65,10 +69,20 @@ def _data(zone: str) -> DistrictData:
     return load_zone(int(zone)) if zone.isdigit() else load_folder(zone)
 
 
-def _write_atomic(path: Path, text: str) -> None:
+def write_atomic(path: Path, text: str) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
+
+
+def write_replay(folder: Path, district: Any, hours: slice, actions: Any, score: float) -> None:
+    """Replay a pass's actions through the simulator and write ``actions.csv`` and ``trace.csv``; the replay must
+    score what the pass scored (else RuntimeError: the pass and the simulator disagree)."""
+    evaluation, trajectory = evaluate_actions(district, actions, hours, protocol="replay", record=True)
+    if abs(evaluation.score - score) > 1e-9 * max(1.0, abs(score)):
+        raise RuntimeError(f"replayed actions score {evaluation.score!r}, the pass scored {score!r}")
+    write_actions_csv(folder / "actions.csv", district, actions)
+    write_trace_csv(folder / "trace.csv", district, trajectory)
 
 
 def run_job(
@@ -109,7 +123,9 @@ def run_job(
             writer.writerow(["day", *PARAMETER_NAMES])
             for d, row in enumerate(run.parameter_error):
                 writer.writerow([d, *(f"{v:.6g}" for v in row)])
-        _write_atomic(folder / "result.json", json.dumps(result, indent=2))
+        if job.seed == 0:
+            write_replay(folder, district, hours, run.actions, run.evaluation.score)
+        write_atomic(folder / "result.json", json.dumps(result, indent=2))
     return result
 
 
@@ -129,6 +145,7 @@ def _run_rl_job(
 
     run = RUNNERS[job.method](district, hours, config, job.seed, steps)
     result = run.evaluation.to_json() | {
+        "protocol": job.protocol,
         "seed": job.seed,
         "seconds": run.seconds,
         "pass_scores": run.pass_scores,
@@ -137,7 +154,9 @@ def _run_rl_job(
     if out is not None:
         folder = out / job.key
         folder.mkdir(parents=True, exist_ok=True)
-        _write_atomic(folder / "result.json", json.dumps(result, indent=2))
+        if job.seed == 0:
+            write_replay(folder, district, hours, run.actions, run.evaluation.score)
+        write_atomic(folder / "result.json", json.dumps(result, indent=2))
     return result
 
 
@@ -169,9 +188,14 @@ def _options(jobs: Sequence[Job]) -> dict[str, Any]:
     }
 
 
+def plain_config(config: Any) -> Any:
+    """A configuration as it reads back from ``config.json`` (tuples become lists), for comparing with one."""
+    return json.loads(json.dumps(config.to_dict()))
+
+
 def prepare_out(out: Path, config: Any, jobs: Sequence[Job], resume: bool) -> list[Job]:
     """Check the output folder; the jobs still to run (all of them unless resuming)."""
-    meta = {"config": config.to_dict(), "options": _options(jobs)}
+    meta = {"config": plain_config(config), "options": _options(jobs)}
     config_path = out / "config.json"
     done = [j for j in jobs if (out / j.key / "result.json").is_file()]
     if config_path.is_file():
@@ -181,7 +205,7 @@ def prepare_out(out: Path, config: Any, jobs: Sequence[Job], resume: bool) -> li
         if resume and stored.get("config") != meta["config"]:
             raise ConfigError(f"{out} holds results of another configuration; --resume needs the same one")
     out.mkdir(parents=True, exist_ok=True)
-    _write_atomic(config_path, json.dumps(meta, indent=2, sort_keys=True))
+    write_atomic(config_path, json.dumps(meta, indent=2, sort_keys=True))
     return [j for j in jobs if j not in done] if resume else list(jobs)
 
 
@@ -286,7 +310,7 @@ def format_summary(rows: Sequence[dict[str, Any]], label: str) -> str:
 
 
 def write_summary(out: Path, rows: Sequence[dict[str, Any]], table: str) -> None:
-    _write_atomic(out / "summary.json", json.dumps(list(rows), indent=2))
+    write_atomic(out / "summary.json", json.dumps(list(rows), indent=2))
     with (out / "summary.csv").open("w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(["zone", "protocol", "method", "seeds", "score_mean", "score_std",
@@ -297,7 +321,7 @@ def write_summary(out: Path, rows: Sequence[dict[str, Any]], table: str) -> None
                              *(ns["metrics"][m] for m in cost.SCORE_METRICS)])  # fmt: skip
             writer.writerow([r["zone"], r["protocol"], r["method"], r["seeds"], r["score_mean"], r["score_std"],
                              *(r["metrics_mean"][m] for m in cost.SCORE_METRICS)])  # fmt: skip
-    _write_atomic(out / "table.txt", table + "\n")
+    write_atomic(out / "table.txt", table + "\n")
 
 
 def load_results(out: Path, jobs: Sequence[Job]) -> list[tuple[Job, dict[str, Any]]]:

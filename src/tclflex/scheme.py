@@ -67,6 +67,8 @@ class SchemeRun:
         clipped_energy_share: share of the tank energy asked for that the physics did not deliver.
         clipped_tank_hours: share of tank-hours with any clipping.
         time_split: seconds per part of the loop.
+        actions: (N, B, 2) the actions applied (fractions of capacity; replayed through ``simulate`` they give
+            ``district_net_kwh`` again).
     """
 
     evaluation: Evaluation
@@ -79,6 +81,7 @@ class SchemeRun:
     parameter_error: FloatArray
     clipped_energy_share: float
     clipped_tank_hours: float
+    actions: FloatArray
     time_split: dict[str, float] = field(default_factory=dict)
 
 
@@ -141,6 +144,7 @@ def run_scheme(
     soc = np.zeros((1, n_build, 2))
     net = np.zeros(n)
     asked = np.zeros((n, n_build, 2))
+    applied = np.zeros((n, n_build, 2))
     delivered = np.zeros((n, n_build, 2))
     clipped = np.zeros((n, n_build, 2), dtype=np.bool_)
     n_days = -(-n // 24)
@@ -168,6 +172,7 @@ def run_scheme(
         plan = controllers.plan(soc_before, requests, loads, t_out_fc)
         c4 = time.perf_counter()
         result = step(district, soc, plan.actions[None], t)
+        applied[i] = plan.actions
         soc = result.soc_kwh
         net[i] = result.district_net_kwh[0]
         asked[i] = np.where(district.has_tank, plan.actions * cap, 0.0)
@@ -219,4 +224,5 @@ def run_scheme(
         clipped_energy_share=float(np.abs(asked - delivered).sum() / asked_total) if asked_total > 0 else 0.0,
         clipped_tank_hours=float(clipped[:, district.has_tank].mean()),
         time_split=split.as_dict(),
+        actions=applied,
     )

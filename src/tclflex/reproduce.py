@@ -1,0 +1,310 @@
+"""``tclflex reproduce``: every method of the paper's Table III on the four zones, both protocols and five seeds,
+then a report (``tclflex.report``) with Tables II and III beside the paper's, Figure 4 and the plots a reader wants.
+
+Output folder layout:
+
+    OUT/runs/{method}/...           each learning method's passes, in the layout of ``tclflex run --out``
+                                    (``tclflex.experiment``): finished passes are reused on a rerun; a folder
+                                    made with another configuration or period is moved to ``{method}.stale``
+    OUT/results.json                every number of the report (Table II, Table III per seed and summarised)
+    OUT/passes.csv                  one row per pass: method, zone, protocol, seed, score, the five metrics
+    OUT/table_iii.csv, table_ii.csv the report's tables
+    OUT/report.md, OUT/report.html  the report (the HTML page has the figures inline)
+    OUT/figures/*.png               the figures
+
+``--quick`` is a smoke run of the whole pipeline: zone 1, one seed, two summer weeks of the full year, no storage,
+RBC, ours with oracle and learned forecasts, and PPO (a few hundred steps); TD3 is left out.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import platform
+import shutil
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tclflex import cost, experiment
+from tclflex.config import RunConfig
+from tclflex.data import ZONES, load_zone
+from tclflex.errors import ConfigError
+from tclflex.evaluate import evaluate_actions, policy_actions, protocol_district
+from tclflex.protocol import PROTOCOLS, parse_hours
+
+Say = Callable[[str], None]
+
+#: The paper's Table III (test split, one pass; mean and std over 5 seeds where it gives them).
+PAPER_TABLE_III: dict[str, list[tuple[float, float | None]]] = {
+    "no_storage": [(100.0, None), (104.4, None), (105.4, None), (104.3, None)],
+    "rbc": [(100.0, None)] * 4,
+    "td3": [(104.4, 0.45), (107.5, 0.62), (110.1, 0.57), (108.1, 0.27)],
+    "ppo": [(100.7, 0.34), (106.5, 0.69), (105.3, 0.71), (103.8, 0.38)],
+    "ours_seq2seq": [(80.3, 0.86), (83.3, 3.1), (84.5, 3.1), (84.8, 2.7)],
+}
+#: The 2020 CityLearn challenge winner (PikaPika), full year, as the beyond-the-paper issue quotes it.
+CHALLENGE_WINNER_FULL_YEAR = [77.2, 80.8, 80.6, 80.4]
+#: The paper's Figure 4 text: its controller's objectives relative to the RBC (x 100), mean over the zones.
+PAPER_FIGURE_4_MEAN = {
+    "ramping": 56.4,
+    "1-load_factor": 85.4,
+    "average_daily_peak": 80.7,
+    "peak_demand": 92.3,
+    "net_electricity_consumption": 101.25,
+}
+QUICK_HOURS = "4344:4680"  # two weeks from 1 July, full year
+
+
+@dataclass(frozen=True)
+class Method:
+    """A row of Table III: ``kind`` is ``scheme``, ``td3`` or ``ppo`` (learning, run through
+    ``tclflex.experiment``) or ``none`` / ``rbc`` (deterministic baselines, simulated directly)."""
+
+    name: str
+    label: str
+    kind: str
+    config: Any = None
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What a reproduce run covers."""
+
+    zones: tuple[str, ...]
+    protocols: tuple[str, ...]
+    seeds: int
+    hours: str | None
+    methods: tuple[Method, ...]
+    quick: bool
+
+
+def default_methods(quick: bool) -> tuple[Method, ...]:
+    from tclflex.baselines.rl import PPOConfig, RLConfig
+
+    rl = RLConfig(ppo=PPOConfig(n_steps=96, batch_size=32, n_epochs=2)) if quick else RLConfig()
+    methods = [
+        Method("no_storage", "No storage", "none"),
+        Method("rbc", "RBC", "rbc"),
+        Method("ours_oracle", "Ours (oracle forecasts)", "scheme", RunConfig(forecaster="oracle")),
+        Method("ours_seq2seq", "Ours (learned forecasts)", "scheme", RunConfig(forecaster="seq2seq")),
+        Method("ppo", "PPO", "ppo", rl),
+    ]
+    if not quick:
+        methods.insert(4, Method("td3", "TD3", "td3", rl))
+    return tuple(methods)
+
+
+def make_plan(quick: bool) -> Plan:
+    if quick:
+        return Plan(("1",), ("full-year",), 1, QUICK_HOURS, default_methods(True), True)
+    return Plan(tuple(map(str, ZONES)), PROTOCOLS, 5, None, default_methods(False), False)
+
+
+def _check_installed() -> None:
+    missing = []
+    for module, extra in (("matplotlib", "report"), ("torch", "forecast"), ("stable_baselines3", "rl")):
+        try:
+            __import__(module)
+        except ImportError:
+            missing.append(f"{module} (pip install 'tclflex[{extra}]')")
+    if missing:
+        raise ConfigError("tclflex reproduce needs " + ", ".join(missing))
+
+
+def _prepare_method_folder(folder: Path, config: Any, hours: str | None, say: Say) -> None:
+    """Keep a method's folder when it was made with this configuration and period; else move it aside."""
+    meta = folder / "config.json"
+    if not meta.is_file():
+        return
+    stored = json.loads(meta.read_text())
+    if stored.get("config") == experiment.plain_config(config) and stored.get("options", {}).get("hours") == hours:
+        return
+    stale = folder.with_name(folder.name + ".stale")
+    if stale.exists():
+        shutil.rmtree(stale)
+    folder.rename(stale)
+    say(f"{folder}: made with another configuration or period; moved to {stale}, its passes are rerun")
+
+
+def _run_learning(method: Method, plan: Plan, out: Path, workers: int, say: Say) -> list[tuple[Any, dict[str, Any]]]:
+    folder = out / "runs" / method.name
+    _prepare_method_folder(folder, method.config, plan.hours, say)
+    kind = "scheme" if method.kind == "scheme" else method.kind
+    jobs = experiment.jobs_for(plan.zones, plan.protocols, plan.seeds, plan.hours, kind)
+    todo = experiment.prepare_out(folder, method.config, jobs, resume=True)
+    say(f"{method.label}: {len(jobs) - len(todo)} of {len(jobs)} passes already done")
+    if todo:
+        if method.kind == "scheme" and method.config.forecaster == "seq2seq":
+            _warm_forecast_cache(plan.zones, say)
+        n = max(1, min(workers, len(todo)))
+        for _ in experiment.run_all(todo, method.config, folder, n_workers=n, report=say):
+            pass
+    return experiment.load_results(folder, jobs)
+
+
+def _warm_forecast_cache(zones: Sequence[str], say: Say) -> None:
+    """Compute the learned forecasts of each zone once, here, before worker processes read them from the cache."""
+    from tclflex.forecast.learned import predict_all_hours
+
+    for zone in zones:
+        t0 = time.perf_counter()
+        predict_all_hours(load_zone(int(zone)))
+        say(f"learned forecasts of zone {zone} ready ({time.perf_counter() - t0:.1f} s)")
+
+
+def _deterministic(method: Method, plan: Plan) -> list[dict[str, Any]]:
+    rows = []
+    for zone in plan.zones:
+        data = load_zone(int(zone))
+        for protocol in plan.protocols:
+            district, hours = protocol_district(data, protocol)
+            if plan.hours is not None:
+                hours = parse_hours(plan.hours, district.n_hours)
+            evaluation, _ = evaluate_actions(
+                district, policy_actions(district, method.kind, hours), hours, protocol=protocol
+            )
+            rows.append(evaluation.to_json() | {"seed": 0, "seconds": 0.0})
+    return rows
+
+
+def summarise(method: Method, passes: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Table III rows of one method: mean and std over seeds per zone and protocol."""
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for p in passes:
+        groups.setdefault((str(p["zone"]), p["protocol"]), []).append(p)
+    rows = []
+    for (zone, protocol), items in sorted(groups.items()):
+        scores = np.array([r["score"] for r in items])
+        rows.append(
+            {
+                "method": method.name,
+                "label": method.label,
+                "zone": zone,
+                "protocol": protocol,
+                "hours": items[0]["hours"],
+                "seeds": len(items),
+                "score_mean": float(scores.mean()),
+                "score_std": float(scores.std()),
+                "metrics_mean": {m: float(np.mean([r["metrics"][m] for r in items])) for m in cost.SCORE_METRICS},
+                "metrics_std": {m: float(np.std([r["metrics"][m] for r in items])) for m in cost.SCORE_METRICS},
+                "seconds_mean": float(np.mean([r.get("seconds", 0.0) for r in items])),
+            }
+        )
+    return rows
+
+
+def _table_ii(plan: Plan, out: Path, say: Say) -> dict[str, Any]:
+    """Table II over the plan's zones, cached in OUT/table_ii.json by the shipped weights' digest."""
+    import hashlib
+
+    from tclflex.forecast.evaluation import baseline, score, seq2seq_predictor
+    from tclflex.forecast.learned import shipped_weights_dir
+    from tclflex.forecast.train import all_series
+
+    weights = shipped_weights_dir()
+    digest = hashlib.sha256(b"".join((weights / n).read_bytes() for n in ("load.pt", "solar.pt"))).hexdigest()[:16]
+    path = out / "table_ii.json"
+    zones = [int(z) for z in plan.zones]
+    if path.is_file():
+        stored = json.loads(path.read_text())
+        if stored.get("weights") == digest and stored.get("zones") == zones:
+            return dict(stored)
+    t0 = time.perf_counter()
+    predictors = {"seq2seq": seq2seq_predictor(weights), "persistence": baseline("persistence"),
+                  "yesterday": baseline("yesterday")}  # fmt: skip
+    result = {"weights": digest, "zones": zones, "scores": score(all_series(tuple(zones)), predictors)}
+    experiment.write_atomic(path, json.dumps(result, indent=2))
+    say(f"Table II: forecasters scored on zones {zones} ({time.perf_counter() - t0:.1f} s)")
+    return result
+
+
+def _machine() -> str:
+    return f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()}"
+
+
+def reproduce(out: Path, *, quick: bool = False, workers: int | None = None, say: Say | None = None) -> dict[str, Any]:
+    """Run (or finish) every method of the plan and write the report; returns the collected results."""
+    from tclflex.report import write_report
+
+    _check_installed()
+    tell = say or (lambda _m: None)
+    plan = make_plan(quick)
+    n_workers = workers if workers is not None else (os.cpu_count() or 1)
+    if n_workers < 1:
+        raise ConfigError(f"--jobs must be at least 1, got {n_workers}")
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    passes: dict[str, list[dict[str, Any]]] = {}
+    for method in plan.methods:
+        if method.kind in ("none", "rbc"):
+            passes[method.name] = _deterministic(method, plan)
+        else:
+            found = _run_learning(method, plan, out, n_workers, tell)
+            passes[method.name] = [r | {"seed": job.seed, "protocol": job.protocol} for job, r in found]
+    table_ii = _table_ii(plan, out, tell)
+    rows = [row for m in plan.methods for row in summarise(m, passes[m.name])]
+    results = {
+        "meta": {
+            "command": "tclflex reproduce" + (" --quick" if quick else ""),
+            "quick": quick,
+            "zones": list(plan.zones),
+            "protocols": list(plan.protocols),
+            "seeds": plan.seeds,
+            "hours": plan.hours,
+            "machine": _machine(),
+            "seconds_this_run": time.perf_counter() - t0,
+            "finished": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+            "pass_seconds_total": float(sum(p.get("seconds", 0.0) for v in passes.values() for p in v)),
+        },
+        "methods": [{"name": m.name, "label": m.label, "kind": m.kind,
+                     "config": m.config.to_dict() if m.config is not None else None} for m in plan.methods],
+        "table_ii": table_ii,
+        "table_iii": rows,
+        "passes": [{"method": name, **{k: p[k] for k in ("zone", "protocol", "seed", "hours", "score", "metrics")}}
+                   for name, items in passes.items() for p in items],
+        "paper": {"table_iii_test_split": PAPER_TABLE_III, "challenge_winner_full_year": CHALLENGE_WINNER_FULL_YEAR,
+                  "figure_4_mean": PAPER_FIGURE_4_MEAN},
+    }  # fmt: skip
+    _write_numbers(out, results)
+    write_report(out, results, plan)
+    tell(f"report written to {out / 'report.md'} and {out / 'report.html'} ({time.perf_counter() - t0:.1f} s)")
+    return results
+
+
+def _write_numbers(out: Path, results: dict[str, Any]) -> None:
+    experiment.write_atomic(out / "results.json", json.dumps(results, indent=2))
+    with (out / "passes.csv").open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["method", "zone", "protocol", "seed", "hours", "score", *cost.SCORE_METRICS])
+        for p in results["passes"]:
+            writer.writerow([p["method"], p["zone"], p["protocol"], p["seed"], p["hours"], f"{p['score']:.6f}",
+                             *(f"{p['metrics'][m]:.6f}" for m in cost.SCORE_METRICS)])  # fmt: skip
+    with (out / "table_iii.csv").open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["method", "label", "zone", "protocol", "hours", "seeds", "score_mean", "score_std",
+                         *(f"{m}_mean" for m in cost.SCORE_METRICS), "seconds_per_pass"])  # fmt: skip
+        for r in results["table_iii"]:
+            writer.writerow([r["method"], r["label"], r["zone"], r["protocol"], r["hours"], r["seeds"],
+                             f"{r['score_mean']:.6f}", f"{r['score_std']:.6f}",
+                             *(f"{r['metrics_mean'][m]:.6f}" for m in cost.SCORE_METRICS),
+                             f"{r['seconds_mean']:.3f}"])  # fmt: skip
+    scores = results["table_ii"]["scores"]
+    with (out / "table_ii.csv").open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["target", "method", "rmse_mean", "rmse_std", "mape_mean_percent", "mape_std_percent", "n"])
+        for method, targets in scores.items():
+            for target, v in targets.items():
+                writer.writerow([target, method, f"{v['rmse']['mean']:.6f}", f"{v['rmse']['std']:.6f}",
+                                 f"{100 * v['mape']['mean']:.6f}", f"{100 * v['mape']['std']:.6f}",
+                                 v["rmse"]["n"]])  # fmt: skip
+
+
+def main_progress(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)

@@ -1,0 +1,93 @@
+"""``tclflex reproduce --quick``: the whole pipeline end to end, the report's files, and its numbers against its CSV."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tclflex.config import RunConfig
+from tclflex.reproduce import _prepare_method_folder
+
+pytest.importorskip("matplotlib")  # a dev install has it; a skip fails the run (conftest)
+
+
+def _reproduce(out: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "tclflex.cli", "reproduce", "--quick", "--out", str(out), "--jobs", "1"],
+        capture_output=True, text=True, timeout=900,
+    )  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess[str]]:
+    out = tmp_path_factory.mktemp("reproduce") / "quick"
+    return out, _reproduce(out)
+
+
+def test_quick_report_files(quick: tuple[Path, subprocess.CompletedProcess[str]]) -> None:
+    import matplotlib.image
+
+    out, done = quick
+    assert done.returncode == 0, done.stderr
+    for name in ("report.md", "report.html", "results.json", "passes.csv", "table_iii.csv", "table_ii.csv"):
+        assert (out / name).is_file(), name
+    md = (out / "report.md").read_text()
+    images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
+    assert len(images) >= 5  # Figure 4, net-load weeks, tank charge, two learning figures
+    for rel in images:
+        path = out / rel
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        pixels = matplotlib.image.imread(path)
+        assert pixels.shape[0] > 200 and pixels.shape[1] > 300
+        assert pixels[..., :3].std() > 0.05  # not a blank canvas
+    page = (out / "report.html").read_text()
+    assert page.count('src="data:image/png;base64,') == len(images)
+    for unit in ("[kWh/h]", "x 100", "[fraction of capacity]", "full-year"):
+        assert unit in md or unit in page
+
+
+def test_quick_report_numbers_match_csv(quick: tuple[Path, subprocess.CompletedProcess[str]]) -> None:
+    out, _ = quick
+    md = (out / "report.md").read_text()
+    with (out / "table_iii.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert {r["method"] for r in rows} == {"no_storage", "rbc", "ours_oracle", "ours_seq2seq", "ppo"}
+    for r in rows:
+        line = next(x for x in md.splitlines() if x.startswith(f"| {r['label']} |"))
+        assert line.split("|")[2].strip() == f"{float(r['score_mean']):.2f}"
+    results = json.loads((out / "results.json").read_text())
+    by = {p["method"]: p for p in results["passes"]}
+    assert by["rbc"]["score"] == pytest.approx(100.0, abs=1e-9)
+    # ours beats the RBC on these two summer weeks, and every pass covers the quick period
+    assert by["ours_oracle"]["score"] < 90 and all(p["hours"] == 336 for p in results["passes"])
+    # seed 0's trace is the replay of its actions: its district load scores what the pass scored
+    trace = np.loadtxt(out / "runs/ours_seq2seq/zone1_full-year/seed0/trace.csv", delimiter=",", skiprows=1)
+    assert trace.shape[0] == 336 and trace[0, 0] == 4344
+
+
+def test_rerun_reuses_passes(quick: tuple[Path, subprocess.CompletedProcess[str]]) -> None:
+    out, _ = quick
+    before = (out / "runs/ours_oracle/zone1_full-year/seed0/result.json").stat().st_mtime_ns
+    again = _reproduce(out)
+    assert again.returncode == 0, again.stderr
+    assert again.stderr.count("1 of 1 passes already done") == 3
+    assert (out / "runs/ours_oracle/zone1_full-year/seed0/result.json").stat().st_mtime_ns == before
+
+
+def test_changed_configuration_moves_the_folder_aside(tmp_path: Path) -> None:
+    folder = tmp_path / "ours"
+    (folder / "zone1_full-year" / "seed0").mkdir(parents=True)
+    meta = {"config": RunConfig().to_dict(), "options": {"hours": None}}
+    (folder / "config.json").write_text(json.dumps(meta))
+    _prepare_method_folder(folder, RunConfig(), None, lambda _m: None)
+    assert folder.is_dir()  # same configuration and period: kept
+    said: list[str] = []
+    _prepare_method_folder(folder, RunConfig(horizon_h=6), None, said.append)
+    assert not folder.exists() and (tmp_path / "ours.stale" / "zone1_full-year").is_dir() and said
