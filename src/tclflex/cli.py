@@ -1,4 +1,4 @@
-"""The command line: ``tclflex evaluate``, ``run``, ``baseline``, ``forecast``, ``reproduce``.
+"""The command line: ``tclflex evaluate``, ``run``, ``baseline``, ``forecast``, ``oracle``, ``reproduce``.
 
 Every error on bad input is one line on stderr and exit code 2; nothing is written when one occurs.
 """
@@ -12,6 +12,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from tclflex import cost
 from tclflex.data import ZONES, DistrictData, load_folder, load_zone
@@ -181,6 +183,40 @@ def _cmd_forecast_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_oracle(args: argparse.Namespace) -> int:
+    from tclflex.experiment import write_atomic
+    from tclflex.files import write_actions_csv
+    from tclflex.oracle import perfect_foresight
+
+    runs = []
+    for data in _districts(args):
+        district, hours = protocol_district(data, args.protocol)
+        if args.hours is not None:
+            hours = parse_hours(args.hours, district.n_hours)
+        runs.append((district, hours))  # all inputs checked before the first LP
+    plans = []
+    for district, hours in runs:
+        plan = perfect_foresight(district, hours, protocol=args.protocol)
+        gap = float(np.abs(plan.planned_net_kwh - plan.replayed_net_kwh).max())
+        print(f"zone {district.name}: LP solved in {plan.seconds:.1f} s, score after each solve "
+              f"{', '.join(f'{v:.3f}' for v in plan.iteration_scores)}; replay matches the plan to {gap:.1e} kWh",
+              file=sys.stderr, flush=True)  # fmt: skip
+        if args.out is not None:
+            folder = Path(args.out) / f"zone{district.name}_{args.protocol}"
+            folder.mkdir(parents=True, exist_ok=True)
+            write_actions_csv(folder / "actions.csv", district, plan.actions)
+            result = plan.evaluation.to_json() | {"seconds": plan.seconds, "iteration_scores": plan.iteration_scores,
+                                                  "max_replay_gap_kwh": gap}  # fmt: skip
+            write_atomic(folder / "result.json", json.dumps(result, indent=2))
+        plans.append(plan)
+    evaluations = [p.evaluation for p in plans]
+    if args.json:
+        print(json.dumps([e.to_json() for e in evaluations], indent=2))
+    else:
+        print(format_table(evaluations, "perfect fore."))
+    return 0
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from tclflex.reproduce import main_progress, reproduce
 
@@ -280,6 +316,21 @@ def build_parser() -> argparse.ArgumentParser:
     fe.add_argument("--weights", metavar="DIR", help="weights to score (default: the package's own)")
     fe.add_argument("--json", action="store_true", help="per target: rmse and mape with mean and std")
     fe.set_defaults(func=_cmd_forecast_evaluate)
+
+    orc = sub.add_parser(
+        "oracle",
+        help="the perfect-foresight optimum of the district cost (a linear program), replayed and scored",
+        description="Solve the perfect-foresight LP over every tank's hourly energy balance (HiGHS), replay its plan "
+        "through the simulator and print the score relative to the RBC (a bound for every online controller).",
+    )
+    where = orc.add_mutually_exclusive_group()
+    where.add_argument("--zone", choices=[*map(str, ZONES), "all"], default="all", help="default all")
+    where.add_argument("--data", metavar="DIR", help="a district folder of your own")
+    orc.add_argument("--protocol", choices=PROTOCOLS, default="full-year", help="default full-year")
+    orc.add_argument("--hours", metavar="START:END", help="hours of the protocol's data (default: all but the last)")
+    orc.add_argument("--out", metavar="DIR", help="write each zone's actions.csv and result.json here")
+    orc.add_argument("--json", action="store_true", help="the objects of tclflex evaluate --json")
+    orc.set_defaults(func=_cmd_oracle)
 
     rp = sub.add_parser(
         "reproduce",

@@ -1,0 +1,306 @@
+"""The perfect-foresight optimum of the district cost: a linear program over every tank's hourly energy balance.
+
+Decision variables, for each tank k that exists and each simulated hour t (N hours from ``hours.start``, the
+tanks empty before the first): the stored energy ``soc[k, t]`` [kWh] after the hour. The hour's balance
+``E[k, t] = soc[k, t] - (1 - loss_k) soc[k, t - 1]`` is what the simulator's step 2-3 (SPEC.md) delivers, and
+the LP keeps it inside the simulator's exact bounds, so that replaying ``action = E / capacity`` reproduces the
+plan without any clipping:
+
+    -Load[k, t] <= E[k, t] <= P_nom,k efficiency[k, t] - Load[k, t]      (the device's headroom)
+    0 <= soc[k, t] <= capacity_k
+    e[t] = sum_b (non-shiftable - PV)[b, t] + sum_k (Load[k, t] + E[k, t]) / efficiency[k, t]
+
+The objective is the 2020 score, each metric divided by the RBC's over the same hours: ramping (sum of
+``r[t] >= |e[t] - e[t-1]|``), average daily peak (``d[j] >= e[t]`` in day j), annual peak (``P >= e[t]``) and
+net consumption (``n[t] >= max(e[t], 0)``) are exactly linear. The 1-load-factor term, the mean over 730-hour
+blocks of ``1 - mean_j / max_j``, is a sum of ratios: it is linearised around the previous solution's block
+means and maxima (mean_j / max_j ~ mean_j / M0_j - mean0_j max_j / M0_j^2 + const, the first-order Taylor
+expansion, which is also Dinkelbach's parametric form of each ratio scaled by 1 / M0_j) and the LP re-solved;
+the first solve linearises around the no-storage load. The best plan over the iterations, by its true score
+(the simulator's, on the replayed actions), is kept; the iterations stop early once a re-solve leaves the score
+unchanged (on the bundled zones, after the second).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tclflex import cost
+from tclflex.errors import TclflexError
+from tclflex.evaluate import Evaluation, evaluate_actions, rbc_raw_costs
+from tclflex.sim import District
+
+FloatArray = NDArray[np.float64]
+
+
+class OracleError(TclflexError):
+    """The linear program could not be solved."""
+
+
+@dataclass(frozen=True)
+class OraclePlan:
+    """The perfect-foresight plan and its true score.
+
+    Attributes:
+        evaluation: the replayed actions' score (``tclflex evaluate``'s code).
+        actions: (N, B, 2) the plan as actions (fractions of capacity; 0 where a tank does not exist).
+        planned_net_kwh: (N,) the district load the LP planned.
+        replayed_net_kwh: (N,) the district load the simulator computed for the actions.
+        iteration_scores: the true score after each solve of the linearised LP.
+        lp_objectives: each solve's LP objective (x 100, the linearised score).
+        seconds: wall-clock seconds, all solves.
+    """
+
+    evaluation: Evaluation
+    actions: FloatArray
+    planned_net_kwh: FloatArray
+    replayed_net_kwh: FloatArray
+    iteration_scores: list[float]
+    lp_objectives: list[float]
+    seconds: float
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Column offsets of the LP's variables."""
+
+    n_tanks: int
+    n: int
+    n_days: int
+    n_blocks: int
+
+    @property
+    def e0(self) -> int:
+        return self.n_tanks * self.n
+
+    @property
+    def r0(self) -> int:
+        return self.e0 + self.n
+
+    @property
+    def pos0(self) -> int:
+        return self.r0 + self.n - 1
+
+    @property
+    def day0(self) -> int:
+        return self.pos0 + self.n
+
+    @property
+    def peak(self) -> int:
+        return self.day0 + self.n_days
+
+    @property
+    def block0(self) -> int:
+        return self.peak + 1
+
+    @property
+    def size(self) -> int:
+        return self.block0 + self.n_blocks
+
+
+def perfect_foresight(
+    district: District, hours: slice, *, protocol: str = "full-year", iterations: int = 4
+) -> OraclePlan:
+    """The perfect-foresight plan over ``hours`` of the district (see the module docstring)."""
+    if iterations < 1:
+        raise TclflexError(f"iterations must be at least 1, got {iterations}")
+    t0 = time.perf_counter()
+    start, n = hours.start, hours.stop - hours.start
+    tanks = [(b, k) for b in range(district.n_buildings) for k in range(2) if district.has_tank[b, k]]
+    n_tanks = len(tanks)
+    days = np.arange(n) // cost.DAY_HOURS
+    blocks = np.arange(n) // cost.LOAD_FACTOR_BLOCK_HOURS
+    lay = _Layout(n_tanks, n, int(days[-1]) + 1, int(blocks[-1]) + 1)
+    sl = slice(start, start + n)
+    load = np.stack([district.thermal_load_kwh[sl, b, k] for b, k in tanks])  # (K, N)
+    eff = np.stack([district.efficiency[sl, b, k] for b, k in tanks])
+    headroom = np.stack([district.headroom_kwh[sl, b, k] for b, k in tanks])
+    cap = np.array([district.capacity_kwh[b, k] for b, k in tanks])
+    keep = np.array([1.0 - district.loss_per_h[b, k] for b, k in tanks])
+    idle_kwh = (
+        district.non_shiftable_kwh[sl].sum(axis=1)
+        - district.pv_kwh[sl].sum(axis=1)
+        + (district.thermal_load_kwh[sl] / district.efficiency[sl]).sum(axis=(1, 2))
+    )  # (N,) the district load with the tanks idle
+
+    rows: list[NDArray[np.int64]] = []
+    cols: list[NDArray[np.int64]] = []
+    vals: list[FloatArray] = []
+    lo: list[FloatArray] = []
+    hi: list[FloatArray] = []
+    n_rows = 0
+
+    def add(r: NDArray[np.int64], c: NDArray[np.int64], v: FloatArray) -> None:
+        rows.append(r)
+        cols.append(c)
+        vals.append(np.broadcast_to(np.asarray(v, dtype=np.float64), r.shape).copy())
+
+    t = np.arange(n)
+    soc_col = (np.arange(n_tanks)[:, None] * n + t[None, :]).ravel()  # (K*N,) soc[k, t]
+    prev_col = soc_col - 1  # soc[k, t-1], invalid where t == 0
+    has_prev = np.tile(t > 0, n_tanks)
+    keep_kt = np.repeat(keep, n)
+    # balance rows: -Load <= soc[k,t] - keep soc[k,t-1] <= headroom
+    r = n_rows + np.arange(n_tanks * n)
+    add(r, soc_col, np.ones(n_tanks * n))
+    add(r[has_prev], prev_col[has_prev], -keep_kt[has_prev])
+    lo.append(-load.ravel())
+    hi.append(headroom.ravel())
+    n_rows += n_tanks * n
+    # e rows: e[t] - sum_k (soc[k,t] - keep soc[k,t-1]) / eff[k,t] = idle[t]
+    r_e = n_rows + t
+    add(r_e, lay.e0 + t, np.ones(n))
+    inv = (1.0 / eff).ravel()
+    r_kt = np.tile(r_e, n_tanks)
+    add(r_kt, soc_col, -inv)
+    add(r_kt[has_prev], prev_col[has_prev], (keep_kt * inv)[has_prev])
+    lo.append(idle_kwh)
+    hi.append(idle_kwh)
+    n_rows += n
+    # ramping: r[t] >= +-(e[t] - e[t-1]), t >= 1
+    for sign in (1.0, -1.0):
+        rr = n_rows + np.arange(n - 1)
+        add(rr, lay.r0 + np.arange(n - 1), np.ones(n - 1))
+        add(rr, lay.e0 + t[1:], -sign * np.ones(n - 1))
+        add(rr, lay.e0 + t[:-1], sign * np.ones(n - 1))
+        lo.append(np.zeros(n - 1))
+        hi.append(np.full(n - 1, np.inf))
+        n_rows += n - 1
+    # epigraphs: pos[t], day max, annual peak, block max, each >= e[t]
+    for target in (lay.pos0 + t, lay.day0 + days, np.full(n, lay.peak), lay.block0 + blocks):
+        rr = n_rows + t
+        add(rr, target, np.ones(n))
+        add(rr, lay.e0 + t, -np.ones(n))
+        lo.append(np.zeros(n))
+        hi.append(np.full(n, np.inf))
+        n_rows += n
+    row_lo, row_hi = np.concatenate(lo), np.concatenate(hi)
+    lower = np.full(lay.size, -np.inf)
+    upper = np.full(lay.size, np.inf)
+    lower[: lay.e0] = 0.0
+    upper[: lay.e0] = np.repeat(cap, n)
+    lower[lay.r0 : lay.day0] = 0.0  # ramping and positive-part variables
+    solver = _Solver(np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), n_rows, lay.size,
+                     (row_lo, row_hi), (lower, upper))  # fmt: skip
+
+    reference = rbc_raw_costs(district, hours)
+    base = np.zeros(lay.size)
+    base[lay.r0 : lay.pos0] = 1.0 / reference["ramping"]
+    base[lay.pos0 : lay.day0] = 1.0 / reference["net_electricity_consumption"]
+    base[lay.day0 : lay.peak] = 1.0 / (lay.n_days * reference["average_daily_peak"])
+    base[lay.peak] = 1.0 / reference["peak_demand"]
+    block_len = np.bincount(blocks).astype(np.float64)
+
+    def block_stats(e: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return np.bincount(blocks, e) / block_len, np.maximum.reduceat(
+            e, np.r_[0, np.cumsum(block_len)[:-1]].astype(int)
+        )
+
+    mean0, max0 = block_stats(idle_kwh)
+    if (max0 <= 0).any():
+        raise OracleError(f"district {district.name}: a 730-hour block's peak load is not positive; the "
+                          "1-load-factor linearisation needs positive peaks")  # fmt: skip
+    best: tuple[float, FloatArray, FloatArray, FloatArray, Evaluation] | None = None
+    scores: list[float] = []
+    objectives: list[float] = []
+    for _ in range(iterations):
+        c = base.copy()
+        scale = 1.0 / (lay.n_blocks * reference["1-load_factor"])
+        c[lay.e0 + t] -= scale / (max0[blocks] * block_len[blocks])  # - mean_j / M0_j
+        c[lay.block0 : lay.size] += scale * mean0 / max0**2  # + mean0_j max_j / M0_j^2
+        x, objective = solver.solve(c / 5.0, district.name)
+        soc = np.clip(x[: lay.e0].reshape(n_tanks, n), 0.0, cap[:, None])
+        balance = soc - keep[:, None] * np.concatenate([np.zeros((n_tanks, 1)), soc[:, :-1]], axis=1)
+        balance = np.clip(balance, -load, headroom)
+        planned = idle_kwh + (balance / eff).sum(axis=0)
+        actions = np.zeros((n, district.n_buildings, 2))
+        for k, (b, j) in enumerate(tanks):
+            actions[:, b, j] = balance[k] / cap[k]
+        evaluation, trajectory = evaluate_actions(district, actions, hours, protocol=protocol)
+        scores.append(evaluation.score)
+        objectives.append(100.0 * objective)
+        if best is None or evaluation.score < best[0]:
+            best = (evaluation.score, actions, planned, trajectory.district_net_kwh[0], evaluation)
+        if len(scores) >= 2 and abs(scores[-1] - scores[-2]) < 1e-9:
+            break  # the linearisation no longer moves the plan
+        mean0, max0 = block_stats(planned)
+    assert best is not None
+    return OraclePlan(
+        evaluation=best[4],
+        actions=best[1],
+        planned_net_kwh=best[2],
+        replayed_net_kwh=best[3],
+        iteration_scores=scores,
+        lp_objectives=objectives,
+        seconds=time.perf_counter() - t0,
+    )
+
+
+@contextlib.contextmanager
+def _stdout_silenced() -> Iterator[None]:
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+class _Solver:
+    """HiGHS on the LP: the first solve by the interior-point method with crossover (the fastest here for a
+    year's LP), the re-solves (only the costs change) by simplex from the previous basis."""
+
+    def __init__(
+        self,
+        rows: NDArray[np.int64],
+        cols: NDArray[np.int64],
+        vals: FloatArray,
+        n_rows: int,
+        n_cols: int,
+        row_bounds: tuple[FloatArray, FloatArray],
+        col_bounds: tuple[FloatArray, FloatArray],
+    ) -> None:
+        import highspy
+
+        order = np.lexsort((rows, cols))
+        inf = highspy.kHighsInf
+        lp = highspy.HighsLp()
+        lp.num_col_, lp.num_row_ = n_cols, n_rows
+        lp.col_cost_ = np.zeros(n_cols)
+        lp.col_lower_, lp.col_upper_ = (np.clip(b, -inf, inf) for b in col_bounds)
+        lp.row_lower_, lp.row_upper_ = (np.clip(b, -inf, inf) for b in row_bounds)
+        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+        lp.a_matrix_.start_ = np.searchsorted(cols[order], np.arange(n_cols + 1)).astype(np.int32)
+        lp.a_matrix_.index_ = rows[order].astype(np.int32)
+        lp.a_matrix_.value_ = vals[order]
+        with _stdout_silenced():  # HiGHS prints a banner on construction, before any option can stop it
+            self._highs = highspy.Highs()  # type: ignore[no-untyped-call]
+        self._highs.setOptionValue("output_flag", False)
+        self._highs.setOptionValue("threads", 1)
+        self._highs.passModel(lp)
+        self._highs.setOptionValue("solver", "ipm")
+        self._highs.setOptionValue("run_crossover", "on")
+        self._n_cols = n_cols
+
+    def solve(self, costs: FloatArray, name: str) -> tuple[FloatArray, float]:
+        import highspy
+
+        h = self._highs
+        h.changeColsCost(self._n_cols, np.arange(self._n_cols, dtype=np.int32), costs)
+        h.run()
+        status = h.getModelStatus()
+        if status != highspy.HighsModelStatus.kOptimal:
+            raise OracleError(f"district {name}: the LP did not solve ({h.modelStatusToString(status)})")
+        h.setOptionValue("solver", "simplex")  # re-solves start from this basis
+        return np.asarray(h.getSolution().col_value), float(h.getInfo().objective_function_value)
