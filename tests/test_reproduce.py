@@ -58,7 +58,14 @@ def test_quick_report_numbers_match_csv(quick: tuple[Path, subprocess.CompletedP
     md = (out / "report.md").read_text()
     with (out / "table_iii.csv").open() as handle:
         rows = list(csv.DictReader(handle))
-    assert {r["method"] for r in rows} == {"no_storage", "rbc", "ours_oracle", "ours_seq2seq", "ppo"}
+    assert {r["method"] for r in rows} == {
+        "perfect_foresight",
+        "no_storage",
+        "rbc",
+        "ours_oracle",
+        "ours_seq2seq",
+        "ppo",
+    }
     for r in rows:
         line = next(x for x in md.splitlines() if x.startswith(f"| {r['label']} |"))
         assert line.split("|")[2].strip() == f"{float(r['score_mean']):.2f}"
@@ -67,6 +74,7 @@ def test_quick_report_numbers_match_csv(quick: tuple[Path, subprocess.CompletedP
     assert by["rbc"]["score"] == pytest.approx(100.0, abs=1e-9)
     # ours beats the RBC on these two summer weeks, and every pass covers the quick period
     assert by["ours_oracle"]["score"] < 90 and all(p["hours"] == 336 for p in results["passes"])
+    assert by["perfect_foresight"]["score"] < by["ours_oracle"]["score"]  # the bound is below every controller
     # seed 0's trace is the replay of its actions: its district load scores what the pass scored
     trace = np.loadtxt(out / "runs/ours_seq2seq/zone1_full-year/seed0/trace.csv", delimiter=",", skiprows=1)
     assert trace.shape[0] == 336 and trace[0, 0] == 4344
@@ -78,6 +86,7 @@ def test_rerun_reuses_passes(quick: tuple[Path, subprocess.CompletedProcess[str]
     again = _reproduce(out)
     assert again.returncode == 0, again.stderr
     assert again.stderr.count("1 of 1 passes already done") == 3
+    assert "1 of 1 LPs already solved" in again.stderr
     assert (out / "runs/ours_oracle/zone1_full-year/seed0/result.json").stat().st_mtime_ns == before
 
 

@@ -40,6 +40,7 @@ TARGET_LABELS = {
 }
 MONTHS = ("Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec")
 OURS = ("ours_seq2seq", "ours_oracle")
+BOUND = "perfect_foresight"
 
 
 @dataclass
@@ -151,6 +152,8 @@ def table_iii_rows(results: dict[str, Any], protocol: str) -> tuple[list[str], l
         means = [r["score_mean"] for r in found if r]
         rows.append([m["label"], *cells, f"{np.mean(means):.2f}" if len(means) == len(zones) else "-"])
     zone_index = [int(z) - 1 for z in zones]
+    if results["meta"]["hours"] is not None:
+        return header, rows  # the published figures cover the whole protocol period, not a part of it
     if protocol == "test-split":
         labels = {"no_storage": "paper: No storage", "td3": "paper: TD3", "ppo": "paper: PPO",
                   "ours_seq2seq": "paper: Ours"}  # fmt: skip
@@ -182,7 +185,7 @@ def figure_4(results: dict[str, Any], protocol: str, path: Path) -> Path:
     plt = _pyplot()
     zones = results["meta"]["zones"]
     by = _rows_by(results)
-    methods = [("rbc", "RBC"), *((m["name"], m["label"]) for m in results["methods"] if m["name"] in OURS)]
+    methods = [("rbc", "RBC"), *((m["name"], m["label"]) for m in results["methods"] if m["name"] in (*OURS, BOUND))]
     fig, axes = plt.subplots(1, len(zones), figsize=(3.6 * len(zones) + 1, 3.8), sharey=True, squeeze=False)
     x = np.arange(len(cost.SCORE_METRICS))
     width = 0.8 / len(methods)
@@ -201,8 +204,10 @@ def figure_4(results: dict[str, Any], protocol: str, path: Path) -> Path:
         ax.grid(axis="y", alpha=0.3)
     axes[0][0].set_ylabel("cost relative to the RBC (x 100)")
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, fontsize=8, loc="lower center", ncol=len(labels), bbox_to_anchor=(0.5, -0.08))
     fig.suptitle(f"Cost by objective ({_protocol_label(protocol, results['meta']['hours'])}; mean over seeds)")
+    fig.tight_layout()
+    ncol = min(len(labels), 3 if len(zones) == 1 else len(labels))
+    fig.legend(handles, labels, fontsize=8, loc="upper center", ncol=ncol, bbox_to_anchor=(0.5, 0.0))
     return _save(fig, path)
 
 
@@ -236,10 +241,10 @@ def zone_traces(results: dict[str, Any], out: Path, zone: str, protocol: str) ->
     ours_trace = None
     for m in results["methods"]:
         path = out / "runs" / m["name"] / f"zone{zone}_{protocol}" / "seed0" / "trace.csv"
-        if m["name"] in OURS and path.is_file():
+        if m["name"] in (*OURS, BOUND) and path.is_file():
             trace = read_trace(path)
             net[m["label"]] = trace["district_net_kwh"]
-            if ours_trace is None:
+            if ours_trace is None and m["name"] in OURS:
                 ours_trace = trace
     return ZoneTraces(zone, district.data.month, hours, net, ours_trace)
 
@@ -266,6 +271,8 @@ def figure_net_load(all_traces: Sequence[ZoneTraces], protocol: str, path: Path)
             n = min(168, traces.hours.stop - start)
             for label, values in traces.net_kwh.items():
                 style = {"no storage": (":", "grey"), "RBC": ("--", "tab:red")}.get(label, ("-", None))
+                if label.startswith("Perfect foresight"):
+                    style = ("-.", "black")
                 ax.plot(np.arange(n), values[i0 : i0 + n], ls=style[0], color=style[1], lw=1.1, label=label)
             ax.set_title(f"zone {traces.zone}, {season}: 7 days from the first midnight of "
                          f"{MONTHS[int(traces.month[start]) - 1]} in the period", fontsize=9)  # fmt: skip

@@ -13,7 +13,7 @@ Output folder layout:
     OUT/figures/*.png               the figures
 
 ``--quick`` is a smoke run of the whole pipeline: zone 1, one seed, two summer weeks of the full year, no storage,
-RBC, ours with oracle and learned forecasts, and PPO (a few hundred steps); TD3 is left out.
+RBC, ours with oracle and learned forecasts, PPO (a few hundred steps) and the perfect-foresight LP; TD3 is left out.
 """
 
 from __future__ import annotations
@@ -65,7 +65,8 @@ QUICK_HOURS = "4344:4680"  # two weeks from 1 July, full year
 @dataclass(frozen=True)
 class Method:
     """A row of Table III: ``kind`` is ``scheme``, ``td3`` or ``ppo`` (learning, run through
-    ``tclflex.experiment``) or ``none`` / ``rbc`` (deterministic baselines, simulated directly)."""
+    ``tclflex.experiment``), ``none`` / ``rbc`` (deterministic baselines, simulated directly) or ``oracle`` (the
+    perfect-foresight LP, ``tclflex.oracle``, one solve per zone and protocol, kept on disk)."""
 
     name: str
     label: str
@@ -90,6 +91,7 @@ def default_methods(quick: bool) -> tuple[Method, ...]:
 
     rl = RLConfig(ppo=PPOConfig(n_steps=96, batch_size=32, n_epochs=2)) if quick else RLConfig()
     methods = [
+        Method("perfect_foresight", "Perfect foresight (LP bound)", "oracle"),
         Method("no_storage", "No storage", "none"),
         Method("rbc", "RBC", "rbc"),
         Method("ours_oracle", "Ours (oracle forecasts)", "scheme", RunConfig(forecaster="oracle")),
@@ -174,6 +176,52 @@ def _deterministic(method: Method, plan: Plan) -> list[dict[str, Any]]:
     return rows
 
 
+def _oracle_job(zone: str, protocol: str, hours_option: str | None, folder: str) -> dict[str, Any]:
+    from tclflex.oracle import perfect_foresight
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    district, hours = protocol_district(load_zone(int(zone)), protocol)
+    if hours_option is not None:
+        hours = parse_hours(hours_option, district.n_hours)
+    plan = perfect_foresight(district, hours, protocol=protocol)
+    path = Path(folder)
+    path.mkdir(parents=True, exist_ok=True)
+    experiment.write_replay(path, district, hours, plan.actions, plan.evaluation.score)
+    result = plan.evaluation.to_json() | {
+        "seed": 0,
+        "seconds": plan.seconds,
+        "hours_option": hours_option,
+        "iteration_scores": plan.iteration_scores,
+        "max_replay_gap_kwh": float(np.abs(plan.planned_net_kwh - plan.replayed_net_kwh).max()),
+    }
+    experiment.write_atomic(path / "result.json", json.dumps(result, indent=2))
+    return result
+
+
+def _oracle(method: Method, plan: Plan, out: Path, workers: int, say: Say) -> list[dict[str, Any]]:
+    """The perfect-foresight plan of every zone and protocol: solved once, then read from OUT/runs."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    cases = [
+        (z, p, str(out / "runs" / method.name / f"zone{z}_{p}" / "seed0")) for z in plan.zones for p in plan.protocols
+    ]
+    found: dict[str, dict[str, Any]] = {}
+    for _, _, folder in cases:
+        path = Path(folder) / "result.json"
+        if path.is_file():
+            stored = json.loads(path.read_text())
+            if stored.get("hours_option") == plan.hours:
+                found[folder] = stored
+    todo = [c for c in cases if c[2] not in found]
+    say(f"{method.label}: {len(cases) - len(todo)} of {len(cases)} LPs already solved")
+    with ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo) or 1))) as pool:
+        futures = {pool.submit(_oracle_job, z, p, plan.hours, folder): (z, p, folder) for z, p, folder in todo}
+        for future, (z, p, folder) in futures.items():
+            found[folder] = future.result()
+            say(f"  perfect foresight, zone {z}, {p}: {found[folder]['score']:.2f} ({found[folder]['seconds']:.0f} s)")
+    return [found[folder] | {"protocol": p} for _, p, folder in cases]
+
+
 def summarise(method: Method, passes: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """Table III rows of one method: mean and std over seeds per zone and protocol."""
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
@@ -245,6 +293,8 @@ def reproduce(out: Path, *, quick: bool = False, workers: int | None = None, say
     for method in plan.methods:
         if method.kind in ("none", "rbc"):
             passes[method.name] = _deterministic(method, plan)
+        elif method.kind == "oracle":
+            passes[method.name] = _oracle(method, plan, out, n_workers, tell)
         else:
             found = _run_learning(method, plan, out, n_workers, tell)
             passes[method.name] = [r | {"seed": job.seed, "protocol": job.protocol} for job, r in found]
