@@ -96,6 +96,28 @@ def test_plan_requests_by_hand() -> None:
     np.testing.assert_allclose(requests[:, 0], [delta / 4, 3 * delta / 4])
 
 
+def test_flexibility_apportioning_by_hand() -> None:
+    layout = PolicyLayout(horizon_h=2, n_buildings=2)  # 5 taps, horizon 2
+    theta = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0, np.log(3.0)])  # omega = identity, Phi = [1/4, 3/4]
+    past = np.zeros((2, 2))
+    forecast = np.array([[2.0, 1.0, 0.0, 0.0], [4.0, 5.0, 0.0, 0.0]])
+    identity = plan_requests(layout, theta, past, forecast)
+    np.testing.assert_allclose(identity, 0.0)  # an identity filter asks for no shift
+    theta[1], theta[2], theta[3] = 0.5, 0.5, 0.0  # aggregate 6, 6: target(t) = (0 + 6) / 2 = 3 -> -3; t+1: 0
+    flexibility = np.array([[1.0, 2.0], [3.0, 0.0]])  # up: 1, 3; down: 2, 0
+    requests = plan_requests(layout, theta, past, forecast, flexibility)
+    # shed 3 kWh at t: all from building 1 (Phi 1/4 x 2 against 3/4 x 0); hour t+1 asks nothing
+    np.testing.assert_allclose(requests[:, 0], [-3.0, 0.0])
+    np.testing.assert_allclose(requests[:, 1], [0.0, 0.0], atol=1e-12)
+    theta[1], theta[2], theta[3] = 0.0, 0.5, 0.5
+    forecast_up = np.array([[1.0, 0.0, 3.0, 3.0], [1.0, 0.0, 3.0, 3.0]])  # aggregate 2, 0, 6, 6
+    requests = plan_requests(layout, theta, past, forecast_up, flexibility)  # t+1: (0 + 6) / 2 - 0 = +3
+    np.testing.assert_allclose(requests[:, 0], [-1.0, 0.0])  # t: (2 + 0) / 2 - 2 = -1, all from building 1
+    np.testing.assert_allclose(requests[:, 1], [3.0 * 0.25 * 1 / (0.25 + 2.25), 3.0 * 2.25 / 2.5])
+    none = plan_requests(layout, theta, past, forecast_up, np.zeros((2, 2)))  # no flexibility: the paper's Phi
+    np.testing.assert_allclose(none, plan_requests(layout, theta, past, forecast_up))
+
+
 def test_plan_requests_truncates_and_rescales() -> None:
     layout = PolicyLayout(horizon_h=1, n_buildings=1)
     theta = np.array([0.2, 0.5, 0.3, 0.0])

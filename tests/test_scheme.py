@@ -51,6 +51,18 @@ def test_invariants_over_a_few_days(zone1: District) -> None:
     assert run.score_so_far[-1] == pytest.approx(run.evaluation.score)
 
 
+def test_flexibility_apportioning_switch(zone1: District) -> None:
+    hours = slice(4000, 4000 + 24 * 4)
+    fixed = run_scheme(zone1, hours, FIXED, 0, _training(1))
+    flex = run_scheme(zone1, hours, FIXED.replace(apportion="flexibility"), 0, _training(1))
+    assert flex.clipped_tank_hours == 0.0  # the requests change, the QPs still keep every tank in its bounds
+    assert not np.allclose(flex.district_net_kwh, fixed.district_net_kwh)
+    again = run_scheme(zone1, hours, FIXED.replace(apportion="flexibility"), 0, _training(1))
+    np.testing.assert_array_equal(again.district_net_kwh, flex.district_net_kwh)
+    with pytest.raises(ConfigError, match="apportion"):
+        RunConfig(apportion="dynamic")
+
+
 def test_es_moves_the_policy_and_same_seed_same_run(zone1: District) -> None:
     hours = slice(0, 24 * 8)
     config = RunConfig()  # the paper's: ES on, kappa learned from a perturbed start

@@ -48,6 +48,8 @@ class RunConfig:
         es_same_day_offline: evaluate the N perturbations of an update on the same day, in parallel scenarios of
             a district built from the training months, while the online pass runs the unperturbed policy
             (``tclflex.offline_es``); off in the paper's setup.
+        apportion: ``fixed`` (the paper's time-invariant Phi, Eq. (1c)) or ``flexibility`` (beyond the paper: Phi
+            weighted each hour by what each building's tanks can still absorb or release, ``plan_requests``).
         es: the evolution strategy's hyper-parameters.
         buildings: the building controllers' settings.
     """
@@ -56,12 +58,15 @@ class RunConfig:
     horizon_h: int = 12
     es_enabled: bool = True
     es_same_day_offline: bool = False
+    apportion: str = "fixed"
     es: ESConfig = field(default_factory=ESConfig)
     buildings: BuildingsConfig = field(default_factory=BuildingsConfig)
 
     def __post_init__(self) -> None:
         if self.horizon_h < 1:
             raise ConfigError(f"horizon_h must be at least 1, got {self.horizon_h}")
+        if self.apportion not in ("fixed", "flexibility"):
+            raise ConfigError(f"apportion must be 'fixed' or 'flexibility', got {self.apportion!r}")
         if not 0 <= self.buildings.parameter_spread < 1:
             raise ConfigError(f"parameter_spread must be in [0, 1), got {self.buildings.parameter_spread}")
 

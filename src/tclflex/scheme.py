@@ -129,6 +129,8 @@ def run_scheme(
     layout = PolicyLayout(t_h, n_build)
     state = es.init(initial_theta(layout, training_net_kwh))
     offline: SameDayRollouts | None = None
+    if config.es_same_day_offline and config.apportion != "fixed":
+        raise ConfigError("es_same_day_offline rollouts use the paper's fixed apportioning only")
     if config.es_enabled and config.es_same_day_offline:
         if training_data is None:
             raise ConfigError("es_same_day_offline needs the zone's full data (training_data)")
@@ -166,7 +168,17 @@ def run_scheme(
         loads = forecaster.thermal_loads_kwh(t, t_h)
         t_out_fc = np.broadcast_to(forecaster.outdoor_temperature_c(t, t_h), (n_build, t_h))
         c2 = time.perf_counter()
-        requests = plan_requests(layout, theta_day, past, forecast_net)
+        flexibility = None
+        if config.apportion == "flexibility":
+            stored = soc[0] * keep  # what each tank holds after this hour's loss, kWh_th
+            cop_now = district.efficiency[t]  # the building's own device model (known to it)
+            room = np.minimum(cap - stored, np.maximum(district.headroom_kwh[t], 0.0))
+            flexibility = np.where(
+                district.has_tank[:, :, None],
+                np.stack([room, np.minimum(stored, district.thermal_load_kwh[t])], -1) / cop_now[:, :, None],
+                0.0,
+            ).sum(axis=1)  # (B, 2): electricity it can add now by charging, shed now by discharging
+        requests = plan_requests(layout, theta_day, past, forecast_net, flexibility)
         c3 = time.perf_counter()
         soc_before = soc[0] / cap
         plan = controllers.plan(soc_before, requests, loads, t_out_fc)

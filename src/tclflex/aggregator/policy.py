@@ -70,13 +70,21 @@ def initial_theta(layout: PolicyLayout, training_net_kwh: FloatArray) -> FloatAr
 
 
 def plan_requests(
-    layout: PolicyLayout, theta: FloatArray, past_net_kwh: FloatArray, forecast_net_kwh: FloatArray
+    layout: PolicyLayout,
+    theta: FloatArray,
+    past_net_kwh: FloatArray,
+    forecast_net_kwh: FloatArray,
+    flexibility_kwh: FloatArray | None = None,
 ) -> FloatArray:
     """Eqs. (1a)-(1c): (B, T) the shift DeltaP^(i) asked of each building over the horizon.
 
     Args:
         past_net_kwh: (B, T) no-storage net demand of hours t-T .. t-1 (NaN where not available).
         forecast_net_kwh: (B, F) forecast no-storage net demand of hours t .. t+F-1 (F >= T; NaN allowed).
+        flexibility_kwh: (B, 2) beyond the paper: each building's electricity it can still add (column 0, by
+            charging its tanks) and shed (column 1, by discharging them) now; a shift up is then apportioned by
+            Phi_i up_i / sum(Phi up), a shift down by Phi_i down_i / sum(Phi down) (the paper's fixed Phi where
+            a sum is 0). None: the paper's (1c).
     """
     t_h = layout.horizon_h
     if forecast_net_kwh.shape[1] < t_h or past_net_kwh.shape[1] != t_h:
@@ -95,4 +103,13 @@ def plan_requests(
     scale = np.divide(total, denominator, out=np.ones(t_h), where=np.abs(denominator) > 1e-12)
     target = (np.where(available, windows, 0.0) * weights).sum(axis=1) * scale  # (1a)
     delta = target - padded[t_h : 2 * t_h]  # (1b)
-    return np.asarray(layout.phi(theta)[:, None] * delta[None, :])  # (1c)
+    phi = layout.phi(theta)
+    if flexibility_kwh is None:
+        return np.asarray(phi[:, None] * delta[None, :])  # (1c)
+    shares = []
+    for column in (0, 1):
+        weighted = phi * np.clip(flexibility_kwh[:, column], 0.0, None)
+        total_w = weighted.sum()
+        shares.append(weighted / total_w if total_w > 0 else phi)
+    share = np.where(delta[None, :] >= 0, shares[0][:, None], shares[1][:, None])  # (B, T)
+    return np.asarray(share * delta[None, :])
