@@ -64,6 +64,8 @@ def test_quick_report_numbers_match_csv(quick: tuple[Path, subprocess.CompletedP
         "rbc",
         "ours_oracle",
         "ours_seq2seq",
+        "ours_flex_oracle",
+        "ours_flex_seq2seq",
         "ppo",
     }
     for r in rows:
@@ -85,7 +87,7 @@ def test_rerun_reuses_passes(quick: tuple[Path, subprocess.CompletedProcess[str]
     before = (out / "runs/ours_oracle/zone1_full-year/seed0/result.json").stat().st_mtime_ns
     again = _reproduce(out)
     assert again.returncode == 0, again.stderr
-    assert again.stderr.count("1 of 1 passes already done") == 3
+    assert again.stderr.count("1 of 1 passes already done") == 5
     assert "1 of 1 LPs already solved" in again.stderr
     assert (out / "runs/ours_oracle/zone1_full-year/seed0/result.json").stat().st_mtime_ns == before
 

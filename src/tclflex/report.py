@@ -39,7 +39,10 @@ TARGET_LABELS = {
     "solar_w_per_kw": "solar [W/kW]",
 }
 MONTHS = ("Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec")
-OURS = ("ours_seq2seq", "ours_oracle")
+OURS = ("ours_seq2seq", "ours_oracle", "ours_flex_seq2seq", "ours_flex_oracle")
+FIGURE_4 = ("perfect_foresight", "ours_oracle", "ours_seq2seq", "ours_flex_seq2seq")
+NET_LOAD = ("perfect_foresight", "ours_seq2seq", "ours_flex_seq2seq")  # beside no storage and the RBC
+LEARNING = ("ours_seq2seq", "ours_flex_seq2seq")
 BOUND = "perfect_foresight"
 
 
@@ -185,7 +188,7 @@ def figure_4(results: dict[str, Any], protocol: str, path: Path) -> Path:
     plt = _pyplot()
     zones = results["meta"]["zones"]
     by = _rows_by(results)
-    methods = [("rbc", "RBC"), *((m["name"], m["label"]) for m in results["methods"] if m["name"] in (*OURS, BOUND))]
+    methods = [("rbc", "RBC"), *((m["name"], m["label"]) for m in results["methods"] if m["name"] in FIGURE_4)]
     fig, axes = plt.subplots(1, len(zones), figsize=(3.6 * len(zones) + 1, 3.8), sharey=True, squeeze=False)
     x = np.arange(len(cost.SCORE_METRICS))
     width = 0.8 / len(methods)
@@ -241,7 +244,7 @@ def zone_traces(results: dict[str, Any], out: Path, zone: str, protocol: str) ->
     ours_trace = None
     for m in results["methods"]:
         path = out / "runs" / m["name"] / f"zone{zone}_{protocol}" / "seed0" / "trace.csv"
-        if m["name"] in (*OURS, BOUND) and path.is_file():
+        if m["name"] in NET_LOAD and path.is_file():
             trace = read_trace(path)
             net[m["label"]] = trace["district_net_kwh"]
             if ours_trace is None and m["name"] in OURS:
@@ -401,7 +404,7 @@ def write_report(out: Path, results: dict[str, Any], plan: Plan) -> None:
                     f"{with_ours[0].zone} ({protocol}).")  # fmt: skip
     doc.h(2, "Learning over the pass")
     for protocol in meta["protocols"]:
-        for method in OURS:
+        for method in LEARNING:
             fig = figure_learning(results, out, method, protocol, figures / f"learning_{method}_{protocol}.png")
             if fig is not None:
                 caption = (

@@ -12,8 +12,9 @@ Output folder layout:
     OUT/report.md, OUT/report.html  the report (the HTML page has the figures inline)
     OUT/figures/*.png               the figures
 
-``--quick`` is a smoke run of the whole pipeline: zone 1, one seed, two summer weeks of the full year, no storage,
-RBC, ours with oracle and learned forecasts, PPO (a few hundred steps) and the perfect-foresight LP; TD3 is left out.
+``--quick`` is a smoke run of the whole pipeline: zone 1, one seed, two summer weeks of the full year: no storage,
+RBC, ours with oracle and learned forecasts (the paper's, and with the flexibility apportioning), PPO (a few
+hundred steps) and the perfect-foresight LP; TD3 is left out.
 """
 
 from __future__ import annotations
@@ -96,6 +97,18 @@ def default_methods(quick: bool) -> tuple[Method, ...]:
         Method("rbc", "RBC", "rbc"),
         Method("ours_oracle", "Ours (oracle forecasts)", "scheme", RunConfig(forecaster="oracle")),
         Method("ours_seq2seq", "Ours (learned forecasts)", "scheme", RunConfig(forecaster="seq2seq")),
+        Method(
+            "ours_flex_oracle",
+            "Ours + flexibility apportioning (oracle forecasts)",
+            "scheme",
+            RunConfig(forecaster="oracle", apportion="flexibility"),
+        ),
+        Method(
+            "ours_flex_seq2seq",
+            "Ours + flexibility apportioning (learned forecasts)",
+            "scheme",
+            RunConfig(forecaster="seq2seq", apportion="flexibility"),
+        ),
         Method("ppo", "PPO", "ppo", rl),
     ]
     if not quick:
