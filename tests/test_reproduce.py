@@ -12,7 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tclflex.baselines.rl import RLConfig
 from tclflex.config import RunConfig
+from tclflex.experiment import stored_config_matches
 from tclflex.reproduce import _prepare_method_folder
 
 pytest.importorskip("matplotlib")  # a dev install has it; a skip fails the run (conftest)
@@ -90,6 +92,16 @@ def test_rerun_reuses_passes(quick: tuple[Path, subprocess.CompletedProcess[str]
     assert again.stderr.count("1 of 1 passes already done") == 5
     assert "1 of 1 LPs already solved" in again.stderr
     assert (out / "runs/ours_oracle/zone1_full-year/seed0/result.json").stat().st_mtime_ns == before
+
+
+def test_stored_configuration_of_an_older_version_matches() -> None:
+    stored = json.loads(json.dumps(RunConfig().to_dict()))
+    del stored["apportion"]  # a folder written before this key existed: its default is what ran
+    assert stored_config_matches(stored, RunConfig())
+    assert not stored_config_matches(stored, RunConfig(apportion="flexibility"))
+    assert not stored_config_matches(stored | {"no_such_key": 1}, RunConfig())
+    rl = json.loads(json.dumps(RLConfig().to_dict()))  # tuples come back as lists
+    assert stored_config_matches(rl, RLConfig()) and not stored_config_matches(rl, RLConfig(passes=2))
 
 
 def test_changed_configuration_moves_the_folder_aside(tmp_path: Path) -> None:

@@ -222,7 +222,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
     default = "results/reproduce-quick" if args.quick else "results/reproduce"
     out = Path(args.out) if args.out else Path(default)
-    results = reproduce(out, quick=args.quick, workers=args.jobs, say=main_progress)
+    results = reproduce(out, quick=args.quick, workers=args.jobs, say=main_progress, report_only=args.report_only)
     from tclflex.report import table_iii_rows
 
     for protocol in results["meta"]["protocols"]:
@@ -343,6 +343,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="zone 1, one seed, two summer weeks, no TD3 (a smoke run of a few minutes)")  # fmt: skip
     rp.add_argument("--out", metavar="DIR", help="default results/reproduce (results/reproduce-quick with --quick)")
     rp.add_argument("--jobs", type=int, help="worker processes (default: one per core)")
+    rp.add_argument("--report-only", action="store_true",
+                    help="run nothing: write the report from the passes already in --out")  # fmt: skip
     rp.set_defaults(func=_cmd_reproduce)
     return parser
 

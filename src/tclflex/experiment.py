@@ -193,6 +193,20 @@ def plain_config(config: Any) -> Any:
     return json.loads(json.dumps(config.to_dict()))
 
 
+def stored_config_matches(stored: Any, config: Any) -> bool:
+    """Whether a configuration read back from ``config.json`` is ``config``, keys added since it was written
+    taking their defaults (so a folder from an older tclflex resumes when nothing it ran has changed)."""
+    from tclflex.config import RunConfig
+
+    if not isinstance(stored, dict):
+        return False
+    try:
+        rebuilt = _config_from_dict("scheme" if isinstance(config, RunConfig) else "rl", stored)
+    except (ConfigError, TypeError, ValueError):
+        return False
+    return bool(plain_config(rebuilt) == plain_config(config))
+
+
 def prepare_out(out: Path, config: Any, jobs: Sequence[Job], resume: bool) -> list[Job]:
     """Check the output folder; the jobs still to run (all of them unless resuming)."""
     meta = {"config": plain_config(config), "options": _options(jobs)}
@@ -202,7 +216,7 @@ def prepare_out(out: Path, config: Any, jobs: Sequence[Job], resume: bool) -> li
         stored = json.loads(config_path.read_text())
         if not resume and done:
             raise ConfigError(f"{out} already holds results: use --resume to finish them, or another --out")
-        if resume and stored.get("config") != meta["config"]:
+        if resume and not stored_config_matches(stored.get("config"), config):
             raise ConfigError(f"{out} holds results of another configuration; --resume needs the same one")
     out.mkdir(parents=True, exist_ok=True)
     write_atomic(config_path, json.dumps(meta, indent=2, sort_keys=True))

@@ -141,6 +141,11 @@ def _rows_by(results: dict[str, Any]) -> dict[tuple[str, str, str], dict[str, An
     return {(r["method"], r["zone"], r["protocol"]): r for r in results["table_iii"]}
 
 
+def _score_cell(row: dict[str, Any], seeds_planned: int) -> str:
+    text = cell(row["score_mean"], row["score_std"] if row["seeds"] > 1 else None)
+    return text + (f" ({row['seeds']} seeds)" if row["seeds"] < seeds_planned else "")
+
+
 def table_iii_rows(results: dict[str, Any], protocol: str) -> tuple[list[str], list[list[str]]]:
     """Table III of one protocol: our rows (mean +- std over seeds) and the paper's beside them."""
     zones = results["meta"]["zones"]
@@ -151,7 +156,8 @@ def table_iii_rows(results: dict[str, Any], protocol: str) -> tuple[list[str], l
         found = [by.get((m["name"], z, protocol)) for z in zones]
         if not any(found):
             continue
-        cells = [cell(r["score_mean"], r["score_std"] if r["seeds"] > 1 else None) if r else "-" for r in found]
+        learning = m["kind"] not in ("oracle", "none", "rbc")
+        cells = [_score_cell(r, results["meta"]["seeds"] if learning else 1) if r else "-" for r in found]
         means = [r["score_mean"] for r in found if r]
         rows.append([m["label"], *cells, f"{np.mean(means):.2f}" if len(means) == len(zones) else "-"])
     zone_index = [int(z) - 1 for z in zones]

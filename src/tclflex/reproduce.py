@@ -133,26 +133,41 @@ def _check_installed() -> None:
         raise ConfigError("tclflex reproduce needs " + ", ".join(missing))
 
 
-def _prepare_method_folder(folder: Path, config: Any, hours: str | None, say: Say) -> None:
-    """Keep a method's folder when it was made with this configuration and period; else move it aside."""
+def _prepare_method_folder(folder: Path, config: Any, hours: str | None, say: Say, *, move: bool = True) -> bool:
+    """Whether a method's folder holds passes of this configuration and period (or nothing yet); one made
+    otherwise is moved aside (``move``) or left alone and reported."""
     meta = folder / "config.json"
     if not meta.is_file():
-        return
+        return True
     stored = json.loads(meta.read_text())
-    if stored.get("config") == experiment.plain_config(config) and stored.get("options", {}).get("hours") == hours:
-        return
+    if (
+        experiment.stored_config_matches(stored.get("config"), config)
+        and stored.get("options", {}).get("hours") == hours
+    ):
+        return True
+    if not move:
+        say(f"{folder}: made with another configuration or period; left out of the report")
+        return False
     stale = folder.with_name(folder.name + ".stale")
     if stale.exists():
         shutil.rmtree(stale)
     folder.rename(stale)
     say(f"{folder}: made with another configuration or period; moved to {stale}, its passes are rerun")
+    return True
 
 
-def _run_learning(method: Method, plan: Plan, out: Path, workers: int, say: Say) -> list[tuple[Any, dict[str, Any]]]:
+def _run_learning(
+    method: Method, plan: Plan, out: Path, workers: int, say: Say, report_only: bool = False
+) -> list[tuple[Any, dict[str, Any]]]:
     folder = out / "runs" / method.name
-    _prepare_method_folder(folder, method.config, plan.hours, say)
+    if not _prepare_method_folder(folder, method.config, plan.hours, say, move=not report_only):
+        return []
     kind = "scheme" if method.kind == "scheme" else method.kind
     jobs = experiment.jobs_for(plan.zones, plan.protocols, plan.seeds, plan.hours, kind)
+    if report_only:
+        found = experiment.load_results(folder, jobs)
+        say(f"{method.label}: {len(found)} of {len(jobs)} passes on disk")
+        return found
     todo = experiment.prepare_out(folder, method.config, jobs, resume=True)
     say(f"{method.label}: {len(jobs) - len(todo)} of {len(jobs)} passes already done")
     if todo:
@@ -211,7 +226,9 @@ def _oracle_job(zone: str, protocol: str, hours_option: str | None, folder: str)
     return result
 
 
-def _oracle(method: Method, plan: Plan, out: Path, workers: int, say: Say) -> list[dict[str, Any]]:
+def _oracle(
+    method: Method, plan: Plan, out: Path, workers: int, say: Say, report_only: bool = False
+) -> list[dict[str, Any]]:
     """The perfect-foresight plan of every zone and protocol: solved once, then read from OUT/runs."""
     from concurrent.futures import ProcessPoolExecutor
 
@@ -225,14 +242,14 @@ def _oracle(method: Method, plan: Plan, out: Path, workers: int, say: Say) -> li
             stored = json.loads(path.read_text())
             if stored.get("hours_option") == plan.hours:
                 found[folder] = stored
-    todo = [c for c in cases if c[2] not in found]
-    say(f"{method.label}: {len(cases) - len(todo)} of {len(cases)} LPs already solved")
+    todo = [] if report_only else [c for c in cases if c[2] not in found]
+    say(f"{method.label}: {len(found)} of {len(cases)} LPs already solved")
     with ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo) or 1))) as pool:
         futures = {pool.submit(_oracle_job, z, p, plan.hours, folder): (z, p, folder) for z, p, folder in todo}
         for future, (z, p, folder) in futures.items():
             found[folder] = future.result()
             say(f"  perfect foresight, zone {z}, {p}: {found[folder]['score']:.2f} ({found[folder]['seconds']:.0f} s)")
-    return [found[folder] | {"protocol": p} for _, p, folder in cases]
+    return [found[folder] | {"protocol": p} for _, p, folder in cases if folder in found]
 
 
 def summarise(method: Method, passes: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -290,8 +307,11 @@ def _machine() -> str:
     return f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()}"
 
 
-def reproduce(out: Path, *, quick: bool = False, workers: int | None = None, say: Say | None = None) -> dict[str, Any]:
-    """Run (or finish) every method of the plan and write the report; returns the collected results."""
+def reproduce(
+    out: Path, *, quick: bool = False, workers: int | None = None, say: Say | None = None, report_only: bool = False
+) -> dict[str, Any]:
+    """Run (or finish) every method of the plan and write the report; returns the collected results.
+    ``report_only``: run nothing, write the report from the passes on disk (rows with fewer seeds say so)."""
     from tclflex.report import write_report
 
     _check_installed()
@@ -307,15 +327,15 @@ def reproduce(out: Path, *, quick: bool = False, workers: int | None = None, say
         if method.kind in ("none", "rbc"):
             passes[method.name] = _deterministic(method, plan)
         elif method.kind == "oracle":
-            passes[method.name] = _oracle(method, plan, out, n_workers, tell)
+            passes[method.name] = _oracle(method, plan, out, n_workers, tell, report_only)
         else:
-            found = _run_learning(method, plan, out, n_workers, tell)
+            found = _run_learning(method, plan, out, n_workers, tell, report_only)
             passes[method.name] = [r | {"seed": job.seed, "protocol": job.protocol} for job, r in found]
     table_ii = _table_ii(plan, out, tell)
     rows = [row for m in plan.methods for row in summarise(m, passes[m.name])]
     results = {
         "meta": {
-            "command": "tclflex reproduce" + (" --quick" if quick else ""),
+            "command": "tclflex reproduce" + (" --quick" if quick else "") + (" --report-only" if report_only else ""),
             "quick": quick,
             "zones": list(plan.zones),
             "protocols": list(plan.protocols),
