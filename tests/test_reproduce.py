@@ -68,6 +68,8 @@ def test_quick_report_numbers_match_csv(quick: tuple[Path, subprocess.CompletedP
         "ours_seq2seq",
         "ours_flex_oracle",
         "ours_flex_seq2seq",
+        "flex_no_es_oracle",
+        "flex_no_es_seq2seq",
         "ppo",
     }
     for r in rows:
@@ -89,7 +91,7 @@ def test_rerun_reuses_passes(quick: tuple[Path, subprocess.CompletedProcess[str]
     before = (out / "runs/ours_oracle/zone1_full-year/seed0/result.json").stat().st_mtime_ns
     again = _reproduce(out)
     assert again.returncode == 0, again.stderr
-    assert again.stderr.count("1 of 1 passes already done") == 5
+    assert again.stderr.count("1 of 1 passes already done") == 7
     assert "1 of 1 LPs already solved" in again.stderr
     assert (out / "runs/ours_oracle/zone1_full-year/seed0/result.json").stat().st_mtime_ns == before
 

@@ -39,10 +39,11 @@ TARGET_LABELS = {
     "solar_w_per_kw": "solar [W/kW]",
 }
 MONTHS = ("Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec")
-OURS = ("ours_seq2seq", "ours_oracle", "ours_flex_seq2seq", "ours_flex_oracle")
-FIGURE_4 = ("perfect_foresight", "ours_oracle", "ours_seq2seq", "ours_flex_seq2seq")
-NET_LOAD = ("perfect_foresight", "ours_seq2seq", "ours_flex_seq2seq")  # beside no storage and the RBC
-LEARNING = ("ours_seq2seq", "ours_flex_seq2seq")
+OURS = ("ours_seq2seq", "ours_oracle", "ours_flex_seq2seq", "ours_flex_oracle", "flex_no_es_seq2seq",
+        "flex_no_es_oracle")  # fmt: skip
+FIGURE_4 = ("perfect_foresight", "ours_seq2seq", "ours_flex_seq2seq", "flex_no_es_seq2seq")
+NET_LOAD = ("perfect_foresight", "ours_seq2seq", "flex_no_es_seq2seq")  # beside no storage and the RBC
+LEARNING = ("ours_seq2seq", "ours_flex_seq2seq", "flex_no_es_seq2seq")
 BOUND = "perfect_foresight"
 
 

@@ -109,6 +109,18 @@ def default_methods(quick: bool) -> tuple[Method, ...]:
             "scheme",
             RunConfig(forecaster="seq2seq", apportion="flexibility"),
         ),
+        Method(
+            "flex_no_es_oracle",
+            "Ours + flexibility apportioning, ES off (oracle forecasts)",
+            "scheme",
+            RunConfig(forecaster="oracle", apportion="flexibility", es_enabled=False),
+        ),
+        Method(
+            "flex_no_es_seq2seq",
+            "Ours + flexibility apportioning, ES off (learned forecasts)",
+            "scheme",
+            RunConfig(forecaster="seq2seq", apportion="flexibility", es_enabled=False),
+        ),
         Method("ppo", "PPO", "ppo", rl),
     ]
     if not quick:
