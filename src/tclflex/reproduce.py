@@ -124,7 +124,7 @@ def default_methods(quick: bool) -> tuple[Method, ...]:
         Method("ppo", "PPO", "ppo", rl),
     ]
     if not quick:
-        methods.insert(4, Method("td3", "TD3", "td3", rl))
+        methods.insert(len(methods) - 1, Method("td3", "TD3", "td3", rl))  # before PPO
     return tuple(methods)
 
 
