@@ -103,3 +103,11 @@ def test_cli_oracle_json_and_actions(tmp_path: Path) -> None:
     )  # fmt: skip
     assert replay.returncode == 0, replay.stderr
     assert json.loads(replay.stdout)[0]["score"] == pytest.approx(result["score"], abs=1e-9)
+
+
+def test_cli_oracle_bad_hours() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "tclflex.cli", "oracle", "--zone", "1", "--hours", "10:11"],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert out.returncode == 2 and out.stderr.startswith("tclflex: error:") and "--hours" in out.stderr

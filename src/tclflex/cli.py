@@ -236,13 +236,20 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_pass_options(parser: argparse.ArgumentParser) -> None:
-    """The options shared by the commands that run online passes over zones, protocols and seeds."""
+def _add_district_options(parser: argparse.ArgumentParser, default_zone: str) -> None:
+    """Which district (a bundled zone, all four, or a folder), which protocol and which hours."""
     where = parser.add_mutually_exclusive_group()
-    where.add_argument("--zone", choices=[*map(str, ZONES), "all"], default="1", help="default 1")
+    where.add_argument(
+        "--zone", choices=[*map(str, ZONES), "all"], default=default_zone, help=f"default {default_zone}"
+    )
     where.add_argument("--data", metavar="DIR", help="a district folder of your own")
     parser.add_argument("--protocol", choices=PROTOCOLS, default="full-year", help="default full-year")
     parser.add_argument("--hours", metavar="START:END", help="hours of the protocol's data (default: all but the last)")
+
+
+def _add_pass_options(parser: argparse.ArgumentParser) -> None:
+    """The options shared by the commands that run online passes over zones, protocols and seeds."""
+    _add_district_options(parser, default_zone="1")
     parser.add_argument("--seeds", type=int, default=5, help="number of seeds, 0..N-1 (default 5)")
     parser.add_argument("--out", metavar="DIR", help="write configuration, per-seed results and summaries here")
     parser.add_argument("--resume", action="store_true", help="finish the passes missing in --out")
@@ -323,11 +330,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Solve the perfect-foresight LP over every tank's hourly energy balance (HiGHS), replay its plan "
         "through the simulator and print the score relative to the RBC (a bound for every online controller).",
     )
-    where = orc.add_mutually_exclusive_group()
-    where.add_argument("--zone", choices=[*map(str, ZONES), "all"], default="all", help="default all")
-    where.add_argument("--data", metavar="DIR", help="a district folder of your own")
-    orc.add_argument("--protocol", choices=PROTOCOLS, default="full-year", help="default full-year")
-    orc.add_argument("--hours", metavar="START:END", help="hours of the protocol's data (default: all but the last)")
+    _add_district_options(orc, default_zone="all")
     orc.add_argument("--out", metavar="DIR", help="write each zone's actions.csv and result.json here")
     orc.add_argument("--json", action="store_true", help="the objects of tclflex evaluate --json")
     orc.set_defaults(func=_cmd_oracle)
@@ -335,9 +338,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser(
         "reproduce",
         help="run every method of Table III and write the report (Tables II and III, Figure 4, plots)",
-        description="Run no storage, the RBC, ours (oracle and learned forecasts), TD3 and PPO on the four zones, "
-        "both protocols, 5 seeds (finished passes in --out are reused), then write report.md, report.html, CSV, "
-        "JSON and PNG figures to --out.",
+        description="Run the perfect-foresight LP, no storage, the RBC, ours (oracle and learned forecasts; the "
+        "paper's and with the flexibility apportioning), TD3 and PPO on the four zones, both protocols, 5 seeds "
+        "(finished passes in --out are reused), then write report.md, report.html, CSV, JSON and PNG figures to "
+        "--out.",
     )
     rp.add_argument("--quick", action="store_true",
                     help="zone 1, one seed, two summer weeks, no TD3 (a smoke run of a few minutes)")  # fmt: skip
