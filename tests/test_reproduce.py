@@ -89,10 +89,14 @@ def test_quick_report_numbers_match_csv(quick: tuple[Path, subprocess.CompletedP
 def test_rerun_reuses_passes(quick: tuple[Path, subprocess.CompletedProcess[str]]) -> None:
     out, _ = quick
     before = (out / "runs/ours_oracle/zone1_full-year/seed0/result.json").stat().st_mtime_ns
+    (out / "figures" / "learning_of_a_method_no_longer_run.png").write_bytes(b"stale")
     again = _reproduce(out)
     assert again.returncode == 0, again.stderr
     assert again.stderr.count("1 of 1 passes already done") == 7
     assert "1 of 1 LPs already solved" in again.stderr
+    md = (out / "report.md").read_text()
+    drawn = {Path(x).name for x in re.findall(r"\(figures/([^)]+)\)", md)}
+    assert {p.name for p in (out / "figures").glob("*.png")} == drawn  # no figure left from an earlier report
     assert (out / "runs/ours_oracle/zone1_full-year/seed0/result.json").stat().st_mtime_ns == before
 
 

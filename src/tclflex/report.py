@@ -372,6 +372,8 @@ def write_report(out: Path, results: dict[str, Any], plan: Plan) -> None:
 
     meta = results["meta"]
     figures = out / "figures"
+    for stale in figures.glob("*.png"):  # the report's own figures only: every one is drawn again below
+        stale.unlink()
     doc = Doc()
     doc.h(1, "tclflex: reproducing Chen et al. (2020)")
     doc.p(f"Made by `{meta['command']}` on {meta['finished']} ({meta['machine']}). Zones {', '.join(meta['zones'])}; "
