@@ -133,3 +133,24 @@ def test_seq2seq_needs_the_full_data() -> None:
     test_split = protocol_data(load_zone(1), "test-split")
     with pytest.raises(ConfigError, match="full data"):
         make_forecaster("seq2seq", test_split, test_split)
+
+
+def test_yesterday_beyond_the_horizon() -> None:
+    from tclflex.forecast.base import OracleForecaster, YesterdayBeyondHorizon, no_storage_net_kwh
+
+    data = load_zone(2)
+
+    class ThreeHours(OracleForecaster):  # a forecaster that only sees leads 0..2
+        def net_demand_kwh(self, hour: int, horizon: int) -> np.ndarray:
+            out = super().net_demand_kwh(hour, horizon)
+            out[:, 3:] = np.nan
+            return out
+
+    inner = ThreeHours(data)
+    wrapped = YesterdayBeyondHorizon(inner, data)
+    hour, horizon = 5000, 24
+    net = wrapped.net_demand_kwh(hour, horizon)
+    idle = no_storage_net_kwh(data)
+    np.testing.assert_array_equal(net[:, :3], idle[hour : hour + 3].T)  # the inner forecaster's own leads
+    np.testing.assert_array_equal(net[:, 3:], idle[hour + 3 - 24 : hour].T)  # t+k-24: metered, in the past
+    np.testing.assert_array_equal(wrapped.thermal_loads_kwh(hour, 12), inner.thermal_loads_kwh(hour, 12))

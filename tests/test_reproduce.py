@@ -70,6 +70,7 @@ def test_quick_report_numbers_match_csv(quick: tuple[Path, subprocess.CompletedP
         "ours_flex_seq2seq",
         "flex_no_es_oracle",
         "flex_no_es_seq2seq",
+        "flex_no_es_seq2seq_yday",
         "ppo",
     }
     for r in rows:
@@ -92,7 +93,7 @@ def test_rerun_reuses_passes(quick: tuple[Path, subprocess.CompletedProcess[str]
     (out / "figures" / "learning_of_a_method_no_longer_run.png").write_bytes(b"stale")
     again = _reproduce(out)
     assert again.returncode == 0, again.stderr
-    assert again.stderr.count("1 of 1 passes already done") == 7
+    assert again.stderr.count("1 of 1 passes already done") == 8
     assert "1 of 1 LPs already solved" in again.stderr
     md = (out / "report.md").read_text()
     drawn = {Path(x).name for x in re.findall(r"\(figures/([^)]+)\)", md)}

@@ -121,6 +121,12 @@ def default_methods(quick: bool) -> tuple[Method, ...]:
             "scheme",
             RunConfig(forecaster="seq2seq", apportion="flexibility", es_enabled=False),
         ),
+        Method(
+            "flex_no_es_seq2seq_yday",
+            "Ours + flexibility apportioning, ES off (learned forecasts, yesterday beyond 12 h)",
+            "scheme",
+            RunConfig(forecaster="seq2seq+yesterday", apportion="flexibility", es_enabled=False),
+        ),
         Method("ppo", "PPO", "ppo", rl),
     ]
     if not quick:
@@ -183,7 +189,7 @@ def _run_learning(
     todo = experiment.prepare_out(folder, method.config, jobs, resume=True)
     say(f"{method.label}: {len(jobs) - len(todo)} of {len(jobs)} passes already done")
     if todo:
-        if method.kind == "scheme" and method.config.forecaster == "seq2seq":
+        if method.kind == "scheme" and method.config.forecaster.startswith("seq2seq"):
             _warm_forecast_cache(plan.zones, say)
         n = max(1, min(workers, len(todo)))
         for _ in experiment.run_all(todo, method.config, folder, n_workers=n, report=say):

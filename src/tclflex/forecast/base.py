@@ -122,17 +122,40 @@ FORECASTERS: dict[str, type[_FromData]] = {
 }
 
 
+class YesterdayBeyondHorizon:
+    """Beyond the paper: a forecaster whose net-demand forecast stops short of the horizon asked for (NaN leads,
+    as the 12-hour seq2seq models leave the filter's 24-hour window) with each missing lead t+k filled by the
+    same hour of the day before, t+k-24 (a past, metered hour for k <= 24). The thermal loads and the outdoor
+    temperature are the inner forecaster's."""
+
+    def __init__(self, inner: Forecaster, data: DistrictData) -> None:
+        self._inner = inner
+        self._yesterday = YesterdayForecaster(data)
+
+    def net_demand_kwh(self, hour: int, horizon: int) -> FloatArray:
+        forecast = self._inner.net_demand_kwh(hour, horizon)
+        return np.where(np.isnan(forecast), self._yesterday.net_demand_kwh(hour, horizon), forecast)
+
+    def thermal_loads_kwh(self, hour: int, horizon: int) -> FloatArray:
+        return self._inner.thermal_loads_kwh(hour, horizon)
+
+    def outdoor_temperature_c(self, hour: int, horizon: int) -> FloatArray:
+        return self._inner.outdoor_temperature_c(hour, horizon)
+
+
 #: Every forecaster name the closed loop accepts.
-FORECASTER_NAMES: tuple[str, ...] = (*FORECASTERS, "seq2seq")
+FORECASTER_NAMES: tuple[str, ...] = (*FORECASTERS, "seq2seq", "seq2seq+yesterday")
 
 
 def make_forecaster(name: str, data: DistrictData, full_data: DistrictData | None = None) -> Forecaster:
     """A forecaster by name over the district's data; ``seq2seq`` (the shipped learned models) also needs the
-    full data the district was taken from (the zone's year)."""
-    if name == "seq2seq":
+    full data the district was taken from (the zone's year); ``seq2seq+yesterday`` is ``seq2seq`` with the net
+    demand beyond its 12 hours from the day before (``YesterdayBeyondHorizon``)."""
+    if name in ("seq2seq", "seq2seq+yesterday"):
         from tclflex.forecast.learned import Seq2SeqForecaster
 
-        return Seq2SeqForecaster(data, full_data if full_data is not None else data)
+        learned = Seq2SeqForecaster(data, full_data if full_data is not None else data)
+        return learned if name == "seq2seq" else YesterdayBeyondHorizon(learned, data)
     if name not in FORECASTERS:
         raise ConfigError(f"forecaster must be one of {FORECASTER_NAMES}, got {name!r}")
     return FORECASTERS[name](data)
