@@ -13,15 +13,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from tclflex import cost
 from tclflex.data import ZONES, DistrictData, load_folder, load_zone
 from tclflex.errors import ConfigError, TclflexError
-from tclflex.evaluate import POLICIES, Evaluation, evaluate_actions, policy_actions, protocol_district
+from tclflex.evaluate import POLICIES, Evaluation, evaluate_actions, policy_actions, protocol_period
 from tclflex.files import read_actions_csv, write_trace_csv
 from tclflex.forecast.base import FORECASTER_NAMES
-from tclflex.protocol import PROTOCOLS, parse_hours
+from tclflex.protocol import PROTOCOLS
 from tclflex.sim import District, Trajectory
 
 _SHORT = {
@@ -63,9 +61,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     runs: list[tuple[Evaluation, District, Trajectory]] = []
     warnings: list[str] = []
     for data in _districts(args):
-        district, hours = protocol_district(data, args.protocol)
-        if args.hours is not None:
-            hours = parse_hours(args.hours, district.n_hours)
+        district, hours = protocol_period(data, args.protocol, args.hours)
         if args.actions is not None:
             actions, notes = read_actions_csv(args.actions, district, hours.stop - hours.start)
             warnings += notes
@@ -119,8 +115,7 @@ def _run_jobs(args: argparse.Namespace, config: Any, method: str, label: str) ->
     for zone in zones:  # fail early on bad data or hours, before any long work
         data = load_folder(zone) if args.data is not None else load_zone(int(zone))
         if args.hours is not None:
-            district, _ = protocol_district(data, args.protocol)
-            parse_hours(args.hours, district.n_hours)
+            protocol_period(data, args.protocol, args.hours)
     jobs = experiment.jobs_for(zones, [args.protocol], args.seeds, args.hours, method)
     out = Path(args.out) if args.out else None
     todo = experiment.prepare_out(out, config, jobs, args.resume) if out is not None else jobs
@@ -188,26 +183,18 @@ def _cmd_oracle(args: argparse.Namespace) -> int:
     from tclflex.files import write_actions_csv
     from tclflex.oracle import perfect_foresight
 
-    runs = []
-    for data in _districts(args):
-        district, hours = protocol_district(data, args.protocol)
-        if args.hours is not None:
-            hours = parse_hours(args.hours, district.n_hours)
-        runs.append((district, hours))  # all inputs checked before the first LP
+    runs = [protocol_period(data, args.protocol, args.hours) for data in _districts(args)]  # all checked first
     plans = []
     for district, hours in runs:
         plan = perfect_foresight(district, hours, protocol=args.protocol)
-        gap = float(np.abs(plan.planned_net_kwh - plan.replayed_net_kwh).max())
         print(f"zone {district.name}: LP solved in {plan.seconds:.1f} s, score after each solve "
-              f"{', '.join(f'{v:.3f}' for v in plan.iteration_scores)}; replay matches the plan to {gap:.1e} kWh",
-              file=sys.stderr, flush=True)  # fmt: skip
+              f"{', '.join(f'{v:.3f}' for v in plan.iteration_scores)}; replay matches the plan to "
+              f"{plan.replay_gap_kwh:.1e} kWh", file=sys.stderr, flush=True)  # fmt: skip
         if args.out is not None:
             folder = Path(args.out) / f"zone{district.name}_{args.protocol}"
             folder.mkdir(parents=True, exist_ok=True)
             write_actions_csv(folder / "actions.csv", district, plan.actions)
-            result = plan.evaluation.to_json() | {"seconds": plan.seconds, "iteration_scores": plan.iteration_scores,
-                                                  "max_replay_gap_kwh": gap}  # fmt: skip
-            write_atomic(folder / "result.json", json.dumps(result, indent=2))
+            write_atomic(folder / "result.json", json.dumps(plan.to_json(), indent=2))
         plans.append(plan)
     evaluations = [p.evaluation for p in plans]
     if args.json:

@@ -12,7 +12,7 @@ from tclflex import cost
 from tclflex.baselines import no_storage_actions, rbc_actions
 from tclflex.data import DistrictData
 from tclflex.errors import ConfigError
-from tclflex.protocol import default_hours, protocol_data
+from tclflex.protocol import default_hours, parse_hours, protocol_data
 from tclflex.sim import District, Trajectory, build_district, simulate
 
 PolicyName = Literal["none", "rbc"]
@@ -97,3 +97,9 @@ def protocol_district(data: DistrictData, protocol: str) -> tuple[District, slic
     """The district a protocol simulates, autosized on its hours, and the protocol's default period."""
     district = build_district(protocol_data(data, protocol))
     return district, default_hours(district.n_hours)
+
+
+def protocol_period(data: DistrictData, protocol: str, hours: str | None) -> tuple[District, slice]:
+    """``protocol_district``, its period narrowed to ``hours`` (``START:END``, see ``parse_hours``) when given."""
+    district, period = protocol_district(data, protocol)
+    return district, period if hours is None else parse_hours(hours, district.n_hours)

@@ -39,10 +39,9 @@ from tclflex.config import config_from_dict
 from tclflex.control.parameters import PARAMETER_NAMES
 from tclflex.data import DistrictData, load_folder, load_zone
 from tclflex.errors import ConfigError
-from tclflex.evaluate import evaluate_actions, policy_actions, protocol_district
+from tclflex.evaluate import evaluate_actions, policy_actions, protocol_period
 from tclflex.files import write_actions_csv, write_trace_csv
 from tclflex.forecast.base import no_storage_net_kwh
-from tclflex.protocol import parse_hours
 from tclflex.scheme import SchemeRun, run_scheme, training_net_demand
 
 Report = Callable[[str], None]
@@ -90,9 +89,7 @@ def run_job(
 ) -> dict[str, Any]:
     """Run one pass and write its folder; returns the result object of ``result.json``."""
     data = _data(job.zone)
-    district, hours = protocol_district(data, job.protocol)
-    if job.hours is not None:
-        hours = parse_hours(job.hours, district.n_hours)
+    district, hours = protocol_period(data, job.protocol, job.hours)
     if job.method != "scheme":
         return _run_rl_job(job, config, district, hours, out, progress)
     training = training_net_demand(no_storage_net_kwh(data), data.month)
@@ -261,12 +258,28 @@ def run_all(
             raise
 
 
-def no_storage_row(zone: str, protocol: str, hours: str | None) -> dict[str, Any]:
-    district, period = protocol_district(_data(zone), protocol)
-    if hours is not None:
-        period = parse_hours(hours, district.n_hours)
-    evaluation, _ = evaluate_actions(district, policy_actions(district, "none", period), period, protocol=protocol)
+def baseline_row(zone: str, protocol: str, hours: str | None, policy: str) -> dict[str, Any]:
+    """The evaluation of a baseline policy (``none`` or ``rbc``) on a zone or folder, protocol and period."""
+    district, period = protocol_period(_data(zone), protocol, hours)
+    evaluation, _ = evaluate_actions(district, policy_actions(district, policy, period), period, protocol=protocol)
     return evaluation.to_json()
+
+
+def no_storage_row(zone: str, protocol: str, hours: str | None) -> dict[str, Any]:
+    return baseline_row(zone, protocol, hours, "none")
+
+
+def seed_statistics(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Mean and std over the passes (seeds) of one zone and protocol: the score and each objective."""
+    scores = np.array([r["score"] for r in results])
+    metrics = {m: np.array([r["metrics"][m] for r in results]) for m in cost.SCORE_METRICS}
+    return {
+        "seeds": len(results),
+        "score_mean": float(scores.mean()),
+        "score_std": float(scores.std()),
+        "metrics_mean": {m: float(v.mean()) for m, v in metrics.items()},
+        "metrics_std": {m: float(v.std()) for m, v in metrics.items()},
+    }
 
 
 def summarise(results: Sequence[tuple[Job, dict[str, Any]]]) -> list[dict[str, Any]]:
@@ -278,19 +291,13 @@ def summarise(results: Sequence[tuple[Job, dict[str, Any]]]) -> list[dict[str, A
         hours[(job.zone, job.protocol)] = job.hours
     rows = []
     for (zone, protocol), items in groups.items():
-        scores = np.array([r["score"] for r in items])
-        metrics = {m: np.array([r["metrics"][m] for r in items]) for m in cost.SCORE_METRICS}
         rows.append(
             {
                 "method": items[0].get("method", "scheme"),
                 "zone": items[0]["zone"],
                 "protocol": protocol,
                 "hours": items[0]["hours"],
-                "seeds": len(items),
-                "score_mean": float(scores.mean()),
-                "score_std": float(scores.std()),
-                "metrics_mean": {m: float(v.mean()) for m, v in metrics.items()},
-                "metrics_std": {m: float(v.std()) for m, v in metrics.items()},
+                **seed_statistics(items),
                 "no_storage": no_storage_row(zone, protocol, hours[(zone, protocol)]),
             }
         )

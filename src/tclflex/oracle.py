@@ -29,6 +29,7 @@ import sys
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -66,6 +67,19 @@ class OraclePlan:
     iteration_scores: list[float]
     lp_objectives: list[float]
     seconds: float
+
+    @property
+    def replay_gap_kwh(self) -> float:
+        """The largest hourly difference between the planned and the replayed district load."""
+        return float(np.abs(self.planned_net_kwh - self.replayed_net_kwh).max())
+
+    def to_json(self) -> dict[str, Any]:
+        """The evaluation (``tclflex evaluate --json`` keys) with the solve's seconds, scores and replay gap."""
+        return self.evaluation.to_json() | {
+            "seconds": self.seconds,
+            "iteration_scores": self.iteration_scores,
+            "max_replay_gap_kwh": self.replay_gap_kwh,
+        }
 
 
 @dataclass(frozen=True)

@@ -11,18 +11,14 @@ import html
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from tclflex import cost
 from tclflex.data import load_zone
-from tclflex.evaluate import evaluate_actions, policy_actions, protocol_district
-from tclflex.protocol import parse_hours
-
-if TYPE_CHECKING:
-    from tclflex.reproduce import Plan
+from tclflex.evaluate import evaluate_actions, policy_actions, protocol_period
 
 FloatArray = NDArray[np.float64]
 METRIC_LABELS = {
@@ -44,7 +40,6 @@ OURS = ("ours_seq2seq", "ours_oracle", "ours_flex_seq2seq", "ours_flex_oracle", 
 FIGURE_4 = ("perfect_foresight", "ours_seq2seq", "ours_flex_seq2seq", "flex_no_es_seq2seq")
 NET_LOAD = ("perfect_foresight", "ours_seq2seq", "flex_no_es_seq2seq")  # beside no storage and the RBC
 LEARNING = ("ours_seq2seq", "ours_flex_seq2seq", "flex_no_es_seq2seq")
-BOUND = "perfect_foresight"
 
 
 @dataclass
@@ -241,9 +236,7 @@ class ZoneTraces:
 
 
 def zone_traces(results: dict[str, Any], out: Path, zone: str, protocol: str) -> ZoneTraces:
-    district, hours = protocol_district(load_zone(int(zone)), protocol)
-    if results["meta"]["hours"] is not None:
-        hours = parse_hours(results["meta"]["hours"], district.n_hours)
+    district, hours = protocol_period(load_zone(int(zone)), protocol, results["meta"]["hours"])
     net = {}
     for policy, label in (("none", "no storage"), ("rbc", "RBC")):
         _, trajectory = evaluate_actions(district, policy_actions(district, policy, hours), hours, protocol=protocol)
@@ -366,7 +359,7 @@ def figure_learning(results: dict[str, Any], out: Path, method: str, protocol: s
     return _save(fig, path)
 
 
-def write_report(out: Path, results: dict[str, Any], plan: Plan) -> None:
+def write_report(out: Path, results: dict[str, Any]) -> None:
     """Write report.md, report.html and figures/*.png from the collected results and the passes' files."""
     from tclflex.experiment import write_atomic
 

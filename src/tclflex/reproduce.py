@@ -37,8 +37,8 @@ from tclflex import cost, experiment
 from tclflex.config import RunConfig
 from tclflex.data import ZONES, load_zone
 from tclflex.errors import ConfigError
-from tclflex.evaluate import evaluate_actions, policy_actions, protocol_district
-from tclflex.protocol import PROTOCOLS, parse_hours
+from tclflex.evaluate import protocol_period
+from tclflex.protocol import PROTOCOLS
 
 Say = Callable[[str], None]
 
@@ -180,8 +180,7 @@ def _run_learning(
     folder = out / "runs" / method.name
     if not _prepare_method_folder(folder, method.config, plan.hours, say, move=not report_only):
         return []
-    kind = "scheme" if method.kind == "scheme" else method.kind
-    jobs = experiment.jobs_for(plan.zones, plan.protocols, plan.seeds, plan.hours, kind)
+    jobs = experiment.jobs_for(plan.zones, plan.protocols, plan.seeds, plan.hours, method.kind)
     if report_only:
         found = experiment.load_results(folder, jobs)
         say(f"{method.label}: {len(found)} of {len(jobs)} passes on disk")
@@ -208,38 +207,23 @@ def _warm_forecast_cache(zones: Sequence[str], say: Say) -> None:
 
 
 def _deterministic(method: Method, plan: Plan) -> list[dict[str, Any]]:
-    rows = []
-    for zone in plan.zones:
-        data = load_zone(int(zone))
-        for protocol in plan.protocols:
-            district, hours = protocol_district(data, protocol)
-            if plan.hours is not None:
-                hours = parse_hours(plan.hours, district.n_hours)
-            evaluation, _ = evaluate_actions(
-                district, policy_actions(district, method.kind, hours), hours, protocol=protocol
-            )
-            rows.append(evaluation.to_json() | {"seed": 0, "seconds": 0.0})
-    return rows
+    return [
+        experiment.baseline_row(zone, protocol, plan.hours, method.kind) | {"seed": 0, "seconds": 0.0}
+        for zone in plan.zones
+        for protocol in plan.protocols
+    ]
 
 
 def _oracle_job(zone: str, protocol: str, hours_option: str | None, folder: str) -> dict[str, Any]:
     from tclflex.oracle import perfect_foresight
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    district, hours = protocol_district(load_zone(int(zone)), protocol)
-    if hours_option is not None:
-        hours = parse_hours(hours_option, district.n_hours)
+    district, hours = protocol_period(load_zone(int(zone)), protocol, hours_option)
     plan = perfect_foresight(district, hours, protocol=protocol)
     path = Path(folder)
     path.mkdir(parents=True, exist_ok=True)
     experiment.write_replay(path, district, hours, plan.actions, plan.evaluation.score)
-    result = plan.evaluation.to_json() | {
-        "seed": 0,
-        "seconds": plan.seconds,
-        "hours_option": hours_option,
-        "iteration_scores": plan.iteration_scores,
-        "max_replay_gap_kwh": float(np.abs(plan.planned_net_kwh - plan.replayed_net_kwh).max()),
-    }
+    result = plan.to_json() | {"seed": 0, "hours_option": hours_option}
     experiment.write_atomic(path / "result.json", json.dumps(result, indent=2))
     return result
 
@@ -262,11 +246,13 @@ def _oracle(
                 found[folder] = stored
     todo = [] if report_only else [c for c in cases if c[2] not in found]
     say(f"{method.label}: {len(found)} of {len(cases)} LPs already solved")
-    with ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo) or 1))) as pool:
-        futures = {pool.submit(_oracle_job, z, p, plan.hours, folder): (z, p, folder) for z, p, folder in todo}
-        for future, (z, p, folder) in futures.items():
-            found[folder] = future.result()
-            say(f"  perfect foresight, zone {z}, {p}: {found[folder]['score']:.2f} ({found[folder]['seconds']:.0f} s)")
+    if todo:
+        with ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo)))) as pool:
+            futures = {pool.submit(_oracle_job, z, p, plan.hours, folder): (z, p, folder) for z, p, folder in todo}
+            for future, (z, p, folder) in futures.items():
+                found[folder] = future.result()
+                say(f"  perfect foresight, zone {z}, {p}: {found[folder]['score']:.2f} "
+                    f"({found[folder]['seconds']:.0f} s)")  # fmt: skip
     return [found[folder] | {"protocol": p} for _, p, folder in cases if folder in found]
 
 
@@ -275,25 +261,18 @@ def summarise(method: Method, passes: Sequence[dict[str, Any]]) -> list[dict[str
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for p in passes:
         groups.setdefault((str(p["zone"]), p["protocol"]), []).append(p)
-    rows = []
-    for (zone, protocol), items in sorted(groups.items()):
-        scores = np.array([r["score"] for r in items])
-        rows.append(
-            {
-                "method": method.name,
-                "label": method.label,
-                "zone": zone,
-                "protocol": protocol,
-                "hours": items[0]["hours"],
-                "seeds": len(items),
-                "score_mean": float(scores.mean()),
-                "score_std": float(scores.std()),
-                "metrics_mean": {m: float(np.mean([r["metrics"][m] for r in items])) for m in cost.SCORE_METRICS},
-                "metrics_std": {m: float(np.std([r["metrics"][m] for r in items])) for m in cost.SCORE_METRICS},
-                "seconds_mean": float(np.mean([r.get("seconds", 0.0) for r in items])),
-            }
-        )
-    return rows
+    return [
+        {
+            "method": method.name,
+            "label": method.label,
+            "zone": zone,
+            "protocol": protocol,
+            "hours": items[0]["hours"],
+            **experiment.seed_statistics(items),
+            "seconds_mean": float(np.mean([r.get("seconds", 0.0) for r in items])),
+        }
+        for (zone, protocol), items in sorted(groups.items())
+    ]
 
 
 def _table_ii(plan: Plan, out: Path, say: Say) -> dict[str, Any]:
@@ -374,7 +353,7 @@ def reproduce(
                   "figure_4_mean": PAPER_FIGURE_4_MEAN},
     }  # fmt: skip
     _write_numbers(out, results)
-    write_report(out, results, plan)
+    write_report(out, results)
     tell(f"report written to {out / 'report.md'} and {out / 'report.html'} ({time.perf_counter() - t0:.1f} s)")
     return results
 

@@ -145,7 +145,6 @@ def run_scheme(
     keep = 1 - district.loss_per_h
     soc = np.zeros((1, n_build, 2))
     net = np.zeros(n)
-    asked = np.zeros((n, n_build, 2))
     applied = np.zeros((n, n_build, 2))
     delivered = np.zeros((n, n_build, 2))
     clipped = np.zeros((n, n_build, 2), dtype=np.bool_)
@@ -187,7 +186,6 @@ def run_scheme(
         applied[i] = plan.actions
         soc = result.soc_kwh
         net[i] = result.district_net_kwh[0]
-        asked[i] = np.where(district.has_tank, plan.actions * cap, 0.0)
         delivered[i] = np.where(district.has_tank, soc[0] - keep * soc_before * cap, 0.0)
         clipped[i] = result.clipped[0]
         c5 = time.perf_counter()
@@ -223,6 +221,7 @@ def run_scheme(
             for e in controllers.log
         ]
     ).reshape(-1, 7)
+    asked = np.where(district.has_tank, applied * cap, 0.0)  # the tank energy asked for, kWh
     asked_total = np.abs(asked).sum()
     return SchemeRun(
         evaluation=evaluation,
