@@ -20,3 +20,7 @@ class ActionsError(TclflexError):
 
 class ConfigError(TclflexError):
     """An option or configuration value is out of its allowed range."""
+
+
+class BackendError(TclflexError):
+    """A worker of a parallel backend died or failed; the run is abandoned and no result is returned."""

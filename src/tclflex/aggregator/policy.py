@@ -89,20 +89,7 @@ def plan_requests(
     t_h = layout.horizon_h
     if forecast_net_kwh.shape[1] < t_h or past_net_kwh.shape[1] != t_h:
         raise ConfigError(f"need {t_h} past hours and at least {t_h} forecast hours")
-    aggregate = np.concatenate([past_net_kwh.sum(axis=0), forecast_net_kwh.sum(axis=0)])  # NaN propagates
-    omega = layout.omega(theta)
-    n_taps = layout.n_taps
-    padded = np.full(t_h + n_taps - 1, np.nan)  # hours t-T .. t+2T-1
-    m = min(padded.size, aggregate.size)
-    padded[:m] = aggregate[:m]
-    windows = np.lib.stride_tricks.sliding_window_view(padded, n_taps)[:t_h]  # (T, 2T+1)
-    available = np.isfinite(windows)
-    weights = np.where(available, omega[None, :], 0.0)
-    total = omega.sum()
-    denominator = weights.sum(axis=1)
-    scale = np.divide(total, denominator, out=np.ones(t_h), where=np.abs(denominator) > 1e-12)
-    target = (np.where(available, windows, 0.0) * weights).sum(axis=1) * scale  # (1a)
-    delta = target - padded[t_h : 2 * t_h]  # (1b)
+    delta = district_shift(layout.omega(theta), past_net_kwh.sum(axis=0), forecast_net_kwh.sum(axis=0))
     phi = layout.phi(theta)
     if flexibility_kwh is None:
         return np.asarray(phi[:, None] * delta[None, :])  # (1c)
@@ -113,3 +100,27 @@ def plan_requests(
         shares.append(weighted / total_w if total_w > 0 else phi)
     share = np.where(delta[None, :] >= 0, shares[0][:, None], shares[1][:, None])  # (B, T)
     return np.asarray(share * delta[None, :])
+
+
+def district_shift(omega: FloatArray, past_aggregate_kwh: FloatArray, forecast_aggregate_kwh: FloatArray) -> FloatArray:
+    """Eqs. (1a)-(1b) on the aggregate: (T,) the district's shift DeltaP over the horizon.
+
+    Args:
+        omega: (2T+1,) the filter taps.
+        past_aggregate_kwh: (T,) the district's no-storage net demand of hours t-T .. t-1 (NaN: not available).
+        forecast_aggregate_kwh: (F,) its forecast for hours t .. t+F-1 (F >= T; NaN allowed).
+    """
+    n_taps = omega.shape[0]
+    t_h = (n_taps - 1) // 2
+    aggregate = np.concatenate([past_aggregate_kwh, forecast_aggregate_kwh])  # NaN propagates
+    padded = np.full(t_h + n_taps - 1, np.nan)  # hours t-T .. t+2T-1
+    m = min(padded.size, aggregate.size)
+    padded[:m] = aggregate[:m]
+    windows = np.lib.stride_tricks.sliding_window_view(padded, n_taps)[:t_h]  # (T, 2T+1)
+    available = np.isfinite(windows)
+    weights = np.where(available, omega[None, :], 0.0)
+    total = omega.sum()
+    denominator = weights.sum(axis=1)
+    scale = np.divide(total, denominator, out=np.ones(t_h), where=np.abs(denominator) > 1e-12)
+    target = (np.where(available, windows, 0.0) * weights).sum(axis=1) * scale  # (1a)
+    return np.asarray(target - padded[t_h : 2 * t_h])  # (1b)

@@ -195,11 +195,32 @@ class HourResult:
     clipped: NDArray[np.bool_]  # (S, B, 2) the physics delivered other than action * capacity (existing tanks)
 
 
-def step(district: District, soc_kwh: FloatArray, actions: FloatArray, hour: int) -> HourResult:
-    """Advance S scenarios by one hour: (S, B, 2) tank energy and actions at absolute ``hour`` -> the result.
+@dataclass(frozen=True)
+class HourPhysics:
+    """Everything the dynamics read for one hour of B buildings (the hour's rows of a :class:`District`, or a
+    synthetic district's expanded hour), float64.
 
-    The same compiled loop as :func:`simulate`; inputs are trusted (shapes and finiteness are the caller's),
-    which is what the Gymnasium environments and controllers stepping hour by hour need.
+    Attributes:
+        thermal_load_kwh, max_supply_kwh, efficiency: (B, 2) the hour's loads, device limits and efficiencies.
+        capacity_kwh, loss_per_h: (B, 2) tank capacities and hourly losses.
+        non_shiftable_kwh, pv_kwh: (B,) the hour's equipment electricity and PV generation.
+        has_tank: (B, 2) which tanks exist.
+    """
+
+    thermal_load_kwh: FloatArray
+    max_supply_kwh: FloatArray
+    efficiency: FloatArray
+    capacity_kwh: FloatArray
+    loss_per_h: FloatArray
+    non_shiftable_kwh: FloatArray
+    pv_kwh: FloatArray
+    has_tank: NDArray[np.bool_]
+
+
+def step_physics(physics: HourPhysics, soc_kwh: FloatArray, actions: FloatArray) -> HourResult:
+    """Advance S scenarios by one hour of ``physics``: (S, B, 2) tank energy and actions -> the result.
+
+    The same compiled loop as :func:`simulate`; inputs are trusted (shapes and finiteness are the caller's).
     """
     soc = np.array(soc_kwh, dtype=np.float64, order="C")
     acts = np.ascontiguousarray(np.asarray(actions, dtype=np.float64)[:, None])
@@ -209,10 +230,17 @@ def step(district: District, soc_kwh: FloatArray, actions: FloatArray, hour: int
     soc_trace = np.zeros((n_scen, 1, n_build, n_tank))
     elec = np.zeros((n_scen, 1, n_build, n_tank))
     net = np.zeros((n_scen, 1, n_build))
+    p = physics
     _advance(
-        *_physics(district),
+        np.ascontiguousarray(p.thermal_load_kwh[None]),
+        np.ascontiguousarray(p.max_supply_kwh[None]),
+        np.ascontiguousarray(p.efficiency[None]),
+        np.ascontiguousarray(p.capacity_kwh),
+        np.ascontiguousarray(p.loss_per_h),
+        np.ascontiguousarray(p.non_shiftable_kwh[None]),
+        np.ascontiguousarray(p.pv_kwh[None]),
         acts,
-        hour,
+        0,
         soc,
         district_net,
         clipped,
@@ -220,4 +248,18 @@ def step(district: District, soc_kwh: FloatArray, actions: FloatArray, hour: int
         elec,
         net,
     )
-    return HourResult(soc, elec[:, 0], net[:, 0], district_net[:, 0], (clipped > 0) & district.has_tank)
+    return HourResult(soc, elec[:, 0], net[:, 0], district_net[:, 0], (clipped > 0) & p.has_tank)
+
+
+def step(district: District, soc_kwh: FloatArray, actions: FloatArray, hour: int) -> HourResult:
+    """Advance S scenarios by one hour: (S, B, 2) tank energy and actions at absolute ``hour`` -> the result.
+
+    The same compiled loop as :func:`simulate`; inputs are trusted (shapes and finiteness are the caller's),
+    which is what the Gymnasium environments and controllers stepping hour by hour need.
+    """
+    d = district
+    physics = HourPhysics(
+        d.thermal_load_kwh[hour], d.max_supply_kwh[hour], d.efficiency[hour], d.capacity_kwh, d.loss_per_h,
+        d.non_shiftable_kwh[hour], d.pv_kwh[hour], d.has_tank,
+    )  # fmt: skip
+    return step_physics(physics, soc_kwh, actions)
