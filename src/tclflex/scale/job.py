@@ -1,0 +1,127 @@
+"""``tclflex scale``: a synthetic district's closed loop on a backend, optional ES generations first, files out.
+
+Writes into ``--out``: ``result.json`` (the score and the five metrics relative to the RBC, seconds per hourly
+step by part, message sizes, peak memory, the final theta, the configuration), ``net.csv`` (hour, district
+net electricity, the RBC's) and, with ES generations, ``es.csv`` (one row per generation: its hours, the
+population's mean and best score).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tclflex import cost
+from tclflex.aggregator import es
+from tclflex.experiment import write_atomic
+from tclflex.scale.backends import make_backend
+from tclflex.scale.run import ClassPolicyLayout, es_generation, run_district, training_day_starts
+from tclflex.scale.shard import ScaleConfig
+from tclflex.scale.synth import SyntheticDistrict
+
+Say = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class ScaleJob:
+    """What ``tclflex scale`` runs.
+
+    Attributes:
+        backend, shards, threads_per_worker, ray_address: where the shards run (``make_backend``).
+        hours: the online pass.
+        es_generations: offline ES generations before the pass (0: the paper's initial policy), each on
+            ``es_days`` days of an odd (training) month, ``es.population`` perturbations as scenarios.
+        seed: the ES's randomness.
+    """
+
+    backend: str = "local"
+    shards: int = 1
+    threads_per_worker: int | None = 1
+    ray_address: str | None = None
+    hours: slice = field(default_factory=lambda: slice(0, 8759))
+    es_generations: int = 0
+    es_days: int = 1
+    es: es.ESConfig = field(
+        default_factory=lambda: es.ESConfig(learning_rate=0.001, sigma=0.001, population=8, antithetic=True)
+    )
+    seed: int = 0
+
+
+def run_job(
+    district: SyntheticDistrict, config: ScaleConfig, job: ScaleJob, out: Path | None, say: Say
+) -> dict[str, Any]:
+    """Run the job (see the module docstring); returns what ``result.json`` holds."""
+    n_classes = len(district.base.names)
+    layout = ClassPolicyLayout(config.horizon_h, n_classes)
+    c0 = time.perf_counter()
+    backend = make_backend(
+        job.backend, district, job.shards, config, threads_per_worker=job.threads_per_worker,
+        ray_address=job.ray_address,
+    )  # fmt: skip
+    started_s = time.perf_counter() - c0
+    say(f"{district.n_buildings} buildings in {job.shards} shard(s) on {job.backend} (started in {started_s:.1f} s)")
+    es_rows = []
+    try:
+        state = es.init(layout.initial_theta())
+        if job.es_generations:
+            rng = np.random.default_rng(job.seed)
+            starts = training_day_starts(district.base.month, job.es_days)
+            for g in range(job.es_generations):
+                first = int(starts[(g * 7) % starts.size])
+                hours = slice(first, first + 24 * job.es_days)
+                gen = es_generation(backend, config, state, job.es, rng, hours, n_classes)
+                state = gen.state
+                scores = -100 * gen.returns
+                es_rows.append((g, hours.start, hours.stop, float(scores.mean()), float(scores.min())))
+                say(f"ES generation {g + 1}/{job.es_generations}: hours {hours.start}:{hours.stop}, "
+                    f"population mean {scores.mean():.2f}, best {scores.min():.2f}")  # fmt: skip
+        c1 = time.perf_counter()
+
+        def progress(done: int, total: int) -> None:
+            if done == total or done % (24 * 7) == 0:
+                rate = (time.perf_counter() - c1) / done
+                say(f"hour {done}/{total} ({rate:.3f} s per step)")
+
+        run = run_district(backend, config, state.theta, job.hours, n_classes, progress=progress)
+    finally:
+        backend.close()
+    result: dict[str, Any] = {
+        "n_buildings": district.n_buildings,
+        "seed": district.seed,
+        "hours": [job.hours.start, job.hours.stop],
+        "score": float(run.scores[0]),
+        "metrics": {m: 100 * float(run.relative_costs[m][0]) for m in cost.SCORE_METRICS},
+        "seconds_per_step": run.seconds_per_step,
+        "backend_start_s": started_s,
+        "message_bytes_per_shard": run.message_bytes,
+        "peak_memory_bytes": run.peak_memory_bytes,
+        "clipped_tank_hours": run.clipped_tank_hours,
+        "qp_not_optimal": run.qp_not_optimal,
+        "theta": [float(x) for x in state.theta],
+        "config": asdict(config),
+        "job": {**{k: v for k, v in asdict(job).items() if k != "hours"}, "hours": [job.hours.start, job.hours.stop]},
+    }
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        write_atomic(out / "result.json", json.dumps(result, indent=2) + "\n")
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(["hour", "district_net_kwh", "rbc_net_kwh"])
+        for i, (e, r) in enumerate(zip(run.district_net_kwh[0], run.rbc_net_kwh, strict=True)):
+            w.writerow([job.hours.start + i, repr(float(e)), repr(float(r))])
+        write_atomic(out / "net.csv", buf.getvalue())
+        if es_rows:
+            buf = io.StringIO()
+            w = csv.writer(buf, lineterminator="\n")
+            w.writerow(["generation", "start_hour", "stop_hour", "population_mean_score", "population_best_score"])
+            w.writerows(es_rows)
+            write_atomic(out / "es.csv", buf.getvalue())
+    return result

@@ -1,0 +1,263 @@
+"""Scale: synthetic districts, the sharded building layer, the local / processes / Ray backends."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tclflex.cli import main
+from tclflex.config import BuildingsConfig, RunConfig
+from tclflex.data import load_folder
+from tclflex.errors import BackendError, ConfigError, DataError
+from tclflex.forecast.base import no_storage_net_kwh
+from tclflex.scale import synth
+from tclflex.scale.backends import make_backend
+from tclflex.scale.run import ClassPolicyLayout, es_generation, run_district, training_day_starts
+from tclflex.scale.shard import SUM_BITS, ScaleConfig, fixed_sum, from_fixed
+from tclflex.scheme import run_scheme, training_net_demand
+from tclflex.sim import build_district
+
+IDENTITY = synth.SynthOptions(
+    max_shift_h=0, size_range=(1, 1), series_jitter=0, daily_noise=0, tank_ratio_range=(1, 1), pv_range=(1, 1)
+)
+DAY = slice(4344, 4368)
+MASK64 = (1 << 64) - 1
+
+
+@pytest.fixture(scope="module")
+def small() -> synth.SyntheticDistrict:
+    return synth.generate(40, 7)
+
+
+def _splitmix_unit(seed: int, building: int, day: int, series: int) -> float:
+    """An independent, pure-Python splitmix64 of the generator's counter hash."""
+    x = (seed * 0x9E3779B97F4A7C15) & MASK64
+    x ^= (building * 0xBF58476D1CE4E5B9) & MASK64
+    x ^= (day * 0x94D049BB133111EB) & MASK64
+    x ^= ((series + 1) * 0xD6E8FEB86659FD93) & MASK64
+    x ^= x >> 30
+    x = (x * 0xBF58476D1CE4E5B9) & MASK64
+    x ^= x >> 27
+    x = (x * 0x94D049BB133111EB) & MASK64
+    x ^= x >> 31
+    return (x >> 11) * 2.0 / 2**53 - 1.0
+
+
+def test_synthetic_district_is_reproducible_and_follows_its_formula(small: synth.SyntheticDistrict) -> None:
+    again = synth.generate(40, 7)
+    for name in ("base_index", "shift_h", "load_scale", "attributes", "nominal_power_kw", "capacity_kwh"):
+        np.testing.assert_array_equal(getattr(small, name), getattr(again, name))
+    other = synth.generate(40, 8)
+    assert not np.array_equal(small.load_scale, other.load_scale)
+    hours = np.array([0, 5000, 8759])
+    loads, solar, t_out = small.expand(hours)
+    assert loads.dtype == np.float32 and solar.dtype == np.float32
+    base = small.base
+    for n in (0, 17, 39):
+        b = int(small.base_index[n])
+        for m, t in enumerate(hours):
+            src = (t + int(small.shift_h[n])) % base.n_hours
+            for k in range(3):
+                u = _splitmix_unit(7, n, int(t) // 24, k)
+                expected = small.load_scale[n, k] * (1 + small.daily_noise[n] * u) * float(base.loads[k, b, src])
+                assert loads[m, n, k] == np.float32(expected)
+            z = int(base.base_zone[b])
+            assert solar[m, n] == base.solar_per_kw[z, t] and t_out[m, n] == base.outdoor_temperature_c[z, t]
+    # a shard computes its buildings' hours exactly as the whole district does
+    part = small.subset(np.arange(10, 20))
+    np.testing.assert_array_equal(part.expand(hours)[0], loads[:, 10:20])
+
+
+def test_saved_district_round_trips_and_bad_folders_are_named(tmp_path: Path, small: synth.SyntheticDistrict) -> None:
+    synth.save(small, tmp_path / "d")
+    back = synth.load(tmp_path / "d")
+    np.testing.assert_array_equal(back.expand(np.arange(30))[0], small.expand(np.arange(30))[0])
+    np.testing.assert_array_equal(back.share_weight, small.share_weight)
+    with pytest.raises(DataError, match=r"district\.json: file not found"):
+        synth.load(tmp_path / "missing")
+    (tmp_path / "d" / synth.SPEC_FILE).write_bytes(b"not an npz")
+    with pytest.raises(DataError, match="not a readable synthetic district"):
+        synth.load(tmp_path / "d")
+    with pytest.raises(ConfigError):
+        synth.generate(0, 1)
+    with pytest.raises(ConfigError):
+        synth.generate(5, 1, zones=(5,))
+
+
+def test_exported_csv_builds_the_same_physics(tmp_path: Path) -> None:
+    """The --data DIR export, loaded and built by the simulator's own code, is the synthetic physics exactly:
+    the hourly arrays and the autosizing."""
+    district = synth.generate(12, 3, zones=(2, 3))
+    folders = synth.export_csv(district, tmp_path)
+    assert sorted(f.name for f in folders) == ["zone_2", "zone_3"]
+    zone_of = district.base.base_zone[district.base_index]
+    hours = np.arange(district.n_hours)
+    for folder in folders:
+        zi = district.base.zones.index(int(folder.name.split("_")[1]))
+        part = district.subset(np.flatnonzero(zone_of == zi))
+        built = build_district(load_folder(folder))
+        physics = part.physics(hours)
+        for name in ("thermal_load_kwh", "efficiency", "max_supply_kwh", "non_shiftable_kwh", "pv_kwh"):
+            np.testing.assert_array_equal(getattr(built, name), getattr(physics, name), err_msg=name)
+        np.testing.assert_array_equal(built.nominal_power_kw, part.nominal_power_kw)
+        np.testing.assert_array_equal(built.capacity_kwh, part.capacity_kwh)
+        np.testing.assert_array_equal(built.has_tank, part.has_tank)
+        np.testing.assert_allclose(no_storage_net_kwh(built.data), physics.idle_net_kwh, rtol=0, atol=1e-12)
+    with pytest.raises(ConfigError, match="small districts"):
+        synth.export_csv(district, tmp_path, max_buildings=5)
+
+
+def test_fixed_point_sums_are_exact_and_order_free() -> None:
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-100, 100, size=1000)
+    parts = np.array_split(rng.permutation(x), 7)
+    total = sum(int(fixed_sum(p)) for p in parts)
+    assert total == int(fixed_sum(x))
+    exact = sum(round(v * 2**SUM_BITS) for v in x)  # Python integers: no overflow, no rounding
+    assert total == exact
+    assert abs(from_fixed(np.array(total)) - x.sum()) < 1000 * 2.0**-SUM_BITS
+    with pytest.raises(ConfigError):
+        fixed_sum(np.array([np.nan]))
+
+
+@pytest.mark.parametrize("apportion", ["fixed", "flexibility"])
+def test_sharded_scheme_equals_the_single_district_scheme(tmp_path: Path, apportion: str) -> None:
+    """Nine synthetic copies of zone 1 (no transformation), run by the sharded coordinator, follow the same
+    trajectory as the closed loop of run_scheme on the exported data (oracle, no ES, true parameters)."""
+    district = synth.generate(9, 0, zones=(1,), options=IDENTITY)
+    district = synth.size_devices(replace(district, base_index=np.arange(9), attributes=district.base.attributes))
+    (folder,) = synth.export_csv(district, tmp_path)
+    data = load_folder(folder)
+    hours = slice(4344, 4392)
+    config = RunConfig(
+        forecaster="oracle", es_enabled=False, apportion=apportion,
+        buildings=BuildingsConfig(learn_parameters=False, parameter_spread=0.0),
+    )  # fmt: skip
+    ref = run_scheme(build_district(data), hours, config, 0, training_net_demand(no_storage_net_kwh(data), data.month))
+    scale_config = ScaleConfig(apportion=apportion)
+    backend = make_backend("local", district, 3, scale_config)
+    try:
+        run = run_district(backend, scale_config, ClassPolicyLayout(12, 9).initial_theta(), hours, 9)
+    finally:
+        backend.close()
+    # the only difference: the aggregates are sums of multiples of 2^-24 kWh
+    np.testing.assert_allclose(run.district_net_kwh[0], ref.district_net_kwh, rtol=1e-7, atol=1e-5)
+    assert abs(run.scores[0] - ref.evaluation.score) < 1e-5
+    assert run.qp_not_optimal == 0
+
+
+def _run(
+    backend_name: str, district: synth.SyntheticDistrict, shards: int, thetas: np.ndarray, config: ScaleConfig
+) -> np.ndarray:
+    backend = make_backend(backend_name, district, shards, config, ray_num_cpus=2)
+    try:
+        return run_district(backend, config, thetas, DAY, len(district.base.names)).district_net_kwh
+    finally:
+        backend.close()
+
+
+def test_every_backend_gives_the_single_process_result(small: synth.SyntheticDistrict) -> None:
+    """A day of a small district, two scenarios with different policies, flexibility apportioning: local with
+    one shard, local with three, two worker processes and two Ray actors (Ray started here with 2 CPUs) give
+    bit-identical district loads."""
+    config = ScaleConfig(apportion="flexibility")
+    layout = ClassPolicyLayout(12, len(small.base.names))
+    rng = np.random.default_rng(1)
+    thetas = layout.initial_theta()[None] + 0.05 * rng.standard_normal((2, layout.size))
+    reference = _run("local", small, 1, thetas, config)
+    assert not np.array_equal(reference[0], reference[1])
+    for name, shards in (("local", 3), ("processes", 2), ("ray", 2)):
+        got = _run(name, small, shards, thetas, config)
+        assert np.abs(got - reference).max() <= 1e-9, name
+        np.testing.assert_array_equal(got, reference, err_msg=name)
+
+
+def test_messages_do_not_grow_with_the_shard(small: synth.SyntheticDistrict) -> None:
+    config = ScaleConfig(apportion="flexibility")
+    sizes = []
+    for n in (5, 40):
+        backend = make_backend("local", small.subset(np.arange(n)), 1, config)
+        try:
+            run = run_district(backend, config, ClassPolicyLayout(12, 36).initial_theta(), slice(100, 102), 36)
+        finally:
+            backend.close()
+        sizes.append(run.message_bytes)
+    assert sizes[0] == sizes[1]
+
+
+@pytest.mark.parametrize("backend_name", ["processes", "ray"])
+def test_a_killed_worker_fails_the_run_with_a_clear_message(small: synth.SyntheticDistrict, backend_name: str) -> None:
+    config = ScaleConfig()
+    backend = make_backend(backend_name, small, 2, config, ray_num_cpus=2)
+    pid = backend.worker_pids()[1]
+    assert pid != os.getpid()
+
+    def kill_at_hour_5(i: int) -> None:
+        if i == 5:
+            os.kill(pid, signal.SIGKILL)
+
+    try:
+        with pytest.raises(BackendError, match=r"shard (worker|actor) 1 .*died"):
+            run_district(backend, config, ClassPolicyLayout(12, 36).initial_theta(), DAY, 36, on_hour=kill_at_hour_5)
+    finally:
+        backend.close()
+
+
+def test_es_generation_is_the_same_on_every_backend(small: synth.SyntheticDistrict) -> None:
+    """The ES's perturbations run as scenarios over the shards: a generation moves theta identically whether the
+    shards are local or in worker processes, and its returns are the rollouts' scores."""
+    from tclflex.aggregator import es
+
+    config = ScaleConfig()
+    layout = ClassPolicyLayout(12, 36)
+    es_config = es.ESConfig(learning_rate=0.01, sigma=0.01, population=4, antithetic=True)
+    starts = training_day_starts(small.base.month, 1)
+    assert (small.base.month[starts] % 2 == 1).all()
+    hours = slice(int(starts[3]), int(starts[3]) + 24)
+    thetas = []
+    for name, shards in (("local", 1), ("processes", 2)):
+        backend = make_backend(name, small, shards, config)
+        try:
+            gen = es_generation(
+                backend, config, es.init(layout.initial_theta()), es_config, np.random.default_rng(5), hours, 36
+            )
+            eps = np.random.default_rng(5).standard_normal((4, layout.size))
+            eps[1::2] = -eps[0::2]
+            run = run_district(backend, config, layout.initial_theta()[None] + 0.01 * eps, hours, 36)
+        finally:
+            backend.close()
+        np.testing.assert_array_equal(gen.returns, -run.scores / 100)
+        assert gen.state.updates == 1 and not np.array_equal(gen.state.theta, layout.initial_theta())
+        thetas.append(gen.state.theta)
+    np.testing.assert_array_equal(thetas[0], thetas[1])
+
+
+def test_cli_synth_and_scale(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    folder = tmp_path / "district"
+    assert main(["data", "synth", "--buildings", "30", "--seed", "2", "--out", str(folder)]) == 0
+    out = tmp_path / "out"
+    code = main(["scale", "--district", str(folder), "--backend", "processes", "--shards", "2", "--hours",
+                 "4344:4392", "--apportion", "flexibility", "--es-generations", "1", "--es-population", "4",
+                 "--out", str(out), "--json"])  # fmt: skip
+    assert code == 0
+    printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    stored = json.loads((out / "result.json").read_text())
+    assert printed["score"] == stored["score"] and stored["n_buildings"] == 30
+    net = np.loadtxt(out / "net.csv", delimiter=",", skiprows=1)
+    assert net.shape == (48, 3)
+    assert (out / "es.csv").read_text().count("\n") == 2
+    # the same pass on the local backend scores the same (theta after the same ES generation)
+    assert main(["scale", "--district", str(folder), "--hours", "4344:4392", "--apportion", "flexibility",
+                 "--es-generations", "1", "--es-population", "4", "--json"]) == 0  # fmt: skip
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["score"] == stored["score"]
+    assert main(["scale", "--district", str(tmp_path / "nowhere")]) == 2
+    assert "file not found" in capsys.readouterr().err
+    assert main(["data", "synth", "--buildings", "3", "--zones", "1,x", "--out", str(tmp_path / "x")]) == 2
+    assert main(["scale", "--district", str(folder), "--shards", "31", "--hours", "0:24"]) == 2
+    assert "shards must be in 1..30" in capsys.readouterr().err
