@@ -29,7 +29,7 @@ and the buildings know their true parameters (no parameter learning at this scal
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 from numpy.typing import NDArray
@@ -39,7 +39,7 @@ from tclflex.control.building import BuildingControllers, ControllerConfig
 from tclflex.control.parameters import ModelParameters
 from tclflex.control.qp import DEFAULT_EPS, Status
 from tclflex.errors import ConfigError
-from tclflex.scale.synth import SyntheticDistrict
+from tclflex.scale.synth import HourlyPhysics, SyntheticDistrict
 from tclflex.sim import HourPhysics, step_physics
 
 FloatArray = NDArray[np.float64]
@@ -152,6 +152,8 @@ class Shard:
         self._physics_now: HourPhysics | None = None
         self._forecast: tuple[FloatArray, FloatArray] | None = None
         self._flex: FloatArray | None = None
+        self._hourly: dict[int, HourlyPhysics] = {}  # one hour's arrays, (N, ...)
+        self._idle_sums: dict[int, int] = {}  # one hour's summed no-storage net demand, fixed point
 
     def _class_sums(self, values: FloatArray) -> NDArray[np.int64]:
         """(C,) exact fixed-point sums of (N,) values over the shard's buildings of each class."""
@@ -182,6 +184,8 @@ class Shard:
             ),
         )
         self._hour = None
+        self._hourly.clear()
+        self._idle_sums.clear()
         return p.n_buildings
 
     def report(self, hour: int) -> ShardReport:
@@ -189,21 +193,22 @@ class Shard:
         c0 = time.perf_counter()
         t_h = self.config.horizon_h
         p = self.part
-        physics = p.physics(np.arange(hour - t_h, hour + 2 * t_h))
-        now = t_h
+        self._expand_window(hour)
+        hourly = [self._hourly[h] for h in range(hour, hour + t_h)]
+        now = hourly[0]
         self._physics_now = HourPhysics(
-            thermal_load_kwh=physics.thermal_load_kwh[now],
-            max_supply_kwh=physics.max_supply_kwh[now],
-            efficiency=physics.efficiency[now],
+            thermal_load_kwh=now.thermal_load_kwh,
+            max_supply_kwh=now.max_supply_kwh,
+            efficiency=now.efficiency,
             capacity_kwh=p.capacity_kwh,
             loss_per_h=p.loss_per_h,
-            non_shiftable_kwh=physics.non_shiftable_kwh[now],
-            pv_kwh=physics.pv_kwh[now],
+            non_shiftable_kwh=now.non_shiftable_kwh,
+            pv_kwh=now.pv_kwh,
             has_tank=p.has_tank,
         )
         self._forecast = (
-            np.ascontiguousarray(np.moveaxis(physics.thermal_load_kwh[now : now + t_h], 0, 1)),  # (N, T, 2)
-            np.ascontiguousarray(physics.outdoor_temperature_c[now : now + t_h].T),  # (N, T)
+            np.stack([x.thermal_load_kwh for x in hourly], axis=1),  # (N, T, 2)
+            np.stack([x.outdoor_temperature_c for x in hourly], axis=1),  # (N, T)
         )
         flex_sums = None
         if self.config.apportion == "flexibility":
@@ -214,7 +219,28 @@ class Shard:
                 for s in range(self._n_scenarios):
                     flex_sums[s, :, k] = self._class_sums(weighted[s, :, k])
         self._hour = hour
-        return ShardReport(fixed_sum(physics.idle_net_kwh, axis=1), flex_sums, time.perf_counter() - c0)
+        idle = np.array([self._idle_sums[h] for h in range(hour - t_h, hour + 2 * t_h)], dtype=np.int64)
+        return ShardReport(idle, flex_sums, time.perf_counter() - c0)
+
+    def _expand_window(self, hour: int) -> None:
+        """Expand the hours of the window t-T .. t+2T-1 not expanded yet (one a step in a run): each hour's
+        physics is kept while it is in t .. t+2T-1 (the QPs' horizon comes from it), its summed no-storage net
+        demand while it is in the window."""
+        t_h = self.config.horizon_h
+        for h in [h for h in self._hourly if h < hour]:
+            del self._hourly[h]
+        for h in [h for h in self._idle_sums if h < hour - t_h]:
+            del self._idle_sums[h]
+        missing = [h for h in range(hour - t_h, hour + 2 * t_h) if h not in self._idle_sums or (
+            h >= hour and h not in self._hourly)]  # fmt: skip
+        if not missing:
+            return
+        physics = self.part.physics(np.array(missing, dtype=np.int64))
+        sums = fixed_sum(physics.idle_net_kwh, axis=1)
+        for m, h in enumerate(missing):
+            self._idle_sums[h] = int(sums[m])
+            if h >= hour:
+                self._hourly[h] = HourlyPhysics(*(getattr(physics, f.name)[m] for f in fields(HourlyPhysics)))
 
     def _flexibility(self) -> FloatArray:
         """(S, N, 2): the electricity each building can add now by charging, shed now by discharging (as
