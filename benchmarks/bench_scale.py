@@ -1,7 +1,7 @@
 """Scale: seconds per hourly control step and memory for N = 1,000 / 10,000 / 100,000 buildings, per backend.
 
     python benchmarks/bench_scale.py [--sizes 1000,10000,100000] [--backends local,processes,ray]
-                                     [--steps 24] [--year N] [--forecaster-cost]
+                                     [--steps 24] [--year N] [--forecaster-cost] [--es-population P]
 
 Each (N, backend) runs in a fresh process: load the synthetic district (generated once per N, seed 0, into a
 temporary folder), start the backend (local: one shard, numba on every core; processes and ray: one shard per
@@ -11,7 +11,8 @@ paper's initial policy, fixed apportioning) from hour 4,000. Prints the seconds 
 messages and waiting), the backend's start-up, the peak resident memory of every process, and the pickled
 size of one shard's messages. ``--year N`` also runs a whole year (8,759 steps) of N buildings on the local
 backend. ``--forecaster-cost`` times the shipped seq2seq models per building-step (features + inference),
-which this benchmark's loop does not use (oracle forecasts).
+which this benchmark's loop does not use (oracle forecasts). ``--es-population P`` also times one offline ES
+generation per (N, backend): P perturbations of the policy run as P scenarios of one training day.
 """
 
 from __future__ import annotations
@@ -27,12 +28,13 @@ import time
 from pathlib import Path
 
 
-def child(n: int, backend: str, folder: str, steps: int, start: int) -> None:
+def child(n: int, backend: str, folder: str, steps: int, start: int, population: int) -> None:
     import numpy as np
 
+    from tclflex.aggregator import es
     from tclflex.scale import synth
     from tclflex.scale.backends import make_backend
-    from tclflex.scale.run import ClassPolicyLayout, run_district
+    from tclflex.scale.run import ClassPolicyLayout, es_generation, run_district, training_day_starts
     from tclflex.scale.shard import ScaleConfig
 
     district = synth.load(folder)
@@ -49,6 +51,15 @@ def child(n: int, backend: str, folder: str, steps: int, start: int) -> None:
         c1 = time.perf_counter()
         run = run_district(b, config, theta, slice(start, start + steps), n_classes)
         wall = time.perf_counter() - c1
+        es_s = None
+        if population:
+            day = int(training_day_starts(district.base.month, 1)[0])
+            es_config = es.ESConfig(learning_rate=0.001, sigma=0.001, population=population, antithetic=True)
+            c2 = time.perf_counter()
+            es_generation(
+                b, config, es.init(theta), es_config, np.random.default_rng(0), slice(day, day + 24), n_classes
+            )
+            es_s = time.perf_counter() - c2
     finally:
         b.close()
     memory = run.peak_memory_bytes
@@ -67,6 +78,8 @@ def child(n: int, backend: str, folder: str, steps: int, start: int) -> None:
                 "memory": memory,
                 "message_bytes": run.message_bytes,
                 "score": float(np.asarray(run.scores)[0]),
+                "es_generation_s": es_s,
+                "population": population,
             }
         )
     )
@@ -130,6 +143,7 @@ def main() -> None:
     parser.add_argument("--start", type=int, default=4000)
     parser.add_argument("--year", type=int, default=0, help="also a whole year of this many buildings (local)")
     parser.add_argument("--forecaster-cost", action="store_true")
+    parser.add_argument("--es-population", type=int, default=0, help="also time one ES generation per run")
     parser.add_argument("--child", nargs=3, metavar=("N", "BACKEND", "DIR"), help=argparse.SUPPRESS)
     parser.add_argument("--year-child", nargs=2, metavar=("N", "DIR"), help=argparse.SUPPRESS)
     parser.add_argument("--district", metavar="DIR", help="use this synthetic district (tclflex data synth) for --year")
@@ -141,7 +155,7 @@ def main() -> None:
         year(args.year, args.district)
         return
     if args.child:
-        child(int(args.child[0]), args.child[1], args.child[2], args.steps, args.start)
+        child(int(args.child[0]), args.child[1], args.child[2], args.steps, args.start, args.es_population)
         return
     from tclflex.scale import synth
 
@@ -161,7 +175,7 @@ def main() -> None:
         for n in [x for x in sizes if str(x) in args.sizes.split(",")]:
             for backend in args.backends.split(","):
                 cmd = [sys.executable, __file__, "--steps", str(args.steps), "--start", str(args.start),
-                       "--child", str(n), backend, folders[n]]  # fmt: skip
+                       "--es-population", str(args.es_population), "--child", str(n), backend, folders[n]]  # fmt: skip
                 proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
                 lines = [x for x in proc.stdout.splitlines() if x.startswith("{")]
                 if proc.returncode != 0 or not lines:
@@ -180,6 +194,10 @@ def main() -> None:
                     f"{r['message_bytes']['outcome']} B; score {r['score']:.2f}",
                     flush=True,
                 )
+                if r["es_generation_s"] is not None:
+                    print(f"    one ES generation ({r['population']} perturbations as scenarios, 24 h): "
+                          f"{r['es_generation_s']:.1f} s = {r['es_generation_s'] / r['population'] / 24:.4f} s per "
+                          "perturbation-step", flush=True)  # fmt: skip
         local = {r["n"]: r for r in rows if r["backend"] == "local"}
         for r in rows:
             if r["backend"] == "ray" and r["n"] in local:
