@@ -50,6 +50,9 @@ class RunConfig:
             (``tclflex.offline_es``); off in the paper's setup.
         apportion: ``fixed`` (the paper's time-invariant Phi, Eq. (1c)) or ``flexibility`` (beyond the paper: Phi
             weighted each hour by what each building's tanks can still absorb or release, ``plan_requests``).
+        aggregator: ``filter`` (the paper's Eqs. (1a)-(1c)) or ``mpc`` (beyond the paper: a receding-horizon LP
+            over the buildings' virtual batteries, ``aggregator/mpc.py``; the ES and ``apportion`` do not apply).
+        mpc_horizon_h: the ``mpc`` aggregator's window H [h] (>= horizon_h).
         es: the evolution strategy's hyper-parameters.
         buildings: the building controllers' settings.
     """
@@ -59,6 +62,8 @@ class RunConfig:
     es_enabled: bool = True
     es_same_day_offline: bool = False
     apportion: str = "fixed"
+    aggregator: str = "filter"
+    mpc_horizon_h: int = 48
     es: ESConfig = field(default_factory=ESConfig)
     buildings: BuildingsConfig = field(default_factory=BuildingsConfig)
 
@@ -67,6 +72,10 @@ class RunConfig:
             raise ConfigError(f"horizon_h must be at least 1, got {self.horizon_h}")
         if self.apportion not in ("fixed", "flexibility"):
             raise ConfigError(f"apportion must be 'fixed' or 'flexibility', got {self.apportion!r}")
+        if self.aggregator not in ("filter", "mpc"):
+            raise ConfigError(f"aggregator must be 'filter' or 'mpc', got {self.aggregator!r}")
+        if self.mpc_horizon_h < self.horizon_h:
+            raise ConfigError(f"mpc_horizon_h must be at least horizon_h ({self.horizon_h}), got {self.mpc_horizon_h}")
         if not 0 <= self.buildings.parameter_spread < 1:
             raise ConfigError(f"parameter_spread must be in [0, 1), got {self.buildings.parameter_spread}")
 

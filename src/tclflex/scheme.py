@@ -138,6 +138,15 @@ def run_scheme(
             training_district(training_data), config.forecaster, training_data, layout, controllers.config, config.es
         )
     forecaster = make_forecaster(config.forecaster, district.data, training_data)
+    planner = None
+    if config.aggregator == "mpc":
+        from tclflex.aggregator.mpc import CostReference, RecedingHorizonPlanner
+
+        if training_data is None:
+            raise ConfigError("the mpc aggregator needs the zone's full data (training_data) for its cost reference")
+        train = training_district(training_data)
+        rbc_train = simulate(train, rbc_actions(train.data.hour, n_build)).district_net_kwh[0]
+        planner = RecedingHorizonPlanner(n, CostReference.from_rbc_load(rbc_train))
     idle_net = no_storage_net_kwh(district.data)  # (H, B): what each building knows its past no-storage load was
     t_out = district.data.weather[:, 0]
     rbc_net = simulate(district, rbc_actions(district.data.hour[hours], n_build), start=start).district_net_kwh[0]
@@ -177,15 +186,32 @@ def run_scheme(
                 np.stack([room, np.minimum(stored, district.thermal_load_kwh[t])], -1) / cop_now[:, :, None],
                 0.0,
             ).sum(axis=1)  # (B, 2): electricity it can add now by charging, shed now by discharging
-        requests = plan_requests(layout, theta_day, past, forecast_net, flexibility)
-        c3 = time.perf_counter()
         soc_before = soc[0] / cap
+        if planner is not None:
+            h_mpc = config.mpc_horizon_h
+            batteries = controllers.problem(
+                soc_before,
+                np.zeros((n_build, h_mpc)),
+                forecaster.thermal_loads_kwh(t, h_mpc),
+                np.broadcast_to(forecaster.outdoor_temperature_c(t, h_mpc), (n_build, h_mpc)),
+            )
+            idle_forecast = forecaster.net_demand_kwh(t, h_mpc).sum(axis=0)
+            if not np.isfinite(idle_forecast).all():
+                raise ConfigError(f"the mpc aggregator needs {h_mpc} h of net-demand forecasts; {config.forecaster} "
+                                  "has fewer (use seq2seq+yesterday)")  # fmt: skip
+            u_plan = planner.plan(i, batteries, idle_forecast)
+            requests = (u_plan[:, :t_h] / batteries.efficiency[:, :t_h]).sum(axis=2)
+        else:
+            requests = plan_requests(layout, theta_day, past, forecast_net, flexibility)
+        c3 = time.perf_counter()
         plan = controllers.plan(soc_before, requests, loads, t_out_fc)
         c4 = time.perf_counter()
         result = step(district, soc, plan.actions[None], t)
         applied[i] = plan.actions
         soc = result.soc_kwh
         net[i] = result.district_net_kwh[0]
+        if planner is not None:
+            planner.record(net[i])
         delivered[i] = np.where(district.has_tank, soc[0] - keep * soc_before * cap, 0.0)
         clipped[i] = result.clipped[0]
         c5 = time.perf_counter()

@@ -125,8 +125,8 @@ FORECASTERS: dict[str, type[_FromData]] = {
 class YesterdayBeyondHorizon:
     """Beyond the paper: a forecaster whose net-demand forecast stops short of the horizon asked for (NaN leads,
     as the 12-hour seq2seq models leave the filter's 24-hour window) with each missing lead t+k filled by the
-    same hour of the day before, t+k-24 (a past, metered hour for k <= 24). The thermal loads and the outdoor
-    temperature are the inner forecaster's."""
+    same hour of the day before, t+k-24 (a past, metered hour for k <= 24); the thermal loads of those leads
+    too (the QPs' 12 hours are the inner forecaster's). The outdoor temperature is the inner forecaster's."""
 
     def __init__(self, inner: Forecaster, data: DistrictData) -> None:
         self._inner = inner
@@ -137,7 +137,12 @@ class YesterdayBeyondHorizon:
         return np.where(np.isnan(forecast), self._yesterday.net_demand_kwh(hour, horizon), forecast)
 
     def thermal_loads_kwh(self, hour: int, horizon: int) -> FloatArray:
-        return self._inner.thermal_loads_kwh(hour, horizon)
+        """The inner forecaster's loads; the leads it has no net-demand forecast for from the day before."""
+        loads = self._inner.thermal_loads_kwh(hour, horizon)
+        missing = np.isnan(self._inner.net_demand_kwh(hour, horizon))  # (B, T)
+        if not missing.any():
+            return loads
+        return np.where(missing[..., None], self._yesterday.thermal_loads_kwh(hour, horizon), loads)
 
     def outdoor_temperature_c(self, hour: int, horizon: int) -> FloatArray:
         return self._inner.outdoor_temperature_c(hour, horizon)

@@ -1,0 +1,240 @@
+"""Beyond the paper: a receding-horizon LP aggregator over the buildings' virtual batteries.
+
+Every hour t the buildings report their virtual batteries over the next H hours, from their own models (the
+QP's data, ``BuildingControllers.problem``): the stored energy now x0, the decay a, the capacity, the bounds
+u_low <= u <= u_high of Eq. (7) and the efficiencies eta, all from their forecasts and their kappa. The
+aggregator solves the LP of the district cost over t .. t+H-1 (the perfect-foresight LP of ``oracle.py`` cut
+to a window, with the forecast no-storage demand instead of the truth):
+
+    x_{h} = a x_{h-1} + u_h,  0 <= x_h <= capacity,  u_low <= u_h <= u_high
+    e_h = P^_h + sum_{building, tank} u_h / eta_h                                   (the district load)
+
+minimising, each divided by an estimate of the RBC's value over the run (the RBC on the training months, per
+hour or per day, scaled to the run), ramping sum |e_h - e_{h-1}| (from the last metered hour), net consumption
+sum max(e_h, 0), the increase of each day's peak over the day's peak so far, of the annual peak over the peak so
+far, the 1-load-factor term linearised as in ``oracle.py`` (the block's maximum over its maximum so far, its
+mean from the forecast), less the value of the energy left in the tanks at the window's end (each kWh_th
+saves 1 / eta kWh of later consumption). Each building is then asked to shift, over the QP's horizon T <= H, the
+electricity the plan gives it (sum over its tanks of u_h / eta_h), which its QP tracks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tclflex import cost
+from tclflex.control.qp import TrackingProblem
+from tclflex.errors import ConfigError
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class CostReference:
+    """Estimates of the RBC's metrics over the run, from the RBC on the training months: ``ramping`` and
+    ``net_electricity_consumption`` per hour, ``average_daily_peak``, ``peak_demand`` and ``1-load_factor``."""
+
+    ramping_per_h: float
+    consumption_per_h: float
+    daily_peak: float
+    peak: float
+    one_minus_load_factor: float
+
+    @staticmethod
+    def from_rbc_load(rbc_net_kwh: FloatArray) -> CostReference:
+        raw = cost.raw_costs(rbc_net_kwh)
+        n = rbc_net_kwh.shape[-1]
+        return CostReference(
+            float(raw["ramping"]) / n,
+            float(raw["net_electricity_consumption"]) / n,
+            float(raw["average_daily_peak"]),
+            float(raw["peak_demand"]),
+            float(raw["1-load_factor"]),
+        )
+
+
+class RecedingHorizonPlanner:
+    """The LP of the module docstring, re-built and solved (HiGHS simplex) every hour of a run of ``n_hours``."""
+
+    def __init__(self, n_hours: int, reference: CostReference) -> None:
+        if n_hours < 2:
+            raise ConfigError(f"a run needs at least 2 hours, got {n_hours}")
+        self.n_hours = n_hours
+        self.ref = reference
+        self.n_days = -(-n_hours // cost.DAY_HOURS)
+        self.n_blocks = -(-n_hours // cost.LOAD_FACTOR_BLOCK_HOURS)
+        self._realised: list[float] = []
+
+    def record(self, district_net_kwh: float) -> None:
+        """The metered district load of the hour just simulated."""
+        self._realised.append(float(district_net_kwh))
+
+    def plan(self, i: int, batteries: TrackingProblem, idle_forecast_kwh: FloatArray) -> FloatArray:
+        """(B, H, 2) the planned net thermal energy into every tank at run hour i (H = the batteries' horizon).
+
+        Args:
+            batteries: the buildings' virtual batteries over the window (its ``request_kwh`` is not used).
+            idle_forecast_kwh: (H,) the forecast district no-storage net demand.
+        """
+        import highspy
+
+        from tclflex.oracle import _stdout_silenced
+
+        if len(self._realised) != i:
+            raise ConfigError(f"plan({i}) after {len(self._realised)} recorded hours")
+        vb = batteries
+        n_b, h_len, _ = vb.efficiency.shape
+        tanks = [(b, k) for b in range(n_b) for k in range(2) if vb.has_tank[b, k]]
+        n_k = len(tanks)
+        hrs = np.arange(h_len)
+        run_hour = i + hrs
+        day = run_hour // cost.DAY_HOURS
+        block = run_hour // cost.LOAD_FACTOR_BLOCK_HOURS
+        days = np.unique(day)
+        blocks = np.unique(block)
+        # columns: x[k, h] | e[h] | r[h] | pos[h] | d[day] | P | M[block]
+        c_e = n_k * h_len  # the x columns come first
+        c_r, c_pos = c_e + h_len, c_e + 2 * h_len
+        c_d = c_e + 3 * h_len
+        c_p = c_d + days.size
+        c_m = c_p + 1
+        n_cols = c_m + blocks.size
+        rows: list[NDArray[np.int64]] = []
+        cols: list[NDArray[np.int64]] = []
+        vals: list[FloatArray] = []
+        lo: list[FloatArray] = []
+        hi: list[FloatArray] = []
+        n_rows = 0
+
+        def add(r: NDArray[np.int64], c: NDArray[np.int64], v: FloatArray | float) -> None:
+            rows.append(np.asarray(r, dtype=np.int64))
+            cols.append(np.asarray(c, dtype=np.int64))
+            vals.append(np.broadcast_to(np.asarray(v, dtype=np.float64), np.shape(r)).copy())
+
+        eff = np.stack([vb.efficiency[b, :, k] for b, k in tanks]) if n_k else np.zeros((0, h_len))
+        u_lo = np.stack([vb.u_low_kwh[b, :, k] for b, k in tanks]) if n_k else np.zeros((0, h_len))
+        u_hi = np.stack([vb.u_high_kwh[b, :, k] for b, k in tanks]) if n_k else np.zeros((0, h_len))
+        decay = np.array([vb.decay[b, k] for b, k in tanks])
+        x0 = np.array([vb.x0_kwh[b, k] for b, k in tanks])
+        cap = np.array([vb.capacity_kwh[b, k] for b, k in tanks])
+        u_hi = np.maximum(u_hi, u_lo)  # a building's inconsistent bounds: the LP keeps u at u_low
+        x_col = (np.arange(n_k)[:, None] * h_len + hrs[None, :]).ravel()
+        has_prev = np.tile(hrs > 0, n_k)
+        decay_kh = np.repeat(decay, h_len)
+        inv = (1.0 / eff).ravel()
+        # u rows: u_low <= x[k,h] - a x[k,h-1] <= u_high (x[k,-1] = x0 moves to the bounds)
+        offset = np.where(hrs[None, :] == 0, decay[:, None] * x0[:, None], 0.0).ravel()
+        r = n_rows + np.arange(n_k * h_len)
+        add(r, x_col, 1.0)
+        add(r[has_prev], x_col[has_prev] - 1, -decay_kh[has_prev])
+        lo.append(u_lo.ravel() + offset)
+        hi.append(u_hi.ravel() + offset)
+        n_rows += n_k * h_len
+        # e rows: e[h] - sum_k (x[k,h] - a x[k,h-1]) / eta = idle[h] - sum_k a x0 / eta (h = 0)
+        r_e = n_rows + hrs
+        add(r_e, c_e + hrs, 1.0)
+        r_kh = np.tile(r_e, n_k)
+        add(r_kh, x_col, -inv)
+        add(r_kh[has_prev], x_col[has_prev] - 1, (decay_kh * inv)[has_prev])
+        rhs = idle_forecast_kwh - np.bincount(np.tile(hrs, n_k), weights=offset * inv, minlength=h_len)
+        lo.append(rhs)
+        hi.append(rhs)
+        n_rows += h_len
+        # ramping: r[h] >= +-(e[h] - e[h-1]), e[-1] the last metered hour (none at the run's start)
+        prev = self._realised[-1] if self._realised else None
+        for sign in (1.0, -1.0):
+            first = 0 if prev is not None else 1
+            hh = hrs[first:]
+            rr = n_rows + np.arange(hh.size)
+            add(rr, c_r + hh, 1.0)
+            add(rr, c_e + hh, -sign)
+            inner = hh > 0
+            add(rr[inner], c_e + hh[inner] - 1, sign)
+            bound = np.zeros(hh.size)
+            if prev is not None:
+                bound[0] = -sign * prev
+            lo.append(bound)
+            hi.append(np.full(hh.size, np.inf))
+            n_rows += hh.size
+        # epigraphs: pos, the day's peak, the annual peak, the block's max, each >= e[h]
+        targets = (
+            c_pos + hrs,
+            c_d + np.searchsorted(days, day),
+            np.full(h_len, c_p),
+            c_m + np.searchsorted(blocks, block),
+        )
+        for target in targets:
+            rr = n_rows + hrs
+            add(rr, target, 1.0)
+            add(rr, c_e + hrs, -1.0)
+            lo.append(np.zeros(h_len))
+            hi.append(np.full(h_len, np.inf))
+            n_rows += h_len
+        realised = np.asarray(self._realised)
+        col_lo = np.full(n_cols, -np.inf)
+        col_hi = np.full(n_cols, np.inf)
+        col_lo[:c_e] = 0.0
+        col_hi[:c_e] = np.repeat(cap, h_len)
+        col_lo[c_r:c_d] = 0.0
+        for j, d in enumerate(days):  # today's peak so far
+            seen = realised[d * cost.DAY_HOURS : i]
+            if seen.size:
+                col_lo[c_d + j] = seen.max()
+        if realised.size:
+            col_lo[c_p] = realised.max()
+        costs = np.zeros(n_cols)
+        ref = self.ref
+        costs[c_r : c_r + h_len] = 1.0 / (ref.ramping_per_h * self.n_hours)
+        costs[c_pos : c_pos + h_len] = 1.0 / (ref.consumption_per_h * self.n_hours)
+        costs[c_d : c_d + days.size] = 1.0 / (self.n_days * ref.daily_peak)
+        costs[c_p] = 1.0 / ref.peak
+        lf_scale = 1.0 / (self.n_blocks * ref.one_minus_load_factor)
+        for j, blk in enumerate(blocks):
+            start = blk * cost.LOAD_FACTOR_BLOCK_HOURS
+            length = min(cost.LOAD_FACTOR_BLOCK_HOURS, self.n_hours - start)
+            seen = realised[start:i]
+            ahead = idle_forecast_kwh[block == blk]
+            max0 = max(seen.max() if seen.size else -np.inf, ahead.max())
+            mean0 = float(np.concatenate([seen, ahead]).mean())
+            if max0 <= 0:
+                continue
+            if seen.size:
+                col_lo[c_m + j] = seen.max()
+            costs[c_e + hrs[block == blk]] -= lf_scale / (max0 * length)
+            costs[c_m + j] += lf_scale * mean0 / max0**2
+        last = x_col.reshape(n_k, h_len)[:, -1]
+        costs[last] -= np.mean(1.0 / eff, axis=1) / (ref.consumption_per_h * self.n_hours)  # stored energy's worth
+
+        r_all, c_all, v_all = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+        order = np.lexsort((r_all, c_all))
+        inf = highspy.kHighsInf
+        lp = highspy.HighsLp()
+        lp.num_col_, lp.num_row_ = n_cols, n_rows
+        lp.col_cost_ = costs / 5.0
+        lp.col_lower_, lp.col_upper_ = np.clip(col_lo, -inf, inf), np.clip(col_hi, -inf, inf)
+        lp.row_lower_ = np.clip(np.concatenate(lo), -inf, inf)
+        lp.row_upper_ = np.clip(np.concatenate(hi), -inf, inf)
+        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+        lp.a_matrix_.start_ = np.searchsorted(c_all[order], np.arange(n_cols + 1)).astype(np.int32)
+        lp.a_matrix_.index_ = r_all[order].astype(np.int32)
+        lp.a_matrix_.value_ = v_all[order]
+        if not hasattr(self, "_highs"):
+            with _stdout_silenced():
+                self._highs = highspy.Highs()  # type: ignore[no-untyped-call]
+            self._highs.setOptionValue("output_flag", False)
+            self._highs.setOptionValue("threads", 1)
+        h = self._highs
+        h.clearModel()
+        h.passModel(lp)
+        h.run()
+        u = np.zeros((n_b, h_len, 2))
+        if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+            return u  # no plan this hour: every tank is asked for nothing (the QPs keep their own bounds)
+        x = np.asarray(h.getSolution().col_value)[:c_e].reshape(n_k, h_len)
+        x_prev = np.concatenate([x0[:, None], x[:, :-1]], axis=1)
+        for k, (b, j) in enumerate(tanks):
+            u[b, :, j] = x[k] - decay[k] * x_prev[k]
+        return u
