@@ -213,7 +213,7 @@ class RecedingHorizonPlanner:
         inf = highspy.kHighsInf
         lp = highspy.HighsLp()
         lp.num_col_, lp.num_row_ = n_cols, n_rows
-        lp.col_cost_ = costs / 5.0
+        lp.col_cost_ = costs / np.abs(costs).max()  # the same optimum, costs of order 1 for HiGHS's tolerances
         lp.col_lower_, lp.col_upper_ = np.clip(col_lo, -inf, inf), np.clip(col_hi, -inf, inf)
         lp.row_lower_ = np.clip(np.concatenate(lo), -inf, inf)
         lp.row_upper_ = np.clip(np.concatenate(hi), -inf, inf)

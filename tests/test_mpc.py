@@ -1,0 +1,136 @@
+"""The receding-horizon LP aggregator (aggregator/mpc.py): its LP against CVXPY, and the scheme with it."""
+
+from __future__ import annotations
+
+import cvxpy as cp
+import numpy as np
+import pytest
+
+from tclflex.aggregator.mpc import CostReference, RecedingHorizonPlanner
+from tclflex.baselines import rbc_actions
+from tclflex.config import BuildingsConfig, RunConfig
+from tclflex.data import load_zone
+from tclflex.errors import ConfigError
+from tclflex.forecast.base import OracleForecaster, no_storage_net_kwh
+from tclflex.loop import controllers_for
+from tclflex.offline_es import training_district
+from tclflex.scheme import run_scheme, training_net_demand
+from tclflex.sim import build_district, simulate
+
+HOUR = 4400
+WINDOW = 24
+
+
+@pytest.fixture(scope="module")
+def zone1():  # type: ignore[no-untyped-def]
+    data = load_zone(1)
+    district = build_district(data)
+    train = training_district(data)
+    rbc = simulate(train, rbc_actions(train.data.hour, train.n_buildings)).district_net_kwh[0]
+    return data, district, CostReference.from_rbc_load(rbc)
+
+
+def _batteries(district, soc_fraction):  # type: ignore[no-untyped-def]
+    controllers = controllers_for(district, learn=False)
+    fc = OracleForecaster(district.data)
+    b = district.n_buildings
+    return controllers.problem(
+        soc_fraction,
+        np.zeros((b, WINDOW)),
+        fc.thermal_loads_kwh(HOUR, WINDOW),
+        np.broadcast_to(fc.outdoor_temperature_c(HOUR, WINDOW), (b, WINDOW)),
+    ), fc.net_demand_kwh(HOUR, WINDOW).sum(axis=0)
+
+
+def test_window_lp_is_optimal_against_cvxpy(zone1) -> None:  # type: ignore[no-untyped-def]
+    """The planner's plan after 30 metered hours is feasible in the buildings' models and reaches the optimum
+    that CVXPY (Clarabel) finds for the same objective written independently."""
+    _, district, ref = zone1
+    vb, idle = _batteries(district, np.full((district.n_buildings, 2), 0.3))
+    n_run = 24 * 10
+    planner = RecedingHorizonPlanner(n_run, ref)
+    rng = np.random.default_rng(0)
+    realised = idle.mean() + 5 * rng.standard_normal(30)
+    for e in realised:
+        planner.record(e)
+    i = len(realised)
+    u = planner.plan(i, vb, idle)
+    has = vb.has_tank
+    # feasible in the batteries: bounds, state of charge inside [0, capacity]
+    assert np.all(u[~has[:, None, :].repeat(WINDOW, 1)] == 0)
+    x = vb.x0_kwh.copy()
+    for h in range(WINDOW):
+        assert np.all(u[:, h][has] >= vb.u_low_kwh[:, h][has] - 1e-6)
+        assert np.all(u[:, h][has] <= np.maximum(vb.u_high_kwh[:, h], vb.u_low_kwh[:, h])[has] + 1e-6)
+        x = vb.decay * x + u[:, h]
+        assert np.all(x[has] >= -1e-6) and np.all(x[has] <= vb.capacity_kwh[has] + 1e-6)
+
+    # the same objective, written with CVXPY
+    tanks = [(b, k) for b in range(district.n_buildings) for k in range(2) if has[b, k]]
+    xs = cp.Variable((len(tanks), WINDOW))
+    cons, e = [], idle.copy().astype(object)
+    inv = np.array([1.0 / vb.efficiency[b, :, k] for b, k in tanks])
+    for j, (b, k) in enumerate(tanks):
+        prev = cp.hstack([vb.x0_kwh[b, k], xs[j, :-1]])
+        uj = xs[j] - vb.decay[b, k] * prev
+        cons += [xs[j] >= 0, xs[j] <= vb.capacity_kwh[b, k], uj >= vb.u_low_kwh[b, :, k],
+                 uj <= np.maximum(vb.u_high_kwh[b, :, k], vb.u_low_kwh[b, :, k])]  # fmt: skip
+        e = e + cp.multiply(inv[j], uj)
+    e = cp.hstack([e[h] for h in range(WINDOW)])
+    run_hours = i + np.arange(WINDOW)
+    days = run_hours // 24
+    obj = cp.sum(cp.abs(cp.hstack([e[0] - realised[-1], e[1:] - e[:-1]]))) / (ref.ramping_per_h * n_run)
+    obj += cp.sum(cp.pos(e)) / (ref.consumption_per_h * n_run)
+    n_days = -(-n_run // 24)
+    for d in np.unique(days):
+        seen = realised[d * 24 : i]
+        day_peak = cp.maximum(cp.max(e[days == d]), seen.max()) if seen.size else cp.max(e[days == d])
+        obj += day_peak / (n_days * ref.daily_peak)
+    obj += cp.maximum(cp.max(e), realised.max()) / ref.peak
+    lf = 1.0 / ref.one_minus_load_factor  # one block of 730 h in a 240-hour run
+    max0 = max(realised.max(), idle.max())
+    mean0 = np.concatenate([realised, idle]).mean()
+    obj += lf * (-cp.sum(e) / (max0 * n_run) + mean0 / max0**2 * cp.maximum(cp.max(e), realised.max()))
+    obj -= cp.sum(cp.multiply(inv.mean(axis=1), xs[:, -1])) / (ref.consumption_per_h * n_run)
+    problem = cp.Problem(cp.Minimize(obj * n_run), cons)  # scaled to order 1 for the solver's tolerances
+    problem.solve(solver=cp.CLARABEL)
+
+    plan_x = np.zeros((len(tanks), WINDOW))
+    for j, (b, k) in enumerate(tanks):
+        x_now = vb.x0_kwh[b, k]
+        for h in range(WINDOW):
+            x_now = vb.decay[b, k] * x_now + u[b, h, k]
+            plan_x[j, h] = x_now
+    optimum = float(problem.value) / n_run / 5
+    xs.value = plan_x
+    ours = float(obj.value) / 5
+    assert ours == pytest.approx(optimum, rel=1e-5, abs=1e-7)
+
+
+def test_mpc_aggregator_in_closed_loop_beats_the_filter(zone1) -> None:  # type: ignore[no-untyped-def]
+    """Two summer days of zone 1, oracle forecasts, true parameters: the LP aggregator's requests are tracked
+    with no clipping and score better than the flexibility-weighted filter."""
+    data, district, _ = zone1
+    hours = slice(4344, 4392)
+    buildings = BuildingsConfig(learn_parameters=False, parameter_spread=0.0)
+    training = training_net_demand(no_storage_net_kwh(data), data.month)
+    mpc = run_scheme(district, hours, RunConfig(es_enabled=False, aggregator="mpc", mpc_horizon_h=24,
+                     buildings=buildings), 0, training, training_data=data)  # fmt: skip
+    flex = run_scheme(district, hours, RunConfig(es_enabled=False, apportion="flexibility", buildings=buildings), 0,
+                      training, training_data=data)  # fmt: skip
+    assert mpc.evaluation.score < flex.evaluation.score - 1.0
+    assert mpc.clipped_energy_share < 1e-3
+
+
+def test_mpc_configuration_errors(zone1) -> None:  # type: ignore[no-untyped-def]
+    data, district, _ = zone1
+    with pytest.raises(ConfigError, match="aggregator"):
+        RunConfig(aggregator="lp")
+    with pytest.raises(ConfigError, match="mpc_horizon_h"):
+        RunConfig(aggregator="mpc", mpc_horizon_h=6)
+    training = training_net_demand(no_storage_net_kwh(data), data.month)
+    with pytest.raises(ConfigError, match="training_data"):
+        run_scheme(district, slice(0, 24), RunConfig(es_enabled=False, aggregator="mpc"), 0, training)
+    with pytest.raises(ConfigError, match="seq2seq\\+yesterday"):
+        run_scheme(district, slice(100, 124), RunConfig(forecaster="seq2seq", es_enabled=False, aggregator="mpc"),
+                   0, training, training_data=data)  # fmt: skip
