@@ -90,16 +90,22 @@ def plan_requests(
     if forecast_net_kwh.shape[1] < t_h or past_net_kwh.shape[1] != t_h:
         raise ConfigError(f"need {t_h} past hours and at least {t_h} forecast hours")
     delta = district_shift(layout.omega(theta), past_net_kwh.sum(axis=0), forecast_net_kwh.sum(axis=0))
-    phi = layout.phi(theta)
+    return apportion(layout.phi(theta), delta, flexibility_kwh)
+
+
+def apportion(phi: FloatArray, delta_kwh: FloatArray, flexibility_kwh: FloatArray | None = None) -> FloatArray:
+    """Eq. (1c): (B, T) the district's shift (T,) apportioned by Phi (B,), or, with ``flexibility_kwh`` (B, 2),
+    by Phi weighted by what each building can still add (a shift up) or shed (a shift down), as
+    ``plan_requests``."""
     if flexibility_kwh is None:
-        return np.asarray(phi[:, None] * delta[None, :])  # (1c)
+        return np.asarray(phi[:, None] * delta_kwh[None, :])  # (1c)
     shares = []
     for column in (0, 1):
         weighted = phi * np.clip(flexibility_kwh[:, column], 0.0, None)
         total_w = weighted.sum()
         shares.append(weighted / total_w if total_w > 0 else phi)
-    share = np.where(delta[None, :] >= 0, shares[0][:, None], shares[1][:, None])  # (B, T)
-    return np.asarray(share * delta[None, :])
+    share = np.where(delta_kwh[None, :] >= 0, shares[0][:, None], shares[1][:, None])  # (B, T)
+    return np.asarray(share * delta_kwh[None, :])
 
 
 def district_shift(omega: FloatArray, past_aggregate_kwh: FloatArray, forecast_aggregate_kwh: FloatArray) -> FloatArray:
