@@ -145,17 +145,8 @@ def perfect_foresight(
         + (district.thermal_load_kwh[sl] / district.efficiency[sl]).sum(axis=(1, 2))
     )  # (N,) the district load with the tanks idle
 
-    rows: list[NDArray[np.int64]] = []
-    cols: list[NDArray[np.int64]] = []
-    vals: list[FloatArray] = []
-    lo: list[FloatArray] = []
-    hi: list[FloatArray] = []
-    n_rows = 0
-
-    def add(r: NDArray[np.int64], c: NDArray[np.int64], v: FloatArray) -> None:
-        rows.append(r)
-        cols.append(c)
-        vals.append(np.broadcast_to(np.asarray(v, dtype=np.float64), r.shape).copy())
+    lp_rows = SparseRows()
+    add = lp_rows.add
 
     t = np.arange(n)
     soc_col = (np.arange(n_tanks)[:, None] * n + t[None, :]).ravel()  # (K*N,) soc[k, t]
@@ -163,47 +154,37 @@ def perfect_foresight(
     has_prev = np.tile(t > 0, n_tanks)
     keep_kt = np.repeat(keep, n)
     # balance rows: -Load <= soc[k,t] - keep soc[k,t-1] <= headroom
-    r = n_rows + np.arange(n_tanks * n)
+    r = lp_rows.n_rows + np.arange(n_tanks * n)
     add(r, soc_col, np.ones(n_tanks * n))
     add(r[has_prev], prev_col[has_prev], -keep_kt[has_prev])
-    lo.append(-load.ravel())
-    hi.append(headroom.ravel())
-    n_rows += n_tanks * n
+    lp_rows.close(-load.ravel(), headroom.ravel())
     # e rows: e[t] - sum_k (soc[k,t] - keep soc[k,t-1]) / eff[k,t] = idle[t]
-    r_e = n_rows + t
+    r_e = lp_rows.n_rows + t
     add(r_e, lay.e0 + t, np.ones(n))
     inv = (1.0 / eff).ravel()
     r_kt = np.tile(r_e, n_tanks)
     add(r_kt, soc_col, -inv)
     add(r_kt[has_prev], prev_col[has_prev], (keep_kt * inv)[has_prev])
-    lo.append(idle_kwh)
-    hi.append(idle_kwh)
-    n_rows += n
+    lp_rows.close(idle_kwh, idle_kwh)
     # ramping: r[t] >= +-(e[t] - e[t-1]), t >= 1
     for sign in (1.0, -1.0):
-        rr = n_rows + np.arange(n - 1)
+        rr = lp_rows.n_rows + np.arange(n - 1)
         add(rr, lay.r0 + np.arange(n - 1), np.ones(n - 1))
         add(rr, lay.e0 + t[1:], -sign * np.ones(n - 1))
         add(rr, lay.e0 + t[:-1], sign * np.ones(n - 1))
-        lo.append(np.zeros(n - 1))
-        hi.append(np.full(n - 1, np.inf))
-        n_rows += n - 1
+        lp_rows.close(np.zeros(n - 1), np.full(n - 1, np.inf))
     # epigraphs: pos[t], day max, annual peak, block max, each >= e[t]
     for target in (lay.pos0 + t, lay.day0 + days, np.full(n, lay.peak), lay.block0 + blocks):
-        rr = n_rows + t
+        rr = lp_rows.n_rows + t
         add(rr, target, np.ones(n))
         add(rr, lay.e0 + t, -np.ones(n))
-        lo.append(np.zeros(n))
-        hi.append(np.full(n, np.inf))
-        n_rows += n
-    row_lo, row_hi = np.concatenate(lo), np.concatenate(hi)
+        lp_rows.close(np.zeros(n), np.full(n, np.inf))
     lower = np.full(lay.size, -np.inf)
     upper = np.full(lay.size, np.inf)
     lower[: lay.e0] = 0.0
     upper[: lay.e0] = np.repeat(cap, n)
     lower[lay.r0 : lay.day0] = 0.0  # ramping and positive-part variables
-    solver = _Solver(np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), n_rows, lay.size,
-                     (row_lo, row_hi), (lower, upper))  # fmt: skip
+    solver = _Solver(lp_rows.highs_lp(np.zeros(lay.size), lower, upper))
 
     reference = rbc_raw_costs(district, hours)
     base = np.zeros(lay.size)
@@ -271,41 +252,71 @@ def _stdout_silenced() -> Iterator[None]:
         os.close(saved)
 
 
-class _Solver:
-    """HiGHS on the LP: the first solve by the interior-point method with crossover (the fastest here for a
-    year's LP), the re-solves (only the costs change) by simplex from the previous basis."""
+class SparseRows:
+    """The rows of a sparse LP, collected as (row, column, value) triplets, with their bounds."""
 
-    def __init__(
-        self,
-        rows: NDArray[np.int64],
-        cols: NDArray[np.int64],
-        vals: FloatArray,
-        n_rows: int,
-        n_cols: int,
-        row_bounds: tuple[FloatArray, FloatArray],
-        col_bounds: tuple[FloatArray, FloatArray],
-    ) -> None:
+    def __init__(self) -> None:
+        self.rows: list[NDArray[np.int64]] = []
+        self.cols: list[NDArray[np.int64]] = []
+        self.vals: list[FloatArray] = []
+        self.lower: list[FloatArray] = []
+        self.upper: list[FloatArray] = []
+        self.n_rows = 0
+
+    def add(self, r: NDArray[np.int64], c: NDArray[np.int64], v: FloatArray | float) -> None:
+        """Coefficients v of the columns c in the rows r (broadcast)."""
+        self.rows.append(np.asarray(r, dtype=np.int64))
+        self.cols.append(np.asarray(c, dtype=np.int64))
+        self.vals.append(np.broadcast_to(np.asarray(v, dtype=np.float64), np.shape(r)).copy())
+
+    def close(self, lower: FloatArray, upper: FloatArray) -> None:
+        """The bounds of the next len(lower) rows, whose coefficients have been added."""
+        self.lower.append(np.asarray(lower, dtype=np.float64))
+        self.upper.append(np.asarray(upper, dtype=np.float64))
+        self.n_rows += len(lower)
+
+    def highs_lp(self, costs: FloatArray, col_lower: FloatArray, col_upper: FloatArray) -> Any:
+        """A ``highspy.HighsLp`` of these rows (column-wise), the costs and the column bounds."""
         import highspy
 
+        rows, cols, vals = np.concatenate(self.rows), np.concatenate(self.cols), np.concatenate(self.vals)
+        n_cols = len(costs)
         order = np.lexsort((rows, cols))
         inf = highspy.kHighsInf
         lp = highspy.HighsLp()
-        lp.num_col_, lp.num_row_ = n_cols, n_rows
-        lp.col_cost_ = np.zeros(n_cols)
-        lp.col_lower_, lp.col_upper_ = (np.clip(b, -inf, inf) for b in col_bounds)
-        lp.row_lower_, lp.row_upper_ = (np.clip(b, -inf, inf) for b in row_bounds)
+        lp.num_col_, lp.num_row_ = n_cols, self.n_rows
+        lp.col_cost_ = np.asarray(costs, dtype=np.float64)
+        lp.col_lower_, lp.col_upper_ = np.clip(col_lower, -inf, inf), np.clip(col_upper, -inf, inf)
+        lp.row_lower_ = np.clip(np.concatenate(self.lower), -inf, inf)
+        lp.row_upper_ = np.clip(np.concatenate(self.upper), -inf, inf)
         lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
         lp.a_matrix_.start_ = np.searchsorted(cols[order], np.arange(n_cols + 1)).astype(np.int32)
         lp.a_matrix_.index_ = rows[order].astype(np.int32)
         lp.a_matrix_.value_ = vals[order]
-        with _stdout_silenced():  # HiGHS prints a banner on construction, before any option can stop it
-            self._highs = highspy.Highs()  # type: ignore[no-untyped-call]
-        self._highs.setOptionValue("output_flag", False)
-        self._highs.setOptionValue("threads", 1)
+        return lp
+
+
+def quiet_highs() -> Any:
+    """A single-threaded ``highspy.Highs`` that prints nothing."""
+    import highspy
+
+    with _stdout_silenced():  # HiGHS prints a banner on construction, before any option can stop it
+        h = highspy.Highs()  # type: ignore[no-untyped-call]
+    h.setOptionValue("output_flag", False)
+    h.setOptionValue("threads", 1)
+    return h
+
+
+class _Solver:
+    """HiGHS on the LP: the first solve by the interior-point method with crossover (the fastest here for a
+    year's LP), the re-solves (only the costs change) by simplex from the previous basis."""
+
+    def __init__(self, lp: Any) -> None:
+        self._highs = quiet_highs()
         self._highs.passModel(lp)
         self._highs.setOptionValue("solver", "ipm")
         self._highs.setOptionValue("run_crossover", "on")
-        self._n_cols = n_cols
+        self._n_cols = int(lp.num_col_)
 
     def solve(self, costs: FloatArray, name: str) -> tuple[FloatArray, float]:
         import highspy

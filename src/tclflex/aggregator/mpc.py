@@ -81,7 +81,7 @@ class RecedingHorizonPlanner:
         """
         import highspy
 
-        from tclflex.oracle import _stdout_silenced
+        from tclflex.oracle import SparseRows, quiet_highs
 
         if len(self._realised) != i:
             raise ConfigError(f"plan({i}) after {len(self._realised)} recorded hours")
@@ -102,17 +102,8 @@ class RecedingHorizonPlanner:
         c_p = c_d + days.size
         c_m = c_p + 1
         n_cols = c_m + blocks.size
-        rows: list[NDArray[np.int64]] = []
-        cols: list[NDArray[np.int64]] = []
-        vals: list[FloatArray] = []
-        lo: list[FloatArray] = []
-        hi: list[FloatArray] = []
-        n_rows = 0
-
-        def add(r: NDArray[np.int64], c: NDArray[np.int64], v: FloatArray | float) -> None:
-            rows.append(np.asarray(r, dtype=np.int64))
-            cols.append(np.asarray(c, dtype=np.int64))
-            vals.append(np.broadcast_to(np.asarray(v, dtype=np.float64), np.shape(r)).copy())
+        lp_rows = SparseRows()
+        add = lp_rows.add
 
         eff = np.stack([vb.efficiency[b, :, k] for b, k in tanks]) if n_k else np.zeros((0, h_len))
         u_lo = np.stack([vb.u_low_kwh[b, :, k] for b, k in tanks]) if n_k else np.zeros((0, h_len))
@@ -127,28 +118,24 @@ class RecedingHorizonPlanner:
         inv = (1.0 / eff).ravel()
         # u rows: u_low <= x[k,h] - a x[k,h-1] <= u_high (x[k,-1] = x0 moves to the bounds)
         offset = np.where(hrs[None, :] == 0, decay[:, None] * x0[:, None], 0.0).ravel()
-        r = n_rows + np.arange(n_k * h_len)
+        r = lp_rows.n_rows + np.arange(n_k * h_len)
         add(r, x_col, 1.0)
         add(r[has_prev], x_col[has_prev] - 1, -decay_kh[has_prev])
-        lo.append(u_lo.ravel() + offset)
-        hi.append(u_hi.ravel() + offset)
-        n_rows += n_k * h_len
+        lp_rows.close(u_lo.ravel() + offset, u_hi.ravel() + offset)
         # e rows: e[h] - sum_k (x[k,h] - a x[k,h-1]) / eta = idle[h] - sum_k a x0 / eta (h = 0)
-        r_e = n_rows + hrs
+        r_e = lp_rows.n_rows + hrs
         add(r_e, c_e + hrs, 1.0)
         r_kh = np.tile(r_e, n_k)
         add(r_kh, x_col, -inv)
         add(r_kh[has_prev], x_col[has_prev] - 1, (decay_kh * inv)[has_prev])
         rhs = idle_forecast_kwh - np.bincount(np.tile(hrs, n_k), weights=offset * inv, minlength=h_len)
-        lo.append(rhs)
-        hi.append(rhs)
-        n_rows += h_len
+        lp_rows.close(rhs, rhs)
         # ramping: r[h] >= +-(e[h] - e[h-1]), e[-1] the last metered hour (none at the run's start)
         prev = self._realised[-1] if self._realised else None
         for sign in (1.0, -1.0):
             first = 0 if prev is not None else 1
             hh = hrs[first:]
-            rr = n_rows + np.arange(hh.size)
+            rr = lp_rows.n_rows + np.arange(hh.size)
             add(rr, c_r + hh, 1.0)
             add(rr, c_e + hh, -sign)
             inner = hh > 0
@@ -156,9 +143,7 @@ class RecedingHorizonPlanner:
             bound = np.zeros(hh.size)
             if prev is not None:
                 bound[0] = -sign * prev
-            lo.append(bound)
-            hi.append(np.full(hh.size, np.inf))
-            n_rows += hh.size
+            lp_rows.close(bound, np.full(hh.size, np.inf))
         # epigraphs: pos, the day's peak, the annual peak, the block's max, each >= e[h]
         targets = (
             c_pos + hrs,
@@ -167,12 +152,10 @@ class RecedingHorizonPlanner:
             c_m + np.searchsorted(blocks, block),
         )
         for target in targets:
-            rr = n_rows + hrs
+            rr = lp_rows.n_rows + hrs
             add(rr, target, 1.0)
             add(rr, c_e + hrs, -1.0)
-            lo.append(np.zeros(h_len))
-            hi.append(np.full(h_len, np.inf))
-            n_rows += h_len
+            lp_rows.close(np.zeros(h_len), np.full(h_len, np.inf))
         realised = np.asarray(self._realised)
         col_lo = np.full(n_cols, -np.inf)
         col_hi = np.full(n_cols, np.inf)
@@ -208,24 +191,9 @@ class RecedingHorizonPlanner:
         last = x_col.reshape(n_k, h_len)[:, -1]
         costs[last] -= np.mean(1.0 / eff, axis=1) / (ref.consumption_per_h * self.n_hours)  # stored energy's worth
 
-        r_all, c_all, v_all = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
-        order = np.lexsort((r_all, c_all))
-        inf = highspy.kHighsInf
-        lp = highspy.HighsLp()
-        lp.num_col_, lp.num_row_ = n_cols, n_rows
-        lp.col_cost_ = costs / np.abs(costs).max()  # the same optimum, costs of order 1 for HiGHS's tolerances
-        lp.col_lower_, lp.col_upper_ = np.clip(col_lo, -inf, inf), np.clip(col_hi, -inf, inf)
-        lp.row_lower_ = np.clip(np.concatenate(lo), -inf, inf)
-        lp.row_upper_ = np.clip(np.concatenate(hi), -inf, inf)
-        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-        lp.a_matrix_.start_ = np.searchsorted(c_all[order], np.arange(n_cols + 1)).astype(np.int32)
-        lp.a_matrix_.index_ = r_all[order].astype(np.int32)
-        lp.a_matrix_.value_ = v_all[order]
+        lp = lp_rows.highs_lp(costs / np.abs(costs).max(), col_lo, col_hi)  # the same optimum, costs of order 1
         if not hasattr(self, "_highs"):
-            with _stdout_silenced():
-                self._highs = highspy.Highs()  # type: ignore[no-untyped-call]
-            self._highs.setOptionValue("output_flag", False)
-            self._highs.setOptionValue("threads", 1)
+            self._highs = quiet_highs()
         h = self._highs
         h.clearModel()
         h.passModel(lp)
