@@ -61,7 +61,7 @@ def test_window_lp_is_optimal_against_cvxpy(zone1) -> None:  # type: ignore[no-u
     x = vb.x0_kwh.copy()
     for h in range(WINDOW):
         assert np.all(u[:, h][has] >= vb.u_low_kwh[:, h][has] - 1e-6)
-        assert np.all(u[:, h][has] <= np.maximum(vb.u_high_kwh[:, h], vb.u_low_kwh[:, h])[has] + 1e-6)
+        assert np.all(u[:, h][has] <= np.maximum(vb.u_high_kwh[:, h], 0.0)[has] + 1e-6)
         x = vb.decay * x + u[:, h]
         assert np.all(x[has] >= -1e-6) and np.all(x[has] <= vb.capacity_kwh[has] + 1e-6)
 
@@ -74,7 +74,7 @@ def test_window_lp_is_optimal_against_cvxpy(zone1) -> None:  # type: ignore[no-u
         prev = cp.hstack([vb.x0_kwh[b, k], xs[j, :-1]])
         uj = xs[j] - vb.decay[b, k] * prev
         cons += [xs[j] >= 0, xs[j] <= vb.capacity_kwh[b, k], uj >= vb.u_low_kwh[b, :, k],
-                 uj <= np.maximum(vb.u_high_kwh[b, :, k], vb.u_low_kwh[b, :, k])]  # fmt: skip
+                 uj <= np.maximum(vb.u_high_kwh[b, :, k], 0.0)]  # fmt: skip
         e = e + cp.multiply(inv[j], uj)
     e = cp.hstack([e[h] for h in range(WINDOW)])
     run_hours = i + np.arange(WINDOW)

@@ -177,7 +177,7 @@ def run_scheme(
         t_out_fc = np.broadcast_to(forecaster.outdoor_temperature_c(t, t_h), (n_build, t_h))
         c2 = time.perf_counter()
         flexibility = None
-        if config.apportion == "flexibility":
+        if config.apportion == "flexibility" or planner is not None:  # the mpc's fallback is flexibility-weighted
             stored = soc[0] * keep  # what each tank holds after this hour's loss, kWh_th
             cop_now = district.efficiency[t]  # the building's own device model (known to it)
             room = np.minimum(cap - stored, np.maximum(district.headroom_kwh[t], 0.0))
@@ -187,6 +187,7 @@ def run_scheme(
                 0.0,
             ).sum(axis=1)  # (B, 2): electricity it can add now by charging, shed now by discharging
         soc_before = soc[0] / cap
+        u_plan = None
         if planner is not None:
             h_mpc = config.mpc_horizon_h
             batteries = controllers.problem(
@@ -200,6 +201,7 @@ def run_scheme(
                 raise ConfigError(f"the mpc aggregator needs {h_mpc} h of net-demand forecasts; {config.forecaster} "
                                   "has fewer (use seq2seq+yesterday)")  # fmt: skip
             u_plan = planner.plan(i, batteries, idle_forecast)
+        if planner is not None and u_plan is not None:
             requests = (u_plan[:, :t_h] / batteries.efficiency[:, :t_h]).sum(axis=2)
         else:
             requests = plan_requests(layout, theta_day, past, forecast_net, flexibility)

@@ -14,8 +14,10 @@ hour or per day, scaled to the run), ramping sum |e_h - e_{h-1}| (from the last 
 sum max(e_h, 0), the increase of each day's peak over the day's peak so far, of the annual peak over the peak so
 far, the 1-load-factor term linearised as in ``oracle.py`` (the block's maximum over its maximum so far, its
 mean from the forecast), less the value of the energy left in the tanks at the window's end (each kWh_th
-saves 1 / eta kWh of later consumption). Each building is then asked to shift, over the QP's horizon T <= H, the
-electricity the plan gives it (sum over its tanks of u_h / eta_h), which its QP tracks.
+saves 1 / eta kWh of later consumption). A building whose forecast load exceeds what its device supplies may
+leave its tank idle in the plan, so the LP is always feasible; should HiGHS still fail, that hour's requests
+are the filter's (``plan_requests``, flexibility-weighted). Each building is then asked to shift, over the QP's
+horizon T <= H, the electricity the plan gives it (sum over its tanks of u_h / eta_h), which its QP tracks.
 """
 
 from __future__ import annotations
@@ -67,13 +69,15 @@ class RecedingHorizonPlanner:
         self.n_days = -(-n_hours // cost.DAY_HOURS)
         self.n_blocks = -(-n_hours // cost.LOAD_FACTOR_BLOCK_HOURS)
         self._realised: list[float] = []
+        self.failures = 0  # hours whose LP did not solve
 
     def record(self, district_net_kwh: float) -> None:
         """The metered district load of the hour just simulated."""
         self._realised.append(float(district_net_kwh))
 
-    def plan(self, i: int, batteries: TrackingProblem, idle_forecast_kwh: FloatArray) -> FloatArray:
-        """(B, H, 2) the planned net thermal energy into every tank at run hour i (H = the batteries' horizon).
+    def plan(self, i: int, batteries: TrackingProblem, idle_forecast_kwh: FloatArray) -> FloatArray | None:
+        """(B, H, 2) the planned net thermal energy into every tank at run hour i (H = the batteries' horizon),
+        or None where HiGHS does not report an optimum (the caller falls back to the filter).
 
         Args:
             batteries: the buildings' virtual batteries over the window (its ``request_kwh`` is not used).
@@ -111,7 +115,10 @@ class RecedingHorizonPlanner:
         decay = np.array([vb.decay[b, k] for b, k in tanks])
         x0 = np.array([vb.x0_kwh[b, k] for b, k in tanks])
         cap = np.array([vb.capacity_kwh[b, k] for b, k in tanks])
-        u_hi = np.maximum(u_hi, u_lo)  # a building's inconsistent bounds: the LP keeps u at u_low
+        # Where a building forecasts more load than its device supplies (u_high < 0: the tank would have to
+        # discharge, perhaps more than it holds), the LP may leave the tank idle: it is always feasible (u = 0
+        # keeps 0 <= x <= capacity), and the simulator meets the load anyway.
+        u_hi = np.maximum(u_hi, 0.0)
         x_col = (np.arange(n_k)[:, None] * h_len + hrs[None, :]).ravel()
         has_prev = np.tile(hrs > 0, n_k)
         decay_kh = np.repeat(decay, h_len)
@@ -198,9 +205,10 @@ class RecedingHorizonPlanner:
         h.clearModel()
         h.passModel(lp)
         h.run()
-        u = np.zeros((n_b, h_len, 2))
         if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
-            return u  # no plan this hour: every tank is asked for nothing (the QPs keep their own bounds)
+            self.failures += 1
+            return None
+        u = np.zeros((n_b, h_len, 2))
         x = np.asarray(h.getSolution().col_value)[:c_e].reshape(n_k, h_len)
         x_prev = np.concatenate([x0[:, None], x[:, :-1]], axis=1)
         for k, (b, j) in enumerate(tanks):
