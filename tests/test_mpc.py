@@ -134,3 +134,19 @@ def test_mpc_configuration_errors(zone1) -> None:  # type: ignore[no-untyped-def
     with pytest.raises(ConfigError, match="seq2seq\\+yesterday"):
         run_scheme(district, slice(100, 124), RunConfig(forecaster="seq2seq", es_enabled=False, aggregator="mpc"),
                    0, training, training_data=data)  # fmt: skip
+
+
+def test_window_lp_stays_feasible_when_a_forecast_exceeds_the_device(zone1) -> None:  # type: ignore[no-untyped-def]
+    """A building that forecasts more load than its device supplies (u_high < 0) with an empty tank cannot
+    discharge what the bound asks: the plan leaves that tank idle instead of failing."""
+    from dataclasses import replace
+
+    _, district, ref = zone1
+    vb, idle = _batteries(district, np.zeros((district.n_buildings, 2)))
+    u_high = vb.u_high_kwh.copy()
+    u_high[0, :, 0] = -5.0
+    planner = RecedingHorizonPlanner(240, ref)
+    u = planner.plan(0, replace(vb, u_high_kwh=u_high), idle)
+    assert u is not None and planner.failures == 0
+    np.testing.assert_allclose(u[0, :, 0], 0.0, atol=1e-9)
+    assert np.abs(u[1:]).sum() > 0  # the others still plan
