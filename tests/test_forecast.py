@@ -136,7 +136,7 @@ def test_seq2seq_needs_the_full_data() -> None:
 
 
 def test_yesterday_beyond_the_horizon() -> None:
-    from tclflex.forecast.base import OracleForecaster, YesterdayBeyondHorizon, no_storage_net_kwh
+    from tclflex.forecast.base import OracleForecaster, YesterdayBeyondHorizon, YesterdayForecaster, no_storage_net_kwh
 
     data = load_zone(2)
 
@@ -153,4 +153,7 @@ def test_yesterday_beyond_the_horizon() -> None:
     idle = no_storage_net_kwh(data)
     np.testing.assert_array_equal(net[:, :3], idle[hour : hour + 3].T)  # the inner forecaster's own leads
     np.testing.assert_array_equal(net[:, 3:], idle[hour + 3 - 24 : hour].T)  # t+k-24: metered, in the past
-    np.testing.assert_array_equal(wrapped.thermal_loads_kwh(hour, 12), inner.thermal_loads_kwh(hour, 12))
+    loads = wrapped.thermal_loads_kwh(hour, 12)  # the inner's where it forecasts, the day before past that
+    np.testing.assert_array_equal(loads[:, :3], inner.thermal_loads_kwh(hour, 12)[:, :3])
+    np.testing.assert_array_equal(loads[:, 3:], YesterdayForecaster(data).thermal_loads_kwh(hour, 12)[:, 3:])
+    assert not np.array_equal(loads[:, 3:], inner.thermal_loads_kwh(hour, 12)[:, 3:])
