@@ -201,7 +201,7 @@ def run_scheme(
                 raise ConfigError(f"the mpc aggregator needs {h_mpc} h of net-demand forecasts; {config.forecaster} "
                                   "has fewer (use seq2seq+yesterday)")  # fmt: skip
             u_plan = planner.plan(i, batteries, idle_forecast)
-        if planner is not None and u_plan is not None:
+        if u_plan is not None:  # the LP planned this hour (else the filter, also the fallback)
             requests = (u_plan[:, :t_h] / batteries.efficiency[:, :t_h]).sum(axis=2)
         else:
             requests = plan_requests(layout, theta_day, past, forecast_net, flexibility)
