@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tclflex.data import DistrictData, load_zone
+from tclflex.data import DistrictData, load_zone, schema
 from tclflex.data.district_data import make_district_data
 from tclflex.errors import ConfigError
 from tclflex.forecast.base import make_forecaster
@@ -157,3 +157,44 @@ def test_yesterday_beyond_the_horizon() -> None:
     np.testing.assert_array_equal(loads[:, :3], inner.thermal_loads_kwh(hour, 12)[:, :3])
     np.testing.assert_array_equal(loads[:, 3:], YesterdayForecaster(data).thermal_loads_kwh(hour, 12)[:, 3:])
     assert not np.array_equal(loads[:, 3:], inner.thermal_loads_kwh(hour, 12)[:, 3:])
+
+
+def test_weekly_beyond_the_horizon_on_the_test_split() -> None:
+    """seq2seq+weekly's filler: the mean of the same hour 24 h and 168 h before (wrapped into the past for
+    leads past 24), looked up in the full data, so a test-split hour sees its real past; later rows of the full
+    data, however changed, do not change it."""
+    from tclflex.forecast.base import LaggedBeyondHorizon, OracleForecaster, no_storage_net_kwh
+    from tclflex.protocol import protocol_data
+
+    full = load_zone(3)
+    test_split = protocol_data(full, "test-split")
+
+    class TwoHours(OracleForecaster):  # leads 0..1 only
+        def net_demand_kwh(self, hour: int, horizon: int) -> np.ndarray:
+            out = super().net_demand_kwh(hour, horizon)
+            out[:, 2:] = np.nan
+            return out
+
+    hour = 28 * 24 + 5  # the test split's 6th hour of April 1st (after February's 28 days): its day before is in March
+    origin = int(test_split.hours_in_source[hour])
+    assert full.month[origin] == 4 and full.month[origin - 24] == 3
+    wrapped = LaggedBeyondHorizon(TwoHours(test_split), test_split, full, (24, 168))
+    net = wrapped.net_demand_kwh(hour, 30)
+    idle = no_storage_net_kwh(full)
+    np.testing.assert_array_equal(net[:, :2], no_storage_net_kwh(test_split)[hour : hour + 2].T)
+    for k in (2, 13, 23, 24, 25, 29):
+        day_before = origin + k - 24 * (1 if k <= 24 else 2)  # lead 25 takes the hour 48 h before
+        np.testing.assert_allclose(net[:, k], (idle[day_before] + idle[origin + k - 168]) / 2, rtol=1e-12)
+        assert day_before <= origin
+    loads = wrapped.thermal_loads_kwh(hour, 30)
+    cooling = full.building_series(schema.COOLING_LOAD)
+    np.testing.assert_allclose(loads[:, 13, 0], (cooling[origin - 11] + cooling[origin + 13 - 168]) / 2, rtol=1e-12)
+    # no leakage: every row of the full data after the origin changed, the filled leads are the same
+    changed = full.series.copy()
+    changed[:, origin + 1 :] *= 3.0
+    future = replace(full, series=changed)
+    again = LaggedBeyondHorizon(TwoHours(test_split), test_split, future, (24, 168))
+    np.testing.assert_array_equal(again.net_demand_kwh(hour, 30)[:, 2:], net[:, 2:])
+    np.testing.assert_array_equal(again.thermal_loads_kwh(hour, 30)[:, 2:], loads[:, 2:])
+    with pytest.raises(ConfigError, match="lags"):
+        LaggedBeyondHorizon(TwoHours(test_split), test_split, full, ())

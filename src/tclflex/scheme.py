@@ -199,7 +199,7 @@ def run_scheme(
             idle_forecast = forecaster.net_demand_kwh(t, h_mpc).sum(axis=0)
             if not np.isfinite(idle_forecast).all():
                 raise ConfigError(f"the mpc aggregator needs {h_mpc} h of net-demand forecasts; {config.forecaster} "
-                                  "has fewer (use seq2seq+yesterday)")  # fmt: skip
+                                  "has fewer (use seq2seq+yesterday or seq2seq+weekly)")  # fmt: skip
             u_plan = planner.plan(i, batteries, idle_forecast)
         if u_plan is not None:  # the LP planned this hour (else the filter, also the fallback)
             requests = (u_plan[:, :t_h] / batteries.efficiency[:, :t_h]).sum(axis=2)

@@ -122,44 +122,77 @@ FORECASTERS: dict[str, type[_FromData]] = {
 }
 
 
-class YesterdayBeyondHorizon:
+class LaggedBeyondHorizon:
     """Beyond the paper: a forecaster whose net-demand forecast stops short of the horizon asked for (NaN leads,
-    as the 12-hour seq2seq models leave the filter's 24-hour window) with each missing lead t+k filled by the
-    same hour of the day before, t+k-24 (a past, metered hour for k <= 24); the thermal loads of those leads
-    too (the QPs' 12 hours are the inner forecaster's). The outdoor temperature is the inner forecaster's."""
+    as the 12-hour seq2seq models leave the aggregator's 24- or 36-hour window), each missing lead t+k filled by
+    the mean over ``lags_h`` of the metered hour t+k-L*ceil(k/L) (the same hour L hours before, wrapped into the
+    past: a lead past L takes 2L, ...), its thermal loads too (the QPs' 12 hours are the inner forecaster's).
+    ``history`` is the data the hours are looked up in: the district's own, or the full data it was taken from
+    (a test-split hour then sees its real past, not the previous even month). The outdoor temperature is the
+    inner forecaster's."""
 
-    def __init__(self, inner: Forecaster, data: DistrictData) -> None:
+    def __init__(self, inner: Forecaster, data: DistrictData, history: DistrictData, lags_h: tuple[int, ...]) -> None:
+        if not lags_h or min(lags_h) < 1:
+            raise ConfigError(f"lags must be positive hours, got {lags_h}")
+        src = data.hours_in_source if history is not data else np.arange(data.n_hours)
+        if history.n_hours <= int(src.max()):
+            raise ConfigError("the lagged forecaster needs the data the district was taken from")
         self._inner = inner
-        self._yesterday = YesterdayForecaster(data)
+        self._source = src
+        self._lags = lags_h
+        self._history = _FromData(history)
+
+    def _lagged(self, table: FloatArray, hour: int, horizon: int) -> FloatArray:
+        """(T, B, ...) the mean over the lags of the table's rows behind the leads of hour."""
+        origin = int(self._source[min(max(hour, 0), self._source.size - 1)])
+        k = np.arange(horizon)
+        rows = [np.clip(origin + k - lag * np.maximum(1, -(-k // lag)), 0, table.shape[0] - 1) for lag in self._lags]
+        return np.asarray(np.mean([table[r] for r in rows], axis=0))
 
     def net_demand_kwh(self, hour: int, horizon: int) -> FloatArray:
         forecast = self._inner.net_demand_kwh(hour, horizon)
-        return np.where(np.isnan(forecast), self._yesterday.net_demand_kwh(hour, horizon), forecast)
+        if not np.isnan(forecast).any():
+            return forecast
+        return np.where(np.isnan(forecast), self._lagged(self._history._net, hour, horizon).T, forecast)
 
     def thermal_loads_kwh(self, hour: int, horizon: int) -> FloatArray:
-        """The inner forecaster's loads; the leads it has no net-demand forecast for from the day before."""
+        """The inner forecaster's loads; the leads it has no net-demand forecast for from the lags."""
         loads = self._inner.thermal_loads_kwh(hour, horizon)
         missing = np.isnan(self._inner.net_demand_kwh(hour, horizon))  # (B, T)
         if not missing.any():
             return loads
-        return np.where(missing[..., None], self._yesterday.thermal_loads_kwh(hour, horizon), loads)
+        lagged = np.moveaxis(self._lagged(self._history._loads, hour, horizon), 0, 1)
+        return np.where(missing[..., None], lagged, loads)
 
     def outdoor_temperature_c(self, hour: int, horizon: int) -> FloatArray:
         return self._inner.outdoor_temperature_c(hour, horizon)
 
 
+def YesterdayBeyondHorizon(inner: Forecaster, data: DistrictData) -> LaggedBeyondHorizon:
+    """The missing leads from the same hour of the day before, in the district's own hours (``seq2seq+yesterday``:
+    on the test split the day before a month's first day is the previous even month's last)."""
+    return LaggedBeyondHorizon(inner, data, data, (24,))
+
+
+#: The lags of ``seq2seq+weekly``: the same hour a day and a week before.
+WEEKLY_LAGS_H: tuple[int, ...] = (24, 168)
+
 #: Every forecaster name the closed loop accepts.
-FORECASTER_NAMES: tuple[str, ...] = (*FORECASTERS, "seq2seq", "seq2seq+yesterday")
+FORECASTER_NAMES: tuple[str, ...] = (*FORECASTERS, "seq2seq", "seq2seq+yesterday", "seq2seq+weekly")
 
 
 def make_forecaster(name: str, data: DistrictData, full_data: DistrictData | None = None) -> Forecaster:
     """A forecaster by name over the district's data; ``seq2seq`` (the shipped learned models) also needs the
     full data the district was taken from (the zone's year); ``seq2seq+yesterday`` is ``seq2seq`` with the net
-    demand beyond its 12 hours from the day before (``YesterdayBeyondHorizon``)."""
-    if name in ("seq2seq", "seq2seq+yesterday"):
+    demand beyond its 12 hours from the day before (``YesterdayBeyondHorizon``); ``seq2seq+weekly`` with the mean
+    of the same hour a day and a week before, looked up in the full data (beyond the paper)."""
+    if name in ("seq2seq", "seq2seq+yesterday", "seq2seq+weekly"):
         from tclflex.forecast.learned import Seq2SeqForecaster
 
-        learned = Seq2SeqForecaster(data, full_data if full_data is not None else data)
+        full = full_data if full_data is not None else data
+        learned = Seq2SeqForecaster(data, full)
+        if name == "seq2seq+weekly":
+            return LaggedBeyondHorizon(learned, data, full, WEEKLY_LAGS_H)
         return learned if name == "seq2seq" else YesterdayBeyondHorizon(learned, data)
     if name not in FORECASTERS:
         raise ConfigError(f"forecaster must be one of {FORECASTER_NAMES}, got {name!r}")
