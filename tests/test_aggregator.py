@@ -155,3 +155,21 @@ def test_config_files(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="unknown configuration key 'foo'"):
         config_from_dict({"foo": 1})
     assert config_from_dict(RunConfig().to_dict()) == RunConfig()
+
+
+def test_shipped_configurations_load() -> None:
+    """Every file of configs/ is a valid configuration (unknown keys and bad values are errors), and the
+    mpc ones say what the README's rows say."""
+    from pathlib import Path
+
+    from tclflex.forecast.base import FORECASTER_NAMES
+
+    folder = Path(__file__).resolve().parents[1] / "configs"
+    configs = {p.stem: load_config(p) for p in sorted(folder.glob("*.toml"))}
+    assert len(configs) >= 8
+    for config in configs.values():
+        assert config.forecaster in FORECASTER_NAMES
+    assert (configs["mpc"].mpc_horizon_h, configs["mpc"].forecaster) == (24, "oracle")
+    weekly = configs["mpc_weekly"]
+    assert (weekly.aggregator, weekly.mpc_horizon_h, weekly.forecaster) == ("mpc", 36, "seq2seq+weekly")
+    assert not configs["mpc_weekly_true_parameters"].buildings.learn_parameters
