@@ -173,3 +173,6 @@ def test_shipped_configurations_load() -> None:
     weekly = configs["mpc_weekly"]
     assert (weekly.aggregator, weekly.mpc_horizon_h, weekly.forecaster) == ("mpc", 36, "seq2seq+weekly")
     assert not configs["mpc_weekly_true_parameters"].buildings.learn_parameters
+    from tclflex.reproduce import MPC_WEEKLY
+
+    assert weekly == MPC_WEEKLY  # the report's best row is the file's configuration

@@ -71,6 +71,8 @@ def test_quick_report_numbers_match_csv(quick: tuple[Path, subprocess.CompletedP
         "flex_no_es_oracle",
         "flex_no_es_seq2seq",
         "flex_no_es_seq2seq_yday",
+        "mpc_oracle",
+        "mpc_seq2seq_weekly",
         "ppo",
     }
     for r in rows:
@@ -82,6 +84,8 @@ def test_quick_report_numbers_match_csv(quick: tuple[Path, subprocess.CompletedP
     # ours beats the RBC on these two summer weeks, and every pass covers the quick period
     assert by["ours_oracle"]["score"] < 90 and all(p["hours"] == 336 for p in results["passes"])
     assert by["perfect_foresight"]["score"] < by["ours_oracle"]["score"]  # the bound is below every controller
+    assert by["perfect_foresight"]["score"] < by["mpc_oracle"]["score"] < by["ours_oracle"]["score"]
+    assert by["mpc_seq2seq_weekly"]["score"] < by["ours_seq2seq"]["score"]
     # seed 0's trace is the replay of its actions: its district load scores what the pass scored
     trace = np.loadtxt(out / "runs/ours_seq2seq/zone1_full-year/seed0/trace.csv", delimiter=",", skiprows=1)
     assert trace.shape[0] == 336 and trace[0, 0] == 4344
@@ -93,7 +97,7 @@ def test_rerun_reuses_passes(quick: tuple[Path, subprocess.CompletedProcess[str]
     (out / "figures" / "learning_of_a_method_no_longer_run.png").write_bytes(b"stale")
     again = _reproduce(out)
     assert again.returncode == 0, again.stderr
-    assert again.stderr.count("1 of 1 passes already done") == 8
+    assert again.stderr.count("1 of 1 passes already done") == 10  # every learning method of the quick plan
     assert "1 of 1 LPs already solved" in again.stderr
     md = (out / "report.md").read_text()
     drawn = {Path(x).name for x in re.findall(r"\(figures/([^)]+)\)", md)}

@@ -27,14 +27,14 @@ import shutil
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from tclflex import cost, experiment
-from tclflex.config import RunConfig
+from tclflex.config import BuildingsConfig, RunConfig
 from tclflex.data import ZONES, load_zone
 from tclflex.errors import ConfigError
 from tclflex.evaluate import protocol_period
@@ -61,6 +61,14 @@ PAPER_FIGURE_4_MEAN = {
     "net_electricity_consumption": 101.25,
 }
 QUICK_HOURS = "4344:4680"  # two weeks from 1 July, full year
+#: Beyond the paper, the best online configuration: ``configs/mpc_weekly.toml`` (a test ties the two).
+MPC_WEEKLY = RunConfig(
+    aggregator="mpc",
+    mpc_horizon_h=36,
+    forecaster="seq2seq+weekly",
+    es_enabled=False,
+    buildings=BuildingsConfig(pem_learning_rate=0.05),
+)
 
 
 @dataclass(frozen=True)
@@ -126,6 +134,18 @@ def default_methods(quick: bool) -> tuple[Method, ...]:
             "Ours + flexibility apportioning, ES off (learned forecasts, yesterday beyond 12 h)",
             "scheme",
             RunConfig(forecaster="seq2seq+yesterday", apportion="flexibility", es_enabled=False),
+        ),
+        Method(
+            "mpc_oracle",
+            "Receding-horizon LP aggregator, 36 h (oracle forecasts)",
+            "scheme",
+            replace(MPC_WEEKLY, forecaster="oracle"),
+        ),
+        Method(
+            "mpc_seq2seq_weekly",
+            "Receding-horizon LP aggregator, 36 h (learned forecasts, weekly beyond 12 h)",
+            "scheme",
+            MPC_WEEKLY,
         ),
         Method("ppo", "PPO", "ppo", rl),
     ]
