@@ -96,6 +96,33 @@ def test_plan_requests_by_hand() -> None:
     np.testing.assert_allclose(requests[:, 0], [delta / 4, 3 * delta / 4])
 
 
+def test_hourly_gain_by_hand(zone1: District) -> None:
+    """The richer policy: hour t+k's shift times 1 + g of its hour of the day; g = 0 is the paper's policy."""
+    layout = PolicyLayout(horizon_h=2, n_buildings=2, hourly_gain=True)
+    assert layout.size == 5 + 2 + 24
+    plain = PolicyLayout(horizon_h=2, n_buildings=2)
+    theta = np.concatenate([[0.0, 0.0, 0.5, 0.5, 0.0], [0.0, np.log(3.0)], np.zeros(24)])
+    past = np.zeros((2, 2))
+    forecast = np.array([[1.0, 0.0, 3.0, 3.0], [1.0, 0.0, 3.0, 3.0]])  # aggregate 2, 0, 6, 6
+    paper = plan_requests(plain, theta[:7], past, forecast)  # t: (2 + 0) / 2 - 2 = -1; t+1: (0 + 6) / 2 = +3
+    np.testing.assert_allclose(paper.sum(axis=0), [-1.0, 3.0])
+    np.testing.assert_array_equal(plan_requests(layout, theta, past, forecast, hour_of_day=5), paper)
+    theta[7 + 23], theta[7 + 0] = 0.5, -0.25  # hour 23 shifts 1.5x, hour 0 0.75x
+    requests = plan_requests(layout, theta, past, forecast, hour_of_day=23)  # t at 23:00, t+1 at 0:00
+    np.testing.assert_allclose(requests.sum(axis=0), [-1.5, 2.25])
+    np.testing.assert_allclose(requests[:, 1], [2.25 / 4, 3 * 2.25 / 4])  # Phi unchanged
+    np.testing.assert_allclose(layout.phi(theta), plain.phi(theta[:7]))
+    with pytest.raises(ConfigError, match="hour of the day"):
+        plan_requests(layout, theta, past, forecast)
+    training = no_storage_net_kwh(zone1.data)[zone1.data.month % 2 == 1]
+    nine = PolicyLayout(horizon_h=2, n_buildings=9, hourly_gain=True)
+    start = initial_theta(nine, training)
+    np.testing.assert_array_equal(nine.gain(start), 1.0)
+    np.testing.assert_array_equal(start[:-24], initial_theta(PolicyLayout(2, 9), training))
+    with pytest.raises(ConfigError, match="hourly_gain"):
+        RunConfig(hourly_gain=True, es_same_day_offline=True)
+
+
 def test_flexibility_apportioning_by_hand() -> None:
     layout = PolicyLayout(horizon_h=2, n_buildings=2)  # 5 taps, horizon 2
     theta = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0, np.log(3.0)])  # omega = identity, Phi = [1/4, 3/4]

@@ -53,6 +53,8 @@ class RunConfig:
         aggregator: ``filter`` (the paper's Eqs. (1a)-(1c)) or ``mpc`` (beyond the paper: a receding-horizon LP
             over the buildings' virtual batteries, ``aggregator/mpc.py``; the ES and ``apportion`` do not apply).
         mpc_horizon_h: the ``mpc`` aggregator's window H [h] (>= horizon_h).
+        hourly_gain: beyond the paper, the filter policy gets a gain per hour of the day on its shift, trained by
+            the ES with the rest (``aggregator/policy.py``).
         es: the evolution strategy's hyper-parameters.
         buildings: the building controllers' settings.
     """
@@ -64,6 +66,7 @@ class RunConfig:
     apportion: str = "fixed"
     aggregator: str = "filter"
     mpc_horizon_h: int = 48
+    hourly_gain: bool = False
     es: ESConfig = field(default_factory=ESConfig)
     buildings: BuildingsConfig = field(default_factory=BuildingsConfig)
 
@@ -76,6 +79,8 @@ class RunConfig:
             raise ConfigError(f"aggregator must be 'filter' or 'mpc', got {self.aggregator!r}")
         if self.mpc_horizon_h < self.horizon_h:
             raise ConfigError(f"mpc_horizon_h must be at least horizon_h ({self.horizon_h}), got {self.mpc_horizon_h}")
+        if self.hourly_gain and self.es_same_day_offline:
+            raise ConfigError("hourly_gain is not implemented for es_same_day_offline rollouts")
         if not 0 <= self.buildings.parameter_spread < 1:
             raise ConfigError(f"parameter_spread must be in [0, 1), got {self.buildings.parameter_spread}")
 

@@ -126,7 +126,7 @@ def run_scheme(
         adagrad=AdagradConfig(learning_rate=config.buildings.pem_learning_rate),
     )
     assert isinstance(controllers.config, ControllerConfig)
-    layout = PolicyLayout(t_h, n_build)
+    layout = PolicyLayout(t_h, n_build, hourly_gain=config.hourly_gain)
     state = es.init(initial_theta(layout, training_net_kwh))
     offline: SameDayRollouts | None = None
     if config.es_same_day_offline and config.apportion != "fixed":
@@ -204,7 +204,8 @@ def run_scheme(
         if u_plan is not None:  # the LP planned this hour (else the filter, also the fallback)
             requests = (u_plan[:, :t_h] / batteries.efficiency[:, :t_h]).sum(axis=2)
         else:
-            requests = plan_requests(layout, theta_day, past, forecast_net, flexibility)
+            hour_now = int(district.data.hour[t] - 1) % 24  # the data's hours are 1..24
+            requests = plan_requests(layout, theta_day, past, forecast_net, flexibility, hour_of_day=hour_now)
         c3 = time.perf_counter()
         plan = controllers.plan(soc_before, requests, loads, t_out_fc)
         c4 = time.perf_counter()

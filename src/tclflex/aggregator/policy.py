@@ -15,6 +15,11 @@ Parametrisation: theta is one flat vector, the 2T+1 taps omega followed by B fre
 Phi = softmax(phi), so Phi stays on the simplex under any perturbation. omega starts as the moving average
 1 / (2T+1); Phi starts proportional to each building's positive no-storage net demand over the training
 (odd) months.
+
+Beyond the paper, a richer policy for the same evolution strategy (``hourly_gain``): 24 more parameters g, one
+per hour of the day, scale the district's shift of each horizon hour by its hour of the day,
+DeltaP_{t+k} <- (1 + g_{hour(t+k)}) DeltaP_{t+k}, so the ES can learn to shift harder at some hours of the day
+than at others; g starts at 0 (the paper's policy).
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from numpy.typing import NDArray
 from tclflex.errors import ConfigError
 
 FloatArray = NDArray[np.float64]
+HOURS_PER_DAY = 24
 
 
 @dataclass(frozen=True)
@@ -35,6 +41,7 @@ class PolicyLayout:
 
     horizon_h: int
     n_buildings: int
+    hourly_gain: bool = False
 
     @property
     def n_taps(self) -> int:
@@ -42,7 +49,7 @@ class PolicyLayout:
 
     @property
     def size(self) -> int:
-        return self.n_taps + self.n_buildings
+        return self.n_taps + self.n_buildings + (HOURS_PER_DAY if self.hourly_gain else 0)
 
     def omega(self, theta: FloatArray) -> FloatArray:
         """(2T+1,) the filter taps, for l = -T..T."""
@@ -50,9 +57,15 @@ class PolicyLayout:
 
     def phi(self, theta: FloatArray) -> FloatArray:
         """(B,) the apportioning Phi = softmax(phi), on the simplex."""
-        z = theta[self.n_taps :]
+        z = theta[self.n_taps : self.n_taps + self.n_buildings]
         w = np.exp(z - z.max())
         return np.asarray(w / w.sum())
+
+    def gain(self, theta: FloatArray) -> FloatArray:
+        """(24,) the shift's gain 1 + g per hour of the day (ones without ``hourly_gain``)."""
+        if not self.hourly_gain:
+            return np.ones(HOURS_PER_DAY)
+        return np.asarray(1.0 + theta[self.n_taps + self.n_buildings :])
 
 
 def initial_theta(layout: PolicyLayout, training_net_kwh: FloatArray) -> FloatArray:
@@ -66,7 +79,8 @@ def initial_theta(layout: PolicyLayout, training_net_kwh: FloatArray) -> FloatAr
         raise ConfigError("every building needs some positive no-storage demand in the training months")
     omega = np.full(layout.n_taps, 1.0 / layout.n_taps)
     phi = np.log(share / share.sum())
-    return np.concatenate([omega, phi - phi.mean()])
+    gains = np.zeros(HOURS_PER_DAY if layout.hourly_gain else 0)
+    return np.concatenate([omega, phi - phi.mean(), gains])
 
 
 def plan_requests(
@@ -75,6 +89,7 @@ def plan_requests(
     past_net_kwh: FloatArray,
     forecast_net_kwh: FloatArray,
     flexibility_kwh: FloatArray | None = None,
+    hour_of_day: int | None = None,
 ) -> FloatArray:
     """Eqs. (1a)-(1c): (B, T) the shift DeltaP^(i) asked of each building over the horizon.
 
@@ -85,11 +100,16 @@ def plan_requests(
             charging its tanks) and shed (column 1, by discharging them) now; a shift up is then apportioned by
             Phi_i up_i / sum(Phi up), a shift down by Phi_i down_i / sum(Phi down) (the paper's fixed Phi where
             a sum is 0). None: the paper's (1c).
+        hour_of_day: the hour of the day of hour t (0..23), for the layout's ``hourly_gain``.
     """
     t_h = layout.horizon_h
     if forecast_net_kwh.shape[1] < t_h or past_net_kwh.shape[1] != t_h:
         raise ConfigError(f"need {t_h} past hours and at least {t_h} forecast hours")
     delta = district_shift(layout.omega(theta), past_net_kwh.sum(axis=0), forecast_net_kwh.sum(axis=0))
+    if layout.hourly_gain:
+        if hour_of_day is None:
+            raise ConfigError("a policy with hourly gains needs the hour of the day")
+        delta = delta * layout.gain(theta)[(hour_of_day + np.arange(t_h)) % HOURS_PER_DAY]
     return apportion(layout.phi(theta), delta, flexibility_kwh)
 
 
