@@ -4,8 +4,9 @@
 
 Per building and lead k, a linear model of the value at t+k on: the day-type x hour-of-day of t+k (one-hot),
 the values at t, t-1, t-2 and at t+k-24, -48, -168, -336, the outdoor temperature at t+k, the season (sin/cos of
-the day of the year). Fitted on the odd months, scored on the even months with Table II's MAPE (the hours whose
-actual exceeds 5 % of the series' maximum), twice: by least squares (ridge), and for the MAPE itself (iteratively
+the day of the year). Fitted on the odd months, scored on the even months with Table II's MAPE over the hours
+whose actual exceeds 5 % of the series' maximum (here the whole year's maximum; Table II takes the even months'),
+twice: by least squares (ridge), and for the MAPE itself (iteratively
 reweighted least squares on the scored hours of the odd months: weights 1 / (y |residual|)). The series are the
 data's own (no forecasts), the temperature the actual one: only the shape of the series is probed, not a
 deployable forecaster. Prints the mean over buildings (hot water: the buildings that have a hot-water load).
@@ -19,7 +20,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tclflex.data import DistrictData, load_zone, schema
-from tclflex.forecast.base import no_storage_net_kwh
+from tclflex.forecast.evaluation import MAPE_FLOOR
+from tclflex.forecast.features import total_load_kwh
 
 FloatArray = NDArray[np.float64]
 
@@ -28,9 +30,7 @@ def target_series(zone: int, target: str) -> tuple[FloatArray, DistrictData]:
     data = load_zone(zone)
     if target == "hot-water":
         return np.asarray(data.building_series(schema.DHW_LOAD)), data
-    pv_kw = np.array([b.pv_installed_kw for b in data.buildings])[None, :]
-    pv = pv_kw * data.building_series(schema.SOLAR_PER_KW) / 1000.0
-    return np.asarray(no_storage_net_kwh(data) + pv), data  # P_total of Eq. (3): the load before PV
+    return total_load_kwh(data), data  # P_total of Eq. (3): the load before PV
 
 
 def design(x: FloatArray, data: DistrictData, t: NDArray[np.int64], k: int) -> FloatArray:
@@ -76,7 +76,7 @@ def main() -> None:
             per_lead: dict[str, list[float]] = {name: [] for name in scores}
             for k in leads:
                 a, y = design(x, data, t, k), x[t + k]
-                scored = y > 0.05 * x.max()
+                scored = y > MAPE_FLOOR * x.max()
                 train, test = scored & ~even, scored & even
                 for name, mape in (("least squares", False), ("MAPE (IRLS)", True)):
                     rows = train if mape else ~even
