@@ -198,3 +198,54 @@ def test_weekly_beyond_the_horizon_on_the_test_split() -> None:
     np.testing.assert_array_equal(again.thermal_loads_kwh(hour, 30)[:, 2:], loads[:, 2:])
     with pytest.raises(ConfigError, match="lags"):
         LaggedBeyondHorizon(TwoHours(test_split), test_split, full, ())
+
+
+def test_mape_loss_is_table_ii_mape_in_physical_units() -> None:
+    """The MAPE loss on standardised targets equals the MAPE computed by hand in kWh over the scored hours (actual
+    above 5 % of the building's training-month maximum), and its weights are std / actual there, 0 elsewhere."""
+    from tclflex.forecast.train import _loss, mape_weights
+
+    series = [zone_series(load_zone(2), 1)]
+    norm = Normaliser.fit(series)
+    w = _windows(series, "load", "val", 24, 12, norm)
+    w = {k: v[:400] for k, v in w.items()}
+    s = series[0]
+    actual = w["targets"] * w["target_std"][:, None, :] + w["target_mean"][:, None, :]
+    n_b = s.data.n_buildings
+    b = np.arange(400) % n_b  # _windows orders a zone's windows origin-major, building-minor
+    peak = s.targets[s.month % 2 == 1].max(axis=0)[b]  # (N, 3) training months' maximum
+    scored = actual > 0.05 * peak[:, None, :]
+    assert 0 < scored.mean() < 1  # some hours (hot water at night) are not scored
+    rng = np.random.default_rng(0)
+    z_hat = w["targets"] + rng.normal(0, 0.3, w["targets"].shape).astype(np.float32)
+    kwh_hat = z_hat * w["target_std"][:, None, :] + w["target_mean"][:, None, :]
+    by_hand = np.mean(np.abs(kwh_hat - actual)[scored] / actual[scored])
+    loss = _loss("mape", torch.from_numpy(z_hat), torch.from_numpy(w["targets"]), torch.from_numpy(w["mape_weight"]))
+    assert float(loss) == pytest.approx(by_hand, rel=1e-4)
+    np.testing.assert_allclose(w["mape_weight"], mape_weights(w, peak), rtol=1e-6)
+    assert (w["mape_weight"][~scored] == 0).all()
+    with pytest.raises(ConfigError, match="loss"):
+        ModelConfig(loss="l1")
+
+
+def test_mape_training_from_shipped_start(tiny_weights: Path, tmp_path: Path) -> None:
+    """Fine-tuning: training with the MAPE loss from saved weights starts where they are (with a learning rate of 0
+    the model is unchanged) and lowers the MAPE with a positive one; a start of another architecture is refused."""
+    from tclflex.forecast.train import train_forecasters
+
+    series = [zone_series(load_zone(1), 0)]
+    norm = Normaliser.fit(series)
+    start, *_ = load_weights(tiny_weights / "solar.pt")
+    config = TrainConfig(zones=(1,), max_train_windows=300, seed=0)
+    frozen, info = fit_model("solar", series, norm, replace(TINY, loss="mape", learning_rate=0.0, max_epochs=1),
+                             config, lambda _m: None, start.state_dict())  # fmt: skip
+    assert "train_mape" in info["history"][0] and "best_val_mape" in info
+    for (ka, va), (kb, vb) in zip(start.state_dict().items(), frozen.state_dict().items(), strict=True):
+        assert ka == kb and torch.equal(va, vb)
+    _, info = fit_model("solar", series, norm, replace(TINY, loss="mape", max_epochs=4, patience=10),
+                            config, lambda _m: None, start.state_dict())  # fmt: skip
+    history = info["history"]
+    assert history[-1]["train_mape"] < history[0]["train_mape"]
+    wide = TrainConfig(zones=(1,), init_from=str(tiny_weights), load={"hidden": 16}, solar={"hidden": 8})
+    with pytest.raises(ConfigError, match="architecture"):
+        train_forecasters(tmp_path / "out", wide, lambda _m: None)

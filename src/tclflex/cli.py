@@ -20,6 +20,7 @@ from tclflex.errors import ConfigError, TclflexError
 from tclflex.evaluate import POLICIES, Evaluation, evaluate_actions, policy_actions, protocol_period
 from tclflex.files import read_actions_csv, write_trace_csv
 from tclflex.forecast.base import FORECASTER_NAMES
+from tclflex.forecast.train import LOSSES
 from tclflex.protocol import PROTOCOLS
 from tclflex.sim import District, Trajectory
 
@@ -157,8 +158,9 @@ def _cmd_forecast_train(args: argparse.Namespace) -> int:
         max_minutes=args.max_minutes,
         max_train_windows=args.max_windows,
         seed=args.seed,
-        load=quick,
-        solar={"hidden": 32, "recurrent_dropout": 0.5, **quick},
+        init_from=args.init_from or "",
+        load={**quick, "loss": args.loss},
+        solar={"hidden": 32, "recurrent_dropout": 0.5, **quick, "loss": args.loss},
     )
     metrics = train_forecasters(out, config, lambda m: print(m, file=sys.stderr, flush=True))
     print((out / "table_ii.txt").read_text().rstrip())
@@ -167,14 +169,11 @@ def _cmd_forecast_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_forecast_evaluate(args: argparse.Namespace) -> int:
-    from tclflex.forecast.evaluation import baseline, format_table, score, seq2seq_predictor
-    from tclflex.forecast.learned import shipped_weights_dir
+    from tclflex.forecast.evaluation import format_table, score, shipped_models, table_ii_predictors
     from tclflex.forecast.train import all_series
 
-    weights = Path(args.weights) if args.weights else shipped_weights_dir()
-    predictors = {"seq2seq": seq2seq_predictor(weights), "persistence": baseline("persistence"),
-                  "yesterday": baseline("yesterday")}  # fmt: skip
-    scores = score(all_series(ZONES), predictors)
+    models = {"seq2seq": Path(args.weights)} if args.weights else shipped_models()
+    scores = score(all_series(ZONES), table_ii_predictors(models))
     print(json.dumps(scores, indent=2) if args.json else format_table(scores))
     return 0
 
@@ -368,9 +367,16 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--max-epochs", type=int, help="at most this many epochs (default: the paper's 50)")
     tr.add_argument("--max-windows", type=int, default=0, help="train on a random subset of windows (0: all)")
     tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument(
+        "--loss",
+        choices=list(LOSSES),
+        default="mse",
+        help="what training minimises: mse (the paper's) or mape (Table II's score; forecasts lean low)",
+    )
+    tr.add_argument("--init-from", metavar="DIR", help="start from these weights (load.pt, solar.pt): fine-tuning")
     tr.set_defaults(func=_cmd_forecast_train)
     fe = fc_sub.add_parser("evaluate", help="Table II on the even months, with persistence and yesterday")
-    fe.add_argument("--weights", metavar="DIR", help="weights to score (default: the package's own)")
+    fe.add_argument("--weights", metavar="DIR", help="weights to score (default: the package's own, both losses)")
     fe.add_argument("--json", action="store_true", help="per target: rmse and mape with mean and std")
     fe.set_defaults(func=_cmd_forecast_evaluate)
 

@@ -299,12 +299,13 @@ def _table_ii(plan: Plan, out: Path, say: Say) -> dict[str, Any]:
     """Table II over the plan's zones, cached in OUT/table_ii.json by the shipped weights' digest."""
     import hashlib
 
-    from tclflex.forecast.evaluation import baseline, score, seq2seq_predictor
-    from tclflex.forecast.learned import shipped_weights_dir
+    from tclflex.forecast.evaluation import score, shipped_models, table_ii_predictors
     from tclflex.forecast.train import all_series
 
-    weights = shipped_weights_dir()
-    digest = hashlib.sha256(b"".join((weights / n).read_bytes() for n in ("load.pt", "solar.pt"))).hexdigest()[:16]
+    models = shipped_models()
+    digest = hashlib.sha256(
+        b"".join(name.encode() + (w / n).read_bytes() for name, w in models.items() for n in ("load.pt", "solar.pt"))
+    ).hexdigest()[:16]
     path = out / "table_ii.json"
     zones = [int(z) for z in plan.zones]
     if path.is_file():
@@ -312,8 +313,7 @@ def _table_ii(plan: Plan, out: Path, say: Say) -> dict[str, Any]:
         if stored.get("weights") == digest and stored.get("zones") == zones:
             return dict(stored)
     t0 = time.perf_counter()
-    predictors = {"seq2seq": seq2seq_predictor(weights), "persistence": baseline("persistence"),
-                  "yesterday": baseline("yesterday")}  # fmt: skip
+    predictors = table_ii_predictors(models)
     result = {"weights": digest, "zones": zones, "scores": score(all_series(tuple(zones)), predictors)}
     experiment.write_atomic(path, json.dumps(result, indent=2))
     say(f"Table II: forecasters scored on zones {zones} ({time.perf_counter() - t0:.1f} s)")

@@ -177,23 +177,29 @@ def YesterdayBeyondHorizon(inner: Forecaster, data: DistrictData) -> LaggedBeyon
 #: The lags of ``seq2seq+weekly``: the same hour a day and a week before.
 WEEKLY_LAGS_H: tuple[int, ...] = (24, 168)
 
+#: The shipped learned models (``forecast.learned.SEQ2SEQ_MODELS``) and what fills their leads past 12 hours.
+LEARNED_MODELS: tuple[str, ...] = ("seq2seq", "seq2seq-mape")
+LEARNED_FILLERS: tuple[str, ...] = ("", "+yesterday", "+weekly")
+
 #: Every forecaster name the closed loop accepts.
-FORECASTER_NAMES: tuple[str, ...] = (*FORECASTERS, "seq2seq", "seq2seq+yesterday", "seq2seq+weekly")
+FORECASTER_NAMES: tuple[str, ...] = (*FORECASTERS, *(m + f for m in LEARNED_MODELS for f in LEARNED_FILLERS))
 
 
 def make_forecaster(name: str, data: DistrictData, full_data: DistrictData | None = None) -> Forecaster:
     """A forecaster by name over the district's data; ``seq2seq`` (the shipped learned models) also needs the
     full data the district was taken from (the zone's year); ``seq2seq+yesterday`` is ``seq2seq`` with the net
     demand beyond its 12 hours from the day before (``YesterdayBeyondHorizon``); ``seq2seq+weekly`` with the mean
-    of the same hour a day and a week before, looked up in the full data (beyond the paper)."""
-    if name in ("seq2seq", "seq2seq+yesterday", "seq2seq+weekly"):
-        from tclflex.forecast.learned import Seq2SeqForecaster
-
-        full = full_data if full_data is not None else data
-        learned = Seq2SeqForecaster(data, full)
-        if name == "seq2seq+weekly":
-            return LaggedBeyondHorizon(learned, data, full, WEEKLY_LAGS_H)
-        return learned if name == "seq2seq" else YesterdayBeyondHorizon(learned, data)
-    if name not in FORECASTERS:
+    of the same hour a day and a week before, looked up in the full data (beyond the paper). ``seq2seq-mape``
+    and its ``+yesterday`` and ``+weekly`` are the same with the models fine-tuned on the MAPE."""
+    if name not in FORECASTER_NAMES:
         raise ConfigError(f"forecaster must be one of {FORECASTER_NAMES}, got {name!r}")
-    return FORECASTERS[name](data)
+    if name in FORECASTERS:
+        return FORECASTERS[name](data)
+    from tclflex.forecast.learned import Seq2SeqForecaster, shipped_weights_dir
+
+    model, _, filler = name.partition("+")
+    full = full_data if full_data is not None else data
+    learned = Seq2SeqForecaster(data, full, shipped_weights_dir(model))
+    if filler == "weekly":
+        return LaggedBeyondHorizon(learned, data, full, WEEKLY_LAGS_H)
+    return YesterdayBeyondHorizon(learned, data) if filler == "yesterday" else learned

@@ -13,12 +13,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tclflex.forecast.features import ZoneSeries, load_batch, origins, solar_batch
-from tclflex.forecast.train import TARGET_NAMES, load_weights, normalise_load, normalise_solar, predict
+from tclflex.forecast.train import MAPE_FLOOR, TARGET_NAMES, load_weights, normalise_load, normalise_solar, predict
 
 FloatArray = NDArray[np.float64]
 Predictor = Callable[[ZoneSeries, NDArray[np.int64], NDArray[np.int64]], FloatArray]
 """(series, origins, building) -> (N, H, 4): total load, cooling, hot water, solar per kW."""
-MAPE_FLOOR = 0.05  # hours whose actual value is below 5 % of the series' maximum are not scored by MAPE
 
 
 def _actual(series: ZoneSeries, hours: NDArray[np.int64], b: NDArray[np.int64]) -> FloatArray:
@@ -50,6 +49,20 @@ def seq2seq_predictor(weights_dir: Path) -> Predictor:
         return np.concatenate([loads, solar[inverse]], axis=-1)
 
     return run
+
+
+def table_ii_predictors(models: dict[str, Path]) -> dict[str, Predictor]:
+    """Table II's rows: the learned models (name -> weights folder), then persistence and same-hour-yesterday."""
+    learned = {name: seq2seq_predictor(path) for name, path in models.items()}
+    return {**learned, "persistence": baseline("persistence"), "yesterday": baseline("yesterday")}
+
+
+def shipped_models() -> dict[str, Path]:
+    """The shipped learned models that are in the package, by name."""
+    from tclflex.forecast.learned import SEQ2SEQ_MODELS, shipped_weights_dir
+
+    folders = {name: shipped_weights_dir(name) for name in SEQ2SEQ_MODELS}
+    return {name: f for name, f in folders.items() if (f / "load.pt").is_file() or name == "seq2seq"}
 
 
 def score(series_list: list[ZoneSeries], predictors: dict[str, Predictor]) -> dict[str, Any]:

@@ -25,11 +25,17 @@ from tclflex.forecast.base import no_storage_net_kwh, window
 from tclflex.forecast.features import BuildingStats, building_stats, weather_forecast, zone_series
 
 FloatArray = NDArray[np.float64]
+#: The shipped learned models, by forecaster name, and their folder under ``weights/``.
+SEQ2SEQ_MODELS: dict[str, str] = {"seq2seq": "", "seq2seq-mape": "mape"}
 
 
-def shipped_weights_dir() -> Path:
-    """The folder of the weights shipped inside the package."""
-    return Path(str(resources.files("tclflex.forecast").joinpath("weights")))
+def shipped_weights_dir(model: str = "seq2seq") -> Path:
+    """The folder of a model's weights shipped inside the package: ``seq2seq`` (trained on the MSE, the paper's
+    loss) or ``seq2seq-mape`` (the same fine-tuned on the MAPE, beyond the paper)."""
+    if model not in SEQ2SEQ_MODELS:
+        raise ConfigError(f"learned forecaster must be one of {tuple(SEQ2SEQ_MODELS)}, got {model!r}")
+    root = Path(str(resources.files("tclflex.forecast").joinpath("weights")))
+    return root / SEQ2SEQ_MODELS[model] if SEQ2SEQ_MODELS[model] else root
 
 
 def _cache_dir() -> Path:

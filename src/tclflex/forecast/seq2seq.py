@@ -21,6 +21,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from tclflex.errors import ConfigError
+from tclflex.forecast.train import LOSSES
+
 try:
     import torch
     from torch import nn
@@ -43,6 +46,10 @@ class ModelConfig:
         batch_size: 64.
         max_epochs: 50.
         patience: epochs without a validation gain before stopping (2).
+        loss: what training minimises and early-stops on: ``"mse"``, the paper's (mean squared error of the
+            standardised targets), or ``"mape"`` (beyond the paper: the mean absolute percentage error over the
+            target hours whose actual exceeds 5 % of that series' maximum over the training months, the score of
+            Table II; its forecasts lean low, to the conditional median and below).
     """
 
     hidden: int = 128
@@ -55,6 +62,11 @@ class ModelConfig:
     batch_size: int = 64
     max_epochs: int = 50
     patience: int = 2
+    loss: str = "mse"
+
+    def __post_init__(self) -> None:
+        if self.loss not in LOSSES:
+            raise ConfigError(f"loss must be one of {LOSSES}, got {self.loss!r}")
 
 
 class BilinearAttention(nn.Module):

@@ -43,6 +43,8 @@ FloatArray = NDArray[np.float64]
 Report = Callable[[str], None]
 TARGET_NAMES: tuple[str, ...] = (*LOAD_TARGETS, SOLAR_TARGET)
 WEIGHTS_FORMAT = 2
+LOSSES: tuple[str, ...] = ("mse", "mape")  # what training can minimise (``seq2seq.ModelConfig.loss``)
+MAPE_FLOOR = 0.05  # hours whose actual value is below 5 % of the series' maximum are not scored by MAPE
 
 
 @dataclass(frozen=True)
@@ -55,6 +57,9 @@ class TrainConfig:
         max_minutes: a wall-clock budget per model; training stops after the epoch that passes it.
         max_train_windows: use at most this many training windows (random subset; 0 = all), for quick runs.
         threads: torch threads.
+        init_from: a folder of weights (load.pt, solar.pt) to start from instead of a random initialisation
+            (fine-tuning, e.g. with another loss); empty = random. Their architecture and normaliser must match.
+        load, solar: ``seq2seq.ModelConfig`` overrides per model.
     """
 
     zones: tuple[int, ...] = (1, 2, 3, 4)
@@ -62,6 +67,7 @@ class TrainConfig:
     max_minutes: float = 25.0
     max_train_windows: int = 0
     threads: int = 2
+    init_from: str = ""
     load: dict[str, Any] = field(default_factory=dict)
     solar: dict[str, Any] = field(default_factory=lambda: {"hidden": 32, "recurrent_dropout": 0.5})
 
@@ -145,13 +151,28 @@ def _windows(series: list[ZoneSeries], kind: str, split: str, lookback: int, hor
         if split in ("train", "val"):
             day_of_month = _day_of_month(s.data)[t]
             t = t[(day_of_month >= 26) == (split == "val")]
+        train_months = s.month % 2 == 1
         if kind == "load":
             tt = np.repeat(t, s.data.n_buildings)
             bb = np.tile(np.arange(s.data.n_buildings), len(t))
-            parts.append(normalise_load(load_batch(s, tt, bb, lookback, horizon), s, bb, norm))
+            part = normalise_load(load_batch(s, tt, bb, lookback, horizon), s, bb, norm)
+            series_max = s.targets[train_months].max(axis=0)[bb]  # (N, 3)
         else:
-            parts.append(normalise_solar(solar_batch(s, t, lookback, horizon), norm))
+            part = normalise_solar(solar_batch(s, t, lookback, horizon), norm)
+            series_max = np.full((len(t), 1), s.solar[train_months].max())
+        part["mape_weight"] = mape_weights(part, series_max)
+        parts.append(part)
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def mape_weights(w: dict[str, FloatArray], series_max: FloatArray) -> FloatArray:
+    """(N, H, K) float32 weights that turn the absolute error of the standardised targets into the absolute
+    percentage error: |y_hat - y| / y = |z_hat - z| * std / y, on the hours whose actual y exceeds MAPE_FLOOR of
+    its series' maximum ``series_max`` (N, K), 0 elsewhere (as Table II scores)."""
+    actual = w["targets"] * w["target_std"][:, None, :] + w["target_mean"][:, None, :]
+    scored = actual > MAPE_FLOOR * series_max[:, None, :]
+    weight = np.where(scored, w["target_std"][:, None, :] / np.where(scored, actual, 1.0), 0.0)
+    return weight.astype(np.float32)
 
 
 def _day_of_month(data: DistrictData) -> NDArray[np.int64]:
@@ -167,10 +188,26 @@ def _model_inputs(w: dict[str, FloatArray], idx: NDArray[np.int64]) -> tuple[Any
                  ("weather_past", "weather_future", "building", "last", "lags", "targets"))  # fmt: skip
 
 
+def _loss(loss: str, pred: Any, target: Any, mape_weight: Any) -> Any:
+    """The batch's loss: the MSE of the standardised targets, or the MAPE over the scored hours."""
+    import torch
+
+    if loss == "mse":
+        return torch.mean((pred - target) ** 2)
+    return torch.sum(mape_weight * torch.abs(pred - target)) / torch.clamp(torch.count_nonzero(mape_weight), min=1)
+
+
 def fit_model(
-    kind: str, series: list[ZoneSeries], norm: Normaliser, model_config: Any, config: TrainConfig, report: Report
+    kind: str,
+    series: list[ZoneSeries],
+    norm: Normaliser,
+    model_config: Any,
+    config: TrainConfig,
+    report: Report,
+    init_state: dict[str, Any] | None = None,
 ) -> tuple[Any, dict[str, Any]]:
-    """Train one model (``load`` or ``solar``) with Adam on the MSE, early-stopped on the validation windows."""
+    """Train one model (``load`` or ``solar``) with Adam on ``model_config.loss``, early-stopped on the validation
+    windows; from ``init_state`` (a state dict) if given."""
     import torch
 
     from tclflex.forecast.seq2seq import LoadModel, SolarModel
@@ -192,6 +229,9 @@ def fit_model(
         if kind == "load"
         else SolarModel(wf, model_config, n_lag)
     )
+    if init_state is not None:
+        model.load_state_dict(init_state)
+    loss_name = model_config.loss
     optimiser = torch.optim.Adam(model.parameters(), lr=model_config.learning_rate)
     best, best_state, stale = math.inf, None, 0
     history = []
@@ -201,17 +241,20 @@ def fit_model(
         order = rng.permutation(n_train)
         total = 0.0
         for start in range(0, n_train, model_config.batch_size):
-            wp, wfut, bld, last, lags, tgt = _model_inputs(train, order[start : start + model_config.batch_size])
+            idx = order[start : start + model_config.batch_size]
+            wp, wfut, bld, last, lags, tgt = _model_inputs(train, idx)
             optimiser.zero_grad()
-            loss = torch.mean((model(wp, wfut, bld, last, lags, tgt, model_config.teacher_forcing) - tgt) ** 2)
-            loss.backward()  # type: ignore[no-untyped-call]
+            pred = model(wp, wfut, bld, last, lags, tgt, model_config.teacher_forcing)
+            loss = _loss(loss_name, pred, tgt, torch.from_numpy(train["mape_weight"][idx]))
+            loss.backward()
             optimiser.step()
             total += float(loss.detach()) * len(last)
-        val_loss = _evaluate_loss(model, val)
+        val_loss = _evaluate_loss(model, val, loss_name)
         minutes = (time.perf_counter() - t0) / 60
-        history.append({"epoch": epoch + 1, "train_mse": total / n_train, "val_mse": val_loss, "minutes": minutes})
-        report(f"  {kind} epoch {epoch + 1}: train MSE {total / n_train:.4f}, validation MSE {val_loss:.4f} "
-               f"({minutes:.1f} min)")  # fmt: skip
+        history.append({"epoch": epoch + 1, f"train_{loss_name}": total / n_train, f"val_{loss_name}": val_loss,
+                        "minutes": minutes})  # fmt: skip
+        report(f"  {kind} epoch {epoch + 1}: train {loss_name.upper()} {total / n_train:.4f}, validation "
+               f"{loss_name.upper()} {val_loss:.4f} ({minutes:.1f} min)")  # fmt: skip
         if val_loss < best:
             best, stale = val_loss, 0
             best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
@@ -226,7 +269,8 @@ def fit_model(
         "history": history,
         "n_train": n_train,
         "n_val": len(val["last"]),
-        "best_val_mse": best,
+        f"best_val_{loss_name}": best,
+        "init_from": config.init_from,
         "minutes": (time.perf_counter() - t0) / 60,
         "weather_features": wf,
         "building_features": int(train["building"].shape[-1]),
@@ -236,16 +280,24 @@ def fit_model(
     return model, info
 
 
-def _evaluate_loss(model: Any, w: dict[str, FloatArray], batch: int = 2048) -> float:
+def _evaluate_loss(model: Any, w: dict[str, FloatArray], loss: str = "mse", batch: int = 2048) -> float:
+    """The loss over all of ``w``'s windows (MSE: mean over windows; MAPE: mean over the scored hours)."""
     import torch
 
     model.eval()
-    total, n = 0.0, len(w["last"])
+    total, n, scored = 0.0, len(w["last"]), 0
     with torch.no_grad():
         for start in range(0, n, batch):
-            wp, wf, bld, last, lags, tgt = _model_inputs(w, np.arange(start, min(n, start + batch)))
-            total += float(torch.sum((model(wp, wf, bld, last, lags) - tgt) ** 2)) / tgt[0].numel()
-    return total / n
+            idx = np.arange(start, min(n, start + batch))
+            wp, wf, bld, last, lags, tgt = _model_inputs(w, idx)
+            err = model(wp, wf, bld, last, lags) - tgt
+            if loss == "mse":
+                total += float(torch.sum(err**2)) / tgt[0].numel()
+            else:
+                weight = torch.from_numpy(w["mape_weight"][idx])
+                total += float(torch.sum(weight * torch.abs(err)))
+                scored += int(torch.count_nonzero(weight))
+    return total / n if loss == "mse" else total / max(scored, 1)
 
 
 def predict(model: Any, w: dict[str, FloatArray], batch: int = 4096) -> FloatArray:
@@ -322,23 +374,33 @@ def train_forecasters(out_dir: Path, config: TrainConfig, report: Report) -> dic
 
     import torch
 
-    from tclflex.forecast.evaluation import baseline, format_table, score, seq2seq_predictor
+    from tclflex.forecast.evaluation import format_table, score, table_ii_predictors
     from tclflex.forecast.seq2seq import ModelConfig
 
     torch.set_num_threads(config.threads)
     series = all_series(config.zones)
     norm = Normaliser.fit(series)
     out_dir.mkdir(parents=True, exist_ok=True)
+    plan = [("solar", ModelConfig(**config.solar)), ("load", ModelConfig(**config.load))]
+    init_states: dict[str, Any] = {}
+    for kind, model_config in plan:  # every starting point checked before any training
+        if config.init_from:
+            path = Path(config.init_from) / f"{kind}.pt"
+            init_model, init_config, init_norm, _ = load_weights(path)
+            architecture = ("hidden", "attention", "lookback_h", "horizon_h")
+            if init_norm != norm or any(getattr(init_config, a) != getattr(model_config, a) for a in architecture):
+                raise ConfigError(f"{path}: not this training's architecture or normaliser; cannot start from it")
+            init_states[kind] = init_model.state_dict()
     infos = {}
-    for kind, overrides in (("solar", config.solar), ("load", config.load)):
-        model_config = ModelConfig(**overrides)
-        report(f"training the {kind} model ({model_config.hidden} hidden units)")
-        model, info = fit_model(kind, series, norm, model_config, config, report)
+    for kind, model_config in plan:
+        start = f"from {config.init_from}" if config.init_from else "from scratch"
+        report(f"training the {kind} model ({model_config.hidden} hidden units, {model_config.loss} loss, {start})")
+        model, info = fit_model(kind, series, norm, model_config, config, report, init_states.get(kind))
         save_weights(out_dir / f"{kind}.pt", kind, model, model_config, norm, info)
         infos[kind] = info
     report("scoring on the even months")
-    scores = score(series, {"seq2seq": seq2seq_predictor(out_dir), "persistence": baseline("persistence"),
-                            "yesterday": baseline("yesterday")})  # fmt: skip
+    name = "seq2seq" if config.load.get("loss", "mse") == "mse" else f"seq2seq-{config.load['loss']}"
+    scores = score(series, table_ii_predictors({name: out_dir}))
     table = format_table(scores)
     metrics = {"config": asdict(config), "training": infos, "scores": scores}
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
