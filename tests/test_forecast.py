@@ -249,3 +249,16 @@ def test_mape_training_from_shipped_start(tiny_weights: Path, tmp_path: Path) ->
     wide = TrainConfig(zones=(1,), init_from=str(tiny_weights), load={"hidden": 16}, solar={"hidden": 8})
     with pytest.raises(ConfigError, match="architecture"):
         train_forecasters(tmp_path / "out", wide, lambda _m: None)
+
+
+def test_shipped_models_load_with_their_loss() -> None:
+    from tclflex.forecast.evaluation import shipped_models
+
+    models = shipped_models()
+    assert set(models) == {"seq2seq", "seq2seq-mape"}
+    for name, loss in (("seq2seq", "mse"), ("seq2seq-mape", "mape")):
+        for kind in ("load", "solar"):
+            _, config, _, blob = load_weights(models[name] / f"{kind}.pt")
+            assert config.loss == loss and blob["kind"] == kind
+    with pytest.raises(ConfigError, match="seq2seq-mape"):
+        make_forecaster("seq2seq-l1", load_zone(1))

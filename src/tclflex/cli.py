@@ -153,13 +153,16 @@ def _cmd_forecast_train(args: argparse.Namespace) -> int:
     from tclflex.forecast.train import TrainConfig, train_forecasters
 
     out = Path(args.out) if args.out else shipped_weights_dir()
-    quick = {"max_epochs": args.max_epochs} if args.max_epochs else {}
+    quick: dict[str, Any] = {"max_epochs": args.max_epochs} if args.max_epochs else {}
+    if args.learning_rate is not None:
+        quick["learning_rate"] = args.learning_rate
+    load_dropout = {"recurrent_dropout": args.load_dropout} if args.load_dropout is not None else {}
     config = TrainConfig(
         max_minutes=args.max_minutes,
         max_train_windows=args.max_windows,
         seed=args.seed,
         init_from=args.init_from or "",
-        load={**quick, "loss": args.loss},
+        load={**quick, "loss": args.loss, **load_dropout},
         solar={"hidden": 32, "recurrent_dropout": 0.5, **quick, "loss": args.loss},
     )
     metrics = train_forecasters(out, config, lambda m: print(m, file=sys.stderr, flush=True))
@@ -373,6 +376,8 @@ def build_parser() -> argparse.ArgumentParser:
         default="mse",
         help="what training minimises: mse (the paper's) or mape (Table II's score; forecasts lean low)",
     )
+    tr.add_argument("--learning-rate", type=float, help="Adam's step size (default: the paper's 1e-3)")
+    tr.add_argument("--load-dropout", type=float, help="the load model's recurrent dropout (default: the paper's 0.75)")
     tr.add_argument("--init-from", metavar="DIR", help="start from these weights (load.pt, solar.pt): fine-tuning")
     tr.set_defaults(func=_cmd_forecast_train)
     fe = fc_sub.add_parser("evaluate", help="Table II on the even months, with persistence and yesterday")

@@ -1,7 +1,10 @@
 """Training and evaluation of the seq2seq forecasters (Table II), and the baselines beside them.
 
 Training: the odd months of all four zones (origins whose look-back and horizon lie in odd months); the
-validation set is the origins in the last five days of each odd month. Evaluation: origins whose 12 target hours
+validation set is the origins in the last five days of each odd month. The loss is the paper's MSE of the
+standardised targets or, beyond the paper, Table II's MAPE itself (``ModelConfig.loss``); a training can start
+from saved weights (``TrainConfig.init_from``), which is how the shipped ``seq2seq-mape`` models were made from
+the MSE ones. Evaluation: origins whose 12 target hours
 lie in the even months. Scores per target, averaged over the 12 leads:
 
 * RMSE in physical units (kWh; W per kW for solar);
