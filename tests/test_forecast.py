@@ -262,3 +262,27 @@ def test_shipped_models_load_with_their_loss() -> None:
             assert config.loss == loss and blob["kind"] == kind
     with pytest.raises(ConfigError, match="seq2seq-mape"):
         make_forecaster("seq2seq-l1", load_zone(1))
+
+
+def test_forecast_train_options_reach_the_training(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`tclflex forecast train`'s options (those of scripts/train_mape_forecasters.sh) reach TrainConfig."""
+    import tclflex.forecast.train as train_module
+    from tclflex import cli
+
+    seen: list[TrainConfig] = []
+
+    def fake_train(out: Path, config: TrainConfig, report: object) -> dict[str, object]:
+        seen.append(config)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "table_ii.txt").write_text("table\n")
+        return {"ok": True}
+
+    monkeypatch.setattr(train_module, "train_forecasters", fake_train)
+    argv = ["forecast", "train", "--out", str(tmp_path), "--loss", "mape", "--init-from", "w",
+            "--learning-rate", "3e-4", "--load-dropout", "0.25", "--max-minutes", "12"]  # fmt: skip
+    assert cli.main(argv) == 0
+    (config,) = seen
+    assert config.init_from == "w" and config.max_minutes == 12
+    assert config.load == {"loss": "mape", "learning_rate": 3e-4, "recurrent_dropout": 0.25}
+    assert config.solar == {"hidden": 32, "recurrent_dropout": 0.5, "learning_rate": 3e-4, "loss": "mape"}
+    assert ModelConfig(**config.load).loss == "mape"
