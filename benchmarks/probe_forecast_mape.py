@@ -20,8 +20,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tclflex.data import DistrictData, load_zone, schema
-from tclflex.forecast.evaluation import MAPE_FLOOR
 from tclflex.forecast.features import total_load_kwh
+from tclflex.forecast.linear import fit_mape
+from tclflex.forecast.train import MAPE_FLOOR
 
 FloatArray = NDArray[np.float64]
 
@@ -43,17 +44,6 @@ def design(x: FloatArray, data: DistrictData, t: NDArray[np.int64], k: int) -> F
     lags = [x[t], x[t - 1], x[t - 2], x[s - 24], x[s - 48], x[s - 168], x[s - 336]]
     other = [temp[s], np.sin(season[s]), np.cos(season[s]), np.ones(t.size)]
     return np.hstack([calendar, np.column_stack(lags + other)])
-
-
-def fit(a: FloatArray, y: FloatArray, ridge: float, mape: bool) -> FloatArray:
-    reg = ridge * np.eye(a.shape[1])
-    w = np.linalg.solve(a.T @ a + reg, a.T @ y)
-    for _ in range(30 if mape else 0):
-        residual = np.abs(a @ w - y)
-        weight = 1.0 / (y * np.maximum(residual, 1e-3 * y.mean()))
-        aw = a * weight[:, None]
-        w = np.linalg.solve(a.T @ aw + reg, aw.T @ y)
-    return np.asarray(w)
 
 
 def main() -> None:
@@ -80,7 +70,7 @@ def main() -> None:
                 train, test = scored & ~even, scored & even
                 for name, mape in (("least squares", False), ("MAPE (IRLS)", True)):
                     rows = train if mape else ~even
-                    w = fit(a[rows], y[rows], args.ridge, mape)
+                    w = fit_mape(a[rows], y[rows], args.ridge, 30 if mape else 0)
                     per_lead[name].append(100 * float(np.mean(np.abs(a[test] @ w - y[test]) / y[test])))
             for name in scores:
                 scores[name].append(float(np.mean(per_lead[name])))

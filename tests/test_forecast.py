@@ -286,3 +286,47 @@ def test_forecast_train_options_reach_the_training(tmp_path: Path, monkeypatch: 
     assert config.load == {"loss": "mape", "learning_rate": 3e-4, "recurrent_dropout": 0.25}
     assert config.solar == {"hidden": 32, "recurrent_dropout": 0.5, "learning_rate": 3e-4, "loss": "mape"}
     assert ModelConfig(**config.load).loss == "mape"
+
+
+def test_fit_mape_is_the_weighted_median_and_recovers_exact_fits() -> None:
+    """An intercept-only model fitted for the MAPE is the median of y weighted by 1 / y (the MAPE's minimiser,
+    found here by brute force); a target that is exactly linear in the features is fitted exactly."""
+    from tclflex.forecast.linear import fit_mape
+
+    rng = np.random.default_rng(0)
+    y = rng.lognormal(1.0, 0.6, 301)
+    (c,) = fit_mape(np.ones((y.size, 1)), y, ridge=0.0, iterations=200)
+    candidates = np.sort(y)
+    brute = candidates[np.argmin([np.sum(np.abs(v - y) / y) for v in candidates])]
+    assert c == pytest.approx(brute, rel=2e-3)
+    assert c < np.median(y)  # the MAPE's forecast leans low
+    a = np.column_stack([np.ones(200), rng.uniform(1, 2, 200), rng.uniform(0, 1, 200)])
+    w_true = np.array([1.0, 2.0, -0.5])
+    np.testing.assert_allclose(fit_mape(a, a @ w_true, ridge=0.0), w_true, atol=1e-6)
+
+
+def test_linear_hot_water_models_have_no_leakage_and_blend() -> None:
+    from tclflex.forecast.evaluation import HOT_WATER, hot_water_blend
+    from tclflex.forecast.linear import LinearLeadModels
+
+    data = load_zone(1)
+    stats = building_stats(data, 0)
+    series = zone_series(data, 0, stats)
+    models = LinearLeadModels(series, HOT_WATER)
+    has = [b for b in range(data.n_buildings) if series.has_dhw[b]]
+    assert {b for b, _ in models.coefficients} == set(has) and len(models.coefficients) == 12 * len(has)
+    t = np.array([3000, 5000, 5000, 7000])
+    b = np.array([has[0], has[1], 0 if not series.has_dhw[0] else has[0], has[-1]])
+    pred = models.predict(t, b)
+    assert pred.shape == (4, 12) and (pred >= 0).all() and pred[0].any()
+    assert series.has_dhw[0] or not pred[2].any()  # a building without hot water gets 0
+    changed = zone_series(_changed_after(data, 5000, np.random.default_rng(2)), 0, stats)
+    np.testing.assert_array_equal(models.predict(t[:3], b[:3], changed), pred[:3])  # rows after t unseen
+    assert not np.array_equal(models.predict(t[3:], b[3:], changed), pred[3:])
+
+    def base(s: object, tt: np.ndarray, bb: np.ndarray) -> np.ndarray:
+        return np.full((len(tt), 12, 4), 2.0)
+
+    blended = hot_water_blend(base)(series, t, b)
+    np.testing.assert_allclose(blended[..., HOT_WATER], 0.5 * 2.0 + 0.5 * pred)
+    assert (np.delete(blended, HOT_WATER, axis=-1) == 2.0).all()

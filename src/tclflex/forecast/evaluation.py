@@ -51,9 +51,34 @@ def seq2seq_predictor(weights_dir: Path) -> Predictor:
     return run
 
 
+HOT_WATER = TARGET_NAMES.index("dhw_load_kwh")
+
+
+def hot_water_blend(base: Predictor, weight: float = 0.5) -> Predictor:
+    """``base`` with its hot-water forecast averaged with the per-building linear models fitted for the MAPE
+    (``forecast.linear``): (1 - weight) * base + weight * linear; the other targets are ``base``'s."""
+    from tclflex.forecast.linear import LinearLeadModels
+
+    fitted: list[tuple[ZoneSeries, LinearLeadModels]] = []  # per series (a zone), fitted on its training months once
+
+    def run(series: ZoneSeries, t: NDArray[np.int64], b: NDArray[np.int64]) -> FloatArray:
+        models = next((m for s, m in fitted if s is series), None)
+        if models is None:
+            models = LinearLeadModels(series, HOT_WATER)
+            fitted.append((series, models))
+        out = base(series, t, b).copy()
+        out[..., HOT_WATER] = (1 - weight) * out[..., HOT_WATER] + weight * models.predict(t, b)
+        return out
+
+    return run
+
+
 def table_ii_predictors(models: dict[str, Path]) -> dict[str, Predictor]:
-    """Table II's rows: the learned models (name -> weights folder), then persistence and same-hour-yesterday."""
+    """Table II's rows: the learned models (name -> weights folder; ``seq2seq-mape`` also with its hot water
+    averaged with the linear models, ``seq2seq-mape+lin``), then persistence and same-hour-yesterday."""
     learned = {name: seq2seq_predictor(path) for name, path in models.items()}
+    if "seq2seq-mape" in learned:
+        learned["seq2seq-mape+lin"] = hot_water_blend(learned["seq2seq-mape"])
     return {**learned, "persistence": baseline("persistence"), "yesterday": baseline("yesterday")}
 
 
@@ -113,16 +138,16 @@ PAPER_TABLE_II = {
 def format_table(scores: dict[str, Any]) -> str:
     names = {"total_load_kwh": "total load [kWh]", "dhw_load_kwh": "hot water [kWh]",
              "cooling_load_kwh": "cooling [kWh]", "solar_w_per_kw": "solar [W/kW]"}  # fmt: skip
-    lines = [f"{'target':<18} {'method':<12} {'RMSE':>18} {'MAPE':>18}", "-" * 69]
+    lines = [f"{'target':<18} {'method':<16} {'RMSE':>18} {'MAPE':>18}", "-" * 73]
     for name in ("total_load_kwh", "dhw_load_kwh", "cooling_load_kwh", "solar_w_per_kw"):
         for method, targets in scores.items():
             r, m = targets[name]["rmse"], targets[name]["mape"]
             lines.append(
-                f"{names[name]:<18} {method:<12} {r['mean']:>9.2f} +- {r['std']:<5.2f}"
+                f"{names[name]:<18} {method:<16} {r['mean']:>9.2f} +- {r['std']:<5.2f}"
                 f" {100 * m['mean']:>8.1f} +- {100 * m['std']:<4.1f}%"
             )
         paper = PAPER_TABLE_II[name]
-        lines.append(f"{names[name]:<18} {'paper':<12} {paper['rmse']:>18} {paper['mape']:>18}")
+        lines.append(f"{names[name]:<18} {'paper':<16} {paper['rmse']:>18} {paper['mape']:>18}")
     lines.append("(even months, 12 h horizon, mean +- std over buildings; solar over the 4 zones; MAPE over hours")
     lines.append(" whose actual exceeds 5 % of the series' maximum)")
     return "\n".join(lines)

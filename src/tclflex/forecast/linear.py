@@ -1,0 +1,97 @@
+"""Beyond the paper: per-building linear forecasters fitted for the MAPE, to combine with the seq2seq models.
+
+For building b and lead k (1..12), a linear model of the target at t+k on: the day type x hour of day of t+k
+(one-hot, 8 x 24), the values at t, t-1, t-2 and at t+k-24, -48, -168, -336 (all at or before t, as k <= 12),
+the outdoor temperature forecast for t+k from row t's columns (``features.weather_forecast``), the season of t+k
+(sin and cos of the day of the year) and a constant. Fitted on the origins whose targets lie in the odd months,
+on the hours Table II scores (actual above ``MAPE_FLOOR`` of the training months' maximum), by iteratively
+reweighted least squares for the MAPE (weights 1 / (y |residual|)), with a small ridge.
+
+The residential buildings' hot-water series are close to white noise around a day type x hour profile, which a
+per-building linear model fitted for the MAPE follows better than the shared seq2seq model: Table II's
+``seq2seq-mape+lin`` row averages the two on the hot-water target (equal weights, fixed a priori).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tclflex.forecast.features import ZoneSeries, weather_forecast
+from tclflex.forecast.train import MAPE_FLOOR
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+HORIZON_H = 12
+LAGS_BEFORE_ORIGIN_H = (0, 1, 2)  # x[t - l]
+LAGS_BEFORE_TARGET_H = (24, 48, 168, 336)  # x[t + k - l]; all > HORIZON_H, so in the past of the origin
+FIRST_ORIGIN = max(LAGS_BEFORE_TARGET_H)
+
+
+def fit_mape(a: FloatArray, y: FloatArray, ridge: float = 1.0, iterations: int = 30) -> FloatArray:
+    """Coefficients w minimising sum |a w - y| / y (y > 0) by iteratively reweighted ridge regression, from the
+    least-squares fit (``iterations=0``: least squares)."""
+    reg = ridge * np.eye(a.shape[1])
+    w = np.linalg.solve(a.T @ a + reg, a.T @ y)
+    for _ in range(iterations):
+        residual = np.abs(a @ w - y)
+        weight = 1.0 / (y * np.maximum(residual, 1e-3 * y.mean()))
+        aw = a * weight[:, None]
+        w = np.linalg.solve(a.T @ aw + reg, aw.T @ y)
+    return np.asarray(w)
+
+
+def design(x: FloatArray, series: ZoneSeries, t: IntArray, k: int, temperature_forecast: FloatArray) -> FloatArray:
+    """(N, F) features of the target at t+k for origins t (``temperature_forecast``: (N,) for lead k)."""
+    data = series.data
+    target = t + k
+    hour = (data.hour[target] - 1) % 24
+    day_type = data.day_type[target] - 1
+    season = 2 * np.pi * target / 8760.0
+    calendar = np.eye(8 * 24)[day_type * 24 + hour]
+    past = [x[np.maximum(t - lag, 0)] for lag in LAGS_BEFORE_ORIGIN_H]
+    past += [x[np.maximum(target - lag, 0)] for lag in LAGS_BEFORE_TARGET_H]
+    other = [temperature_forecast, np.sin(season), np.cos(season), np.ones(t.size)]
+    return np.hstack([calendar, np.column_stack(past + other)])
+
+
+class LinearLeadModels:
+    """One zone's per-building, per-lead linear models of one load target (``target``: its index in
+    ``ZoneSeries.targets``), fitted for the MAPE on the zone's training months."""
+
+    def __init__(self, series: ZoneSeries, target: int, ridge: float = 1.0) -> None:
+        data = series.data
+        last = data.n_hours - 1 - HORIZON_H
+        t = np.arange(FIRST_ORIGIN, last + 1)
+        t = t[(series.month[t] % 2 == 1) & (series.month[t + HORIZON_H] % 2 == 1)]
+        temperature = weather_forecast(data, t, HORIZON_H)[..., 0]
+        train = series.month % 2 == 1
+        self._series = series
+        self._target = target
+        self.coefficients: dict[tuple[int, int], FloatArray] = {}  # (building, lead) -> w; absent: no load
+        for b in range(data.n_buildings):
+            x = series.targets[:, b, target]
+            peak = float(x[train].max())
+            if peak <= 0:
+                continue
+            for k in range(1, HORIZON_H + 1):
+                y = x[t + k]
+                scored = y > MAPE_FLOOR * peak
+                a = design(x, series, t[scored], k, temperature[scored, k - 1])
+                self.coefficients[(b, k)] = fit_mape(a, y[scored], ridge)
+
+    def predict(self, t: IntArray, b: IntArray, series: ZoneSeries | None = None) -> FloatArray:
+        """(N, 12) forecasts made at origins t for buildings b (0 where the building has no such load), from the
+        rows <= t of ``series`` (default: the series the models were fitted on)."""
+        src = series if series is not None else self._series
+        out = np.zeros((len(t), HORIZON_H))
+        temperature = weather_forecast(src.data, t, HORIZON_H)[..., 0]
+        for building in np.unique(b):
+            rows = np.flatnonzero(b == building)
+            x = src.targets[:, building, self._target]
+            for k in range(1, HORIZON_H + 1):
+                w = self.coefficients.get((int(building), k))
+                if w is not None:
+                    a = design(x, src, t[rows], k, temperature[rows, k - 1])
+                    out[rows, k - 1] = np.maximum(a @ w, 0.0)
+        return out
