@@ -173,9 +173,13 @@ def _cmd_forecast_train(args: argparse.Namespace) -> int:
 
 def _cmd_forecast_evaluate(args: argparse.Namespace) -> int:
     from tclflex.forecast.evaluation import format_table, score, shipped_models, table_ii_predictors
-    from tclflex.forecast.train import all_series
+    from tclflex.forecast.train import all_series, load_weights
 
-    models = {"seq2seq": Path(args.weights)} if args.weights else shipped_models()
+    if args.weights:
+        _, model_config, _, _ = load_weights(Path(args.weights) / "load.pt")
+        models = {"seq2seq" if model_config.loss == "mse" else f"seq2seq-{model_config.loss}": Path(args.weights)}
+    else:
+        models = shipped_models()
     scores = score(all_series(ZONES), table_ii_predictors(models))
     print(json.dumps(scores, indent=2) if args.json else format_table(scores))
     return 0
