@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from tclflex.data import DistrictData, load_zone, schema
 from tclflex.forecast.features import total_load_kwh
-from tclflex.forecast.linear import fit_mape
+from tclflex.forecast.linear import design, fit_mape
 from tclflex.forecast.train import MAPE_FLOOR
 
 FloatArray = NDArray[np.float64]
@@ -32,18 +32,6 @@ def target_series(zone: int, target: str) -> tuple[FloatArray, DistrictData]:
     if target == "hot-water":
         return np.asarray(data.building_series(schema.DHW_LOAD)), data
     return total_load_kwh(data), data  # P_total of Eq. (3): the load before PV
-
-
-def design(x: FloatArray, data: DistrictData, t: NDArray[np.int64], k: int) -> FloatArray:
-    s = t + k
-    hour = (data.hour - 1) % 24
-    day_type = data.day_type - 1
-    temp = data.weather_series(schema.OUTDOOR_TEMPERATURE)
-    season = 2 * np.pi * np.arange(x.size) / 8760.0
-    calendar = np.eye(8 * 24)[day_type[s] * 24 + hour[s]]
-    lags = [x[t], x[t - 1], x[t - 2], x[s - 24], x[s - 48], x[s - 168], x[s - 336]]
-    other = [temp[s], np.sin(season[s]), np.cos(season[s]), np.ones(t.size)]
-    return np.hstack([calendar, np.column_stack(lags + other)])
 
 
 def main() -> None:
@@ -57,6 +45,7 @@ def main() -> None:
     for zone in (1, 2, 3, 4):
         series, data = target_series(zone, args.target)
         month = data.month
+        temperature_c = data.weather_series(schema.OUTDOOR_TEMPERATURE)  # the actual one
         t = np.arange(400, series.shape[0] - max(leads) - 1)
         even = month[t] % 2 == 0
         for b in range(series.shape[1]):
@@ -65,7 +54,7 @@ def main() -> None:
                 continue
             per_lead: dict[str, list[float]] = {name: [] for name in scores}
             for k in leads:
-                a, y = design(x, data, t, k), x[t + k]
+                a, y = design(x, data, t, k, temperature_c[t + k]), x[t + k]
                 scored = y > MAPE_FLOOR * x.max()
                 train, test = scored & ~even, scored & even
                 for name, mape in (("least squares", False), ("MAPE (IRLS)", True)):

@@ -173,11 +173,11 @@ def _cmd_forecast_train(args: argparse.Namespace) -> int:
 
 def _cmd_forecast_evaluate(args: argparse.Namespace) -> int:
     from tclflex.forecast.evaluation import format_table, score, shipped_models, table_ii_predictors
-    from tclflex.forecast.train import all_series, load_weights
+    from tclflex.forecast.train import all_series, load_weights, model_name
 
     if args.weights:
         _, model_config, _, _ = load_weights(Path(args.weights) / "load.pt")
-        models = {"seq2seq" if model_config.loss == "mse" else f"seq2seq-{model_config.loss}": Path(args.weights)}
+        models = {model_name(model_config.loss): Path(args.weights)}
     else:
         models = shipped_models()
     scores = score(all_series(ZONES), table_ii_predictors(models))

@@ -177,12 +177,13 @@ def YesterdayBeyondHorizon(inner: Forecaster, data: DistrictData) -> LaggedBeyon
 #: The lags of ``seq2seq+weekly``: the same hour a day and a week before.
 WEEKLY_LAGS_H: tuple[int, ...] = (24, 168)
 
-#: The shipped learned models (``forecast.learned.SEQ2SEQ_MODELS``) and what fills their leads past 12 hours.
-LEARNED_MODELS: tuple[str, ...] = ("seq2seq", "seq2seq-mape")
+#: The shipped learned models, by forecaster name, and their folder under ``forecast/weights/``.
+SEQ2SEQ_MODELS: dict[str, str] = {"seq2seq": "", "seq2seq-mape": "mape"}
+#: What fills the learned models' leads past 12 hours.
 LEARNED_FILLERS: tuple[str, ...] = ("", "+yesterday", "+weekly")
 
 #: Every forecaster name the closed loop accepts.
-FORECASTER_NAMES: tuple[str, ...] = (*FORECASTERS, *(m + f for m in LEARNED_MODELS for f in LEARNED_FILLERS))
+FORECASTER_NAMES: tuple[str, ...] = (*FORECASTERS, *(m + f for m in SEQ2SEQ_MODELS for f in LEARNED_FILLERS))
 
 
 def make_forecaster(name: str, data: DistrictData, full_data: DistrictData | None = None) -> Forecaster:

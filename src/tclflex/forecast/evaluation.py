@@ -84,7 +84,8 @@ def table_ii_predictors(models: dict[str, Path]) -> dict[str, Predictor]:
 
 def shipped_models() -> dict[str, Path]:
     """The shipped learned models that are in the package, by name."""
-    from tclflex.forecast.learned import SEQ2SEQ_MODELS, shipped_weights_dir
+    from tclflex.forecast.base import SEQ2SEQ_MODELS
+    from tclflex.forecast.learned import shipped_weights_dir
 
     folders = {name: shipped_weights_dir(name) for name in SEQ2SEQ_MODELS}
     return {name: f for name, f in folders.items() if (f / "load.pt").is_file() or name == "seq2seq"}

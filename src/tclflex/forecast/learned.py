@@ -21,12 +21,10 @@ from numpy.typing import NDArray
 
 from tclflex.data import DistrictData, schema
 from tclflex.errors import ConfigError
-from tclflex.forecast.base import no_storage_net_kwh, window
+from tclflex.forecast.base import SEQ2SEQ_MODELS, no_storage_net_kwh, window
 from tclflex.forecast.features import BuildingStats, building_stats, weather_forecast, zone_series
 
 FloatArray = NDArray[np.float64]
-#: The shipped learned models, by forecaster name, and their folder under ``weights/``.
-SEQ2SEQ_MODELS: dict[str, str] = {"seq2seq": "", "seq2seq-mape": "mape"}
 
 
 def shipped_weights_dir(model: str = "seq2seq") -> Path:

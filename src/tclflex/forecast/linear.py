@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from tclflex.data import DistrictData
 from tclflex.forecast.features import ZoneSeries, weather_forecast
 from tclflex.forecast.train import MAPE_FLOOR
 
@@ -41,9 +42,9 @@ def fit_mape(a: FloatArray, y: FloatArray, ridge: float = 1.0, iterations: int =
     return np.asarray(w)
 
 
-def design(x: FloatArray, series: ZoneSeries, t: IntArray, k: int, temperature_forecast: FloatArray) -> FloatArray:
-    """(N, F) features of the target at t+k for origins t (``temperature_forecast``: (N,) for lead k)."""
-    data = series.data
+def design(x: FloatArray, data: DistrictData, t: IntArray, k: int, temperature_c: FloatArray) -> FloatArray:
+    """(N, F) features of the series x at t+k for origins t (``temperature_c``: (N,) the outdoor temperature at t+k,
+    forecast from row t in the package's models)."""
     target = t + k
     hour = (data.hour[target] - 1) % 24
     day_type = data.day_type[target] - 1
@@ -51,7 +52,7 @@ def design(x: FloatArray, series: ZoneSeries, t: IntArray, k: int, temperature_f
     calendar = np.eye(8 * 24)[day_type * 24 + hour]
     past = [x[np.maximum(t - lag, 0)] for lag in LAGS_BEFORE_ORIGIN_H]
     past += [x[np.maximum(target - lag, 0)] for lag in LAGS_BEFORE_TARGET_H]
-    other = [temperature_forecast, np.sin(season), np.cos(season), np.ones(t.size)]
+    other = [temperature_c, np.sin(season), np.cos(season), np.ones(t.size)]
     return np.hstack([calendar, np.column_stack(past + other)])
 
 
@@ -77,7 +78,7 @@ class LinearLeadModels:
             for k in range(1, HORIZON_H + 1):
                 y = x[t + k]
                 scored = y > MAPE_FLOOR * peak
-                a = design(x, series, t[scored], k, temperature[scored, k - 1])
+                a = design(x, data, t[scored], k, temperature[scored, k - 1])
                 self.coefficients[(b, k)] = fit_mape(a, y[scored], ridge)
 
     def predict(self, t: IntArray, b: IntArray, series: ZoneSeries | None = None) -> FloatArray:
@@ -92,6 +93,6 @@ class LinearLeadModels:
             for k in range(1, HORIZON_H + 1):
                 w = self.coefficients.get((int(building), k))
                 if w is not None:
-                    a = design(x, src, t[rows], k, temperature[rows, k - 1])
+                    a = design(x, src.data, t[rows], k, temperature[rows, k - 1])
                     out[rows, k - 1] = np.maximum(a @ w, 0.0)
         return out

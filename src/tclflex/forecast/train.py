@@ -50,6 +50,11 @@ LOSSES: tuple[str, ...] = ("mse", "mape")  # what training can minimise (``seq2s
 MAPE_FLOOR = 0.05  # hours whose actual value is below 5 % of the series' maximum are not scored by MAPE
 
 
+def model_name(loss: str) -> str:
+    """Table II's (and the forecasters') name of a learned model trained on ``loss``: seq2seq, seq2seq-mape."""
+    return "seq2seq" if loss == "mse" else f"seq2seq-{loss}"
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """What to train (the model hyper-parameters are ``seq2seq.ModelConfig``'s).
@@ -248,7 +253,8 @@ def fit_model(
             wp, wfut, bld, last, lags, tgt = _model_inputs(train, idx)
             optimiser.zero_grad()
             pred = model(wp, wfut, bld, last, lags, tgt, model_config.teacher_forcing)
-            loss = _loss(loss_name, pred, tgt, torch.from_numpy(train["mape_weight"][idx]))
+            weight = torch.from_numpy(train["mape_weight"][idx]) if loss_name == "mape" else None
+            loss = _loss(loss_name, pred, tgt, weight)
             loss.backward()
             optimiser.step()
             total += float(loss.detach()) * len(last)
@@ -384,7 +390,8 @@ def train_forecasters(out_dir: Path, config: TrainConfig, report: Report) -> dic
     series = all_series(config.zones)
     norm = Normaliser.fit(series)
     out_dir.mkdir(parents=True, exist_ok=True)
-    plan = [("solar", ModelConfig(**config.solar)), ("load", ModelConfig(**config.load))]
+    load_config = ModelConfig(**config.load)
+    plan = [("solar", ModelConfig(**config.solar)), ("load", load_config)]
     init_states: dict[str, Any] = {}
     for kind, model_config in plan:  # every starting point checked before any training
         if config.init_from:
@@ -402,8 +409,7 @@ def train_forecasters(out_dir: Path, config: TrainConfig, report: Report) -> dic
         save_weights(out_dir / f"{kind}.pt", kind, model, model_config, norm, info)
         infos[kind] = info
     report("scoring on the even months")
-    name = "seq2seq" if config.load.get("loss", "mse") == "mse" else f"seq2seq-{config.load['loss']}"
-    scores = score(series, table_ii_predictors({name: out_dir}))
+    scores = score(series, table_ii_predictors({model_name(load_config.loss): out_dir}))
     table = format_table(scores)
     metrics = {"config": asdict(config), "training": infos, "scores": scores}
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
