@@ -13,7 +13,14 @@ from tclflex.data.district_data import make_district_data
 from tclflex.errors import ConfigError
 from tclflex.forecast.base import make_forecaster
 from tclflex.forecast.evaluation import baseline, score
-from tclflex.forecast.features import building_stats, load_batch, solar_batch, zone_series
+from tclflex.forecast.features import (
+    WEATHER_BASE,
+    building_stats,
+    load_batch,
+    solar_batch,
+    weather_forecast,
+    zone_series,
+)
 from tclflex.forecast.train import Normaliser, TrainConfig, _windows, fit_model, load_weights, predict, save_weights
 
 torch = pytest.importorskip("torch")  # a dev install has it; a skip fails the run (conftest)
@@ -50,6 +57,29 @@ def test_features_use_nothing_after_the_origin() -> None:
         np.testing.assert_array_equal(
             getattr(solar_batch(a, t, 24, 12), name), getattr(solar_batch(b, t, 24, 12), name)
         )
+
+
+def test_weather_forecast_reads_the_latest_published_prediction() -> None:
+    data = load_zone(2)
+    col = {c: schema.WEATHER_COLUMNS.index(c) for c in schema.WEATHER_COLUMNS}
+    t = np.array([0, 3, 30, 4000])
+    wf = weather_forecast(data, t, 30)
+    for v, base in enumerate(WEATHER_BASE):
+        w = lambda row, lead: data.weather[row, col[f"{lead}h Prediction {base}"]]  # noqa: E731
+        # t = 4000: lead 1 from row 3995's 6 h column, lead 6 from row 4000's, lead 7 from row 3995's 12 h column,
+        # lead 13 from row 3989's 24 h column, lead 24 from row 4000's; past 24 h, row 4000's 24 h repeated
+        for lead, row, column in ((1, 3995, 6), (6, 4000, 6), (7, 3995, 12), (12, 4000, 12), (13, 3989, 24),
+                                  (24, 4000, 24), (30, 4000, 24)):  # fmt: skip
+            assert wf[3, lead - 1, v] == w(row, column)
+        # t = 3: lead 3 from row 0's 6 h column; lead 1 has no earlier row: interpolated between row 3's actual
+        # and its 6 h prediction
+        assert wf[1, 2, v] == w(0, 6)
+        np.testing.assert_allclose(wf[1, 0, v], data.weather[3, col[base]] * 5 / 6 + w(3, 6) / 6)
+        assert wf[0, 5, v] == w(0, 6) and wf[0, 11, v] == w(0, 12)  # t = 0: its own columns at 6 and 12 h
+        assert wf[2, 0, v] == w(25, 6) and wf[2, 12, v] == w(19, 24)
+    # the published predictions are close to the actual weather (SPEC.md: 0.15 C at 6 h in zone 1)
+    actual = data.weather[4001:4007, col[WEATHER_BASE[0]]]
+    assert np.abs(wf[3, :6, 0] - actual).max() < 2.0
 
 
 def test_mape_definition_reproduces_spec_baselines() -> None:

@@ -1,8 +1,10 @@
 """Features and targets of the seq2seq forecasters (the paper's Table I), with no leakage by construction.
 
 A forecast made at hour t (the origin) uses only rows <= t of the data: the look-back window t-L+1..t of the
-building state and of the actual weather, and row t's 6/12/24 h weather "prediction" columns, interpolated
-linearly in the lead time with the actual weather at lead 0, for the leads 1..H. Targets are hours t+1..t+H.
+building state and of the actual weather, and the weather "prediction" columns published by hour t: hour t+k's
+weather is the shortest-lead prediction of it in rows <= t (the 6 h column of row t+k-6 for k <= 6, the 12 h
+column of row t+k-12 up to 12 h, the 24 h column of row t+k-24 up to 24 h; ``weather_forecast``). Targets are
+hours t+1..t+H.
 
 Per building-hour the building state is [P_total, indoor temperature, indoor humidity, unmet setpoint,
 non-shiftable load, solar per kW, cooling load, hot-water load], where P_total is the total electrical load
@@ -62,26 +64,37 @@ def time_features(data: DistrictData) -> FloatArray:
 
 
 def weather_forecast(data: DistrictData, origin: IntArray, horizon: int) -> FloatArray:
-    """(N, horizon, 4) the weather of leads 1..horizon from row ``origin``'s columns only.
+    """(N, horizon, 4) the weather of leads 1..horizon as known at row ``origin``: from rows <= origin only.
 
-    Linear interpolation in the lead time between the actual at lead 0 and the 6, 12 and 24 h predictions;
-    leads past 24 h repeat the 24 h prediction.
+    Hour t+k is predicted by a column of an earlier row: the 6 h prediction of row t+k-6 for k <= 6, the 12 h
+    prediction of row t+k-12 for 6 < k <= 12 and the 24 h prediction of row t+k-24 for 12 < k <= 24 (the
+    shortest-lead prediction that was published by hour t; every such row is <= t, so nothing later is read).
+    Where that row lies before the data (the first hours) and for k > 24, the lead is interpolated linearly
+    between row t's actual weather (lead 0) and row t's 6, 12 and 24 h predictions, the 24 h one repeated past
+    24 h.
     """
     w = data.weather
     idx = {c: schema.WEATHER_COLUMNS.index(c) for c in schema.WEATHER_COLUMNS}
     knots = np.array([0, *LEADS_WITH_COLUMNS], dtype=np.float64)
     out = np.empty((len(origin), horizon, 4))
-    leads = np.arange(1, horizon + 1, dtype=np.float64)
+    origin = np.asarray(origin, dtype=np.int64)
     for v, base in enumerate(WEATHER_BASE):
         values = np.stack(
             [w[origin, idx[base]]] + [w[origin, idx[f"{lead}h Prediction {base}"]] for lead in LEADS_WITH_COLUMNS],
             axis=1,
         )  # (N, 4)
-        for j, lead in enumerate(leads):
+        for j in range(horizon):
+            lead = j + 1
             k = min(int(np.searchsorted(knots, lead)), len(knots) - 1)
             lo, hi = knots[k - 1], knots[k]
             frac = min((lead - lo) / (hi - lo), 1.0)
             out[:, j, v] = values[:, k - 1] * (1 - frac) + values[:, k] * frac
+            column = next((c for c in LEADS_WITH_COLUMNS if c >= lead), None)
+            if column is None:
+                continue
+            source = origin + lead - column  # <= origin as column >= lead
+            known = source >= 0
+            out[known, j, v] = w[source[known], idx[f"{column}h Prediction {base}"]]
     return out
 
 
