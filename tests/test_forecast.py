@@ -65,7 +65,10 @@ def test_weather_forecast_reads_the_latest_published_prediction() -> None:
     t = np.array([0, 3, 30, 4000])
     wf = weather_forecast(data, t, 30)
     for v, base in enumerate(WEATHER_BASE):
-        w = lambda row, lead: data.weather[row, col[f"{lead}h Prediction {base}"]]  # noqa: E731
+
+        def w(row: int, lead: int, base: str = base) -> float:
+            return float(data.weather[row, col[f"{lead}h Prediction {base}"]])
+
         # t = 4000: lead 1 from row 3995's 6 h column, lead 6 from row 4000's, lead 7 from row 3995's 12 h column,
         # lead 13 from row 3989's 24 h column, lead 24 from row 4000's; past 24 h, row 4000's 24 h repeated
         for lead, row, column in ((1, 3995, 6), (6, 4000, 6), (7, 3995, 12), (12, 4000, 12), (13, 3989, 24),

@@ -63,21 +63,15 @@ def time_features(data: DistrictData) -> FloatArray:
     )
 
 
-def weather_forecast(data: DistrictData, origin: IntArray, horizon: int) -> FloatArray:
-    """(N, horizon, 4) the weather of leads 1..horizon as known at row ``origin``: from rows <= origin only.
+def interpolated_weather_forecast(data: DistrictData, origin: IntArray, horizon: int) -> FloatArray:
+    """(N, horizon, 4) the weather of leads 1..horizon from row ``origin``'s columns alone: linear in the lead time
+    between the actual weather (lead 0) and the 6, 12 and 24 h predictions, the 24 h one repeated past 24 h.
 
-    Hour t+k is predicted by a column of an earlier row: the 6 h prediction of row t+k-6 for k <= 6, the 12 h
-    prediction of row t+k-12 for 6 < k <= 12 and the 24 h prediction of row t+k-24 for 12 < k <= 24 (the
-    shortest-lead prediction that was published by hour t; every such row is <= t, so nothing later is read).
-    Where that row lies before the data (the first hours) and for k > 24, the lead is interpolated linearly
-    between row t's actual weather (lead 0) and row t's 6, 12 and 24 h predictions, the 24 h one repeated past
-    24 h.
-    """
+    What tclflex's forecasters read before weights format 3; ``weather_forecast`` still falls back on it."""
     w = data.weather
     idx = {c: schema.WEATHER_COLUMNS.index(c) for c in schema.WEATHER_COLUMNS}
     knots = np.array([0, *LEADS_WITH_COLUMNS], dtype=np.float64)
     out = np.empty((len(origin), horizon, 4))
-    origin = np.asarray(origin, dtype=np.int64)
     for v, base in enumerate(WEATHER_BASE):
         values = np.stack(
             [w[origin, idx[base]]] + [w[origin, idx[f"{lead}h Prediction {base}"]] for lead in LEADS_WITH_COLUMNS],
@@ -89,6 +83,26 @@ def weather_forecast(data: DistrictData, origin: IntArray, horizon: int) -> Floa
             lo, hi = knots[k - 1], knots[k]
             frac = min((lead - lo) / (hi - lo), 1.0)
             out[:, j, v] = values[:, k - 1] * (1 - frac) + values[:, k] * frac
+    return out
+
+
+def weather_forecast(data: DistrictData, origin: IntArray, horizon: int) -> FloatArray:
+    """(N, horizon, 4) the weather of leads 1..horizon as known at row ``origin``: from rows <= origin only.
+
+    Hour t+k is predicted by a column of an earlier row: the 6 h prediction of row t+k-6 for k <= 6, the 12 h
+    prediction of row t+k-12 for 6 < k <= 12 and the 24 h prediction of row t+k-24 for 12 < k <= 24 (the
+    shortest-lead prediction that was published by hour t; every such row is <= t, so nothing later is read).
+    Where that row lies before the data (the first hours) and for k > 24: ``interpolated_weather_forecast``.
+    Zone 1, leads 1-12: temperature off by 0.15-0.33 C on average, against 0.15-0.94 C interpolated; direct
+    solar by 2-4 W/m2 against 2-97 (``benchmarks/weather_forecast_error.py``).
+    """
+    w = data.weather
+    idx = {c: schema.WEATHER_COLUMNS.index(c) for c in schema.WEATHER_COLUMNS}
+    origin = np.asarray(origin, dtype=np.int64)
+    out = interpolated_weather_forecast(data, origin, horizon)
+    for v, base in enumerate(WEATHER_BASE):
+        for j in range(horizon):
+            lead = j + 1
             column = next((c for c in LEADS_WITH_COLUMNS if c >= lead), None)
             if column is None:
                 continue
@@ -245,8 +259,8 @@ def _lags(weather: FloatArray, values: Callable[[IntArray], FloatArray], future:
 
 
 def load_batch(series: ZoneSeries, t: IntArray, b: IntArray, lookback: int, horizon: int) -> Batch:
-    """Windows for (origin t, building b) pairs: only rows <= t and row t's weather forecasts (a look-back
-    reaching before the data's first hour repeats that hour)."""
+    """Windows for (origin t, building b) pairs: only rows <= t, and the weather forecasts published by then (a
+    look-back reaching before the data's first hour repeats that hour)."""
     past = np.maximum(t[:, None] + np.arange(-lookback + 1, 1)[None, :], 0)  # (N, L)
     future = t[:, None] + np.arange(1, horizon + 1)[None, :]  # (N, H): targets and calendar only
     wf = weather_forecast(series.data, t, horizon)

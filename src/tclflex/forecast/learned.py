@@ -5,8 +5,8 @@ are computed at once, in large batches, on the zone's full data (a test-split ho
 across the odd months it follows), and cached on disk under ``$XDG_CACHE_HOME/tclflex`` (``~/.cache/tclflex``)
 keyed by the weights and the data. At hour t: lead 0 is the actual hour t (the convention of the simple
 forecasters); leads 1..12 come from the models; the net demand past lead 12 is NaN, so the aggregator's
-filter truncates there; the outdoor temperature is the data's own forecast (row t's 6/12/24 h columns,
-interpolated), not the actual weather.
+filter truncates there; the outdoor temperature is the data's own forecast (the latest 6/12 h prediction
+columns published by hour t, ``features.weather_forecast``), not the actual weather.
 """
 
 from __future__ import annotations
@@ -109,7 +109,7 @@ class Seq2SeqForecaster:
         self._net = np.concatenate([actual_net[:, :, None], net_pred], axis=2)  # leads 0..12
         loads = np.stack([data.building_series(schema.COOLING_LOAD), data.building_series(schema.DHW_LOAD)], -1)
         self._loads = np.concatenate([loads[:, :, None, :], np.maximum(pred[..., 1:3], 0.0)], axis=2)  # (H,B,13,2)
-        t_full = weather_forecast(full_data, src, 12)[..., 0]  # (H, 12) leads 1..12 from row t's columns
+        t_full = weather_forecast(full_data, src, 12)[..., 0]  # (H, 12) leads 1..12 from rows <= t
         t_now = data.weather_series(schema.OUTDOOR_TEMPERATURE)
         self._t_out = np.concatenate([t_now[:, None], t_full], axis=1)  # (H, 13)
 

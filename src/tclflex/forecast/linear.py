@@ -2,7 +2,7 @@
 
 For building b and lead k (1..12), a linear model of the target at t+k on: the day type x hour of day of t+k
 (one-hot, 8 x 24), the values at t, t-1, t-2 and at t+k-24, -48, -168, -336 (all at or before t, as k <= 12),
-the outdoor temperature forecast for t+k from row t's columns (``features.weather_forecast``), the season of t+k
+the outdoor temperature forecast for t+k published by hour t (``features.weather_forecast``), the season of t+k
 (sin and cos of the day of the year) and a constant. Fitted on the origins whose targets lie in the odd months,
 on the hours Table II scores (actual above ``MAPE_FLOOR`` of the training months' maximum), by iteratively
 reweighted least squares for the MAPE (weights 1 / (y |residual|)), with a small ridge.
@@ -44,7 +44,7 @@ def fit_mape(a: FloatArray, y: FloatArray, ridge: float = 1.0, iterations: int =
 
 def design(x: FloatArray, data: DistrictData, t: IntArray, k: int, temperature_c: FloatArray) -> FloatArray:
     """(N, F) features of the series x at t+k for origins t (``temperature_c``: (N,) the outdoor temperature at t+k,
-    forecast from row t in the package's models)."""
+    forecast published by hour t in the package's models)."""
     target = t + k
     hour = (data.hour[target] - 1) % 24
     day_type = data.day_type[target] - 1

@@ -45,7 +45,9 @@ from tclflex.forecast.features import (
 FloatArray = NDArray[np.float64]
 Report = Callable[[str], None]
 TARGET_NAMES: tuple[str, ...] = (*LOAD_TARGETS, SOLAR_TARGET)
-WEIGHTS_FORMAT = 2
+# 3: the weather features read the latest published prediction of each lead (features.weather_forecast); weights
+# trained on format 2's interpolated features are refused rather than fed features they never saw
+WEIGHTS_FORMAT = 3
 LOSSES: tuple[str, ...] = ("mse", "mape")  # what training can minimise (``seq2seq.ModelConfig.loss``)
 MAPE_FLOOR = 0.05  # hours whose actual value is below 5 % of the series' maximum are not scored by MAPE
 
