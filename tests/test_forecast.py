@@ -150,6 +150,18 @@ def test_learned_forecaster_has_no_leakage(tiny_weights: Path, tmp_path: Path, m
     assert np.isfinite(net[:, :13]).all() and np.isnan(net[:, 13:]).all()  # 12 model leads, then truncation
 
 
+def test_weights_of_an_older_format_are_refused(tiny_weights: Path, tmp_path: Path) -> None:
+    """Weights trained on format 2's interpolated weather features are not fed format 3's."""
+    from tclflex.forecast.train import WEIGHTS_FORMAT
+
+    blob = torch.load(tiny_weights / "solar.pt", weights_only=True)
+    blob["format"] = WEIGHTS_FORMAT - 1
+    torch.save(blob, tmp_path / "solar.pt")
+    with pytest.raises(ConfigError, match=f"format {WEIGHTS_FORMAT - 1}.*rerun `tclflex forecast train`"):
+        load_weights(tmp_path / "solar.pt")
+    load_weights(tiny_weights / "solar.pt")  # the current format loads
+
+
 def test_missing_or_mismatched_weights(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="tclflex forecast train"):
         load_weights(tmp_path / "load.pt")
