@@ -18,8 +18,8 @@ import numpy as np
 
 from tclflex.data import load_zone, schema
 from tclflex.forecast.features import WEATHER_BASE, interpolated_weather_forecast, weather_forecast
-
-HORIZON_H = 12
+from tclflex.forecast.linear import HORIZON_H
+from tclflex.forecast.train import MAPE_FLOOR
 
 
 def main() -> None:
@@ -42,7 +42,7 @@ def main() -> None:
                 line = " ".join(f"{e:6.2f}" for e in err.mean(axis=0))
                 extra = ""
                 if "Solar" in base:
-                    scored = actual[..., v] > 0.05 * actual[..., v].max()
+                    scored = actual[..., v] > MAPE_FLOOR * actual[..., v].max()
                     extra = f"  MAPE {100 * np.mean(err[scored] / actual[..., v][scored]):5.1f} %"
                 print(f"  {name:12s} {base:36s} {line}{extra}")
 

@@ -100,15 +100,12 @@ def weather_forecast(data: DistrictData, origin: IntArray, horizon: int) -> Floa
     idx = {c: schema.WEATHER_COLUMNS.index(c) for c in schema.WEATHER_COLUMNS}
     origin = np.asarray(origin, dtype=np.int64)
     out = interpolated_weather_forecast(data, origin, horizon)
-    for v, base in enumerate(WEATHER_BASE):
-        for j in range(horizon):
-            lead = j + 1
-            column = next((c for c in LEADS_WITH_COLUMNS if c >= lead), None)
-            if column is None:
-                continue
-            source = origin + lead - column  # <= origin as column >= lead
-            known = source >= 0
-            out[known, j, v] = w[source[known], idx[f"{column}h Prediction {base}"]]
+    for lead in range(1, min(horizon, LEADS_WITH_COLUMNS[-1]) + 1):
+        column = next(c for c in LEADS_WITH_COLUMNS if c >= lead)
+        source = origin + lead - column  # <= origin as column >= lead
+        known = source >= 0
+        for v, base in enumerate(WEATHER_BASE):
+            out[known, lead - 1, v] = w[source[known], idx[f"{column}h Prediction {base}"]]
     return out
 
 
