@@ -375,3 +375,60 @@ def test_linear_hot_water_models_have_no_leakage_and_blend() -> None:
     blended = hot_water_blend(base)(series, t, b)
     np.testing.assert_allclose(blended[..., HOT_WATER], 0.5 * 2.0 + 0.5 * pred)
     assert (np.delete(blended, HOT_WATER, axis=-1) == 2.0).all()
+
+
+def test_an_ensemble_forecasts_its_members_mean(
+    tiny_weights: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import tclflex.forecast.train as train_module
+    from tclflex import cli
+    from tclflex.forecast.evaluation import seq2seq_predictor
+    from tclflex.forecast.learned import _fingerprint
+    from tclflex.forecast.train import assemble_ensemble, weight_sets
+
+    other = tmp_path / "other"  # a second member: the tiny models with every weight perturbed
+    other.mkdir()
+    gen = torch.Generator().manual_seed(1)
+    for kind in ("load", "solar"):
+        blob = torch.load(tiny_weights / f"{kind}.pt", weights_only=True)
+        blob["state_dict"] = {k: v + 0.05 * torch.randn(v.shape, generator=gen) for k, v in blob["state_dict"].items()}
+        torch.save(blob, other / f"{kind}.pt")
+    ens = tmp_path / "ensemble"
+    scored: list[tuple[Path, str]] = []
+
+    def fake_table(out: Path, name: str, zones: tuple[int, ...], about: dict[str, object]) -> dict[str, object]:
+        scored.append((out, name))  # scoring is Table II's own code, tested above; here only what reaches it
+        (out / "table_ii.txt").write_text("table\n")
+        return {}
+
+    monkeypatch.setattr(train_module, "write_table_ii", fake_table)
+    assert cli.main(["forecast", "ensemble", str(tiny_weights), str(other), "--out", str(ens)]) == 0
+    assert scored == [(ens, "seq2seq")]
+    assert weight_sets(ens) == [ens / "member-0", ens / "member-1"] and weight_sets(other) == [other]
+    s, t, b = zone_series(load_zone(1), 0), np.array([3000, 3000, 5000]), np.array([0, 4, 8])
+    first, second = seq2seq_predictor(tiny_weights)(s, t, b), seq2seq_predictor(other)(s, t, b)
+    assert not np.allclose(first, second)
+    np.testing.assert_allclose(seq2seq_predictor(ens)(s, t, b), (first + second) / 2, rtol=1e-12)
+
+    # in the closed loop, its forecasts are cached under their own key
+    data = load_zone(1)
+    stats = building_stats(data, 0)
+    key = _fingerprint(ens, data, stats)
+    assert key != _fingerprint(tiny_weights, data, stats)
+    (ens / "member-1" / "solar.pt").write_bytes((tiny_weights / "solar.pt").read_bytes())  # a member changed
+    assert _fingerprint(ens, data, stats) not in (key, _fingerprint(tiny_weights, data, stats))
+
+    with pytest.raises(ConfigError, match="at least two"):
+        assemble_ensemble([other], tmp_path / "one")
+    with pytest.raises(ConfigError, match="not empty"):
+        assemble_ensemble([tiny_weights, other], ens)
+    mixed = tmp_path / "mixed"  # the same models said to be trained on the MAPE: not one model with the others
+    mixed.mkdir()
+    for kind in ("load", "solar"):
+        blob = torch.load(other / f"{kind}.pt", weights_only=True)
+        blob["model_config"]["loss"] = "mape"
+        torch.save(blob, mixed / f"{kind}.pt")
+    with pytest.raises(ConfigError, match="mix losses"):
+        assemble_ensemble([tiny_weights, mixed], tmp_path / "mix")
+    with pytest.raises(ConfigError, match="tclflex forecast train"):
+        weight_sets(tmp_path)

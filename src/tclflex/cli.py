@@ -171,12 +171,24 @@ def _cmd_forecast_train(args: argparse.Namespace) -> int:
     return 0 if metrics else 1
 
 
+def _cmd_forecast_ensemble(args: argparse.Namespace) -> int:
+    from tclflex.forecast.train import assemble_ensemble, write_table_ii
+
+    out = Path(args.out)
+    name = assemble_ensemble([Path(m) for m in args.members], out)
+    print(f"scoring the ensemble ({name}) on the even months", file=sys.stderr, flush=True)
+    write_table_ii(out, name, ZONES, {"members": args.members})
+    print((out / "table_ii.txt").read_text().rstrip())
+    print(f"ensemble of {len(args.members)} weight folders written to {out}", file=sys.stderr)
+    return 0
+
+
 def _cmd_forecast_evaluate(args: argparse.Namespace) -> int:
     from tclflex.forecast.evaluation import format_table, score, shipped_models, table_ii_predictors
-    from tclflex.forecast.train import all_series, load_weights, model_name
+    from tclflex.forecast.train import all_series, load_weights, model_name, weight_sets
 
     if args.weights:
-        _, model_config, _, _ = load_weights(Path(args.weights) / "load.pt")
+        _, model_config, _, _ = load_weights(weight_sets(Path(args.weights))[0] / "load.pt")
         models = {model_name(model_config.loss): Path(args.weights)}
     else:
         models = shipped_models()
@@ -384,6 +396,15 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--load-dropout", type=float, help="the load model's recurrent dropout (default: the paper's 0.75)")
     tr.add_argument("--init-from", metavar="DIR", help="start from these weights (load.pt, solar.pt): fine-tuning")
     tr.set_defaults(func=_cmd_forecast_train)
+    en = fc_sub.add_parser(
+        "ensemble",
+        help="combine trained weight sets into one model whose forecast is their mean (beyond the paper)",
+        description="Copy the weight sets (folders written by `tclflex forecast train`, one loss) into OUT/member-<i>, "
+        "score their mean on the even months (Table II) and write metrics.json and table_ii.txt beside them.",
+    )
+    en.add_argument("members", nargs="+", metavar="DIR", help="weight folders (load.pt, solar.pt), two or more")
+    en.add_argument("--out", metavar="DIR", required=True, help="a new or empty folder")
+    en.set_defaults(func=_cmd_forecast_ensemble)
     fe = fc_sub.add_parser("evaluate", help="Table II on the even months, with persistence and yesterday")
     fe.add_argument("--weights", metavar="DIR", help="weights to score (default: the package's own, both losses)")
     fe.add_argument("--json", action="store_true", help="per target: rmse and mape with mean and std")

@@ -300,11 +300,11 @@ def _table_ii(plan: Plan, out: Path, say: Say) -> dict[str, Any]:
     import hashlib
 
     from tclflex.forecast.evaluation import score, shipped_models, table_ii_predictors
-    from tclflex.forecast.train import all_series
+    from tclflex.forecast.train import all_series, weight_files
 
     models = shipped_models()
     digest = hashlib.sha256(
-        b"".join(name.encode() + (w / n).read_bytes() for name, w in models.items() for n in ("load.pt", "solar.pt"))
+        b"".join(name.encode() + f.read_bytes() for name, w in models.items() for f in weight_files(w))
     ).hexdigest()[:16]
     path = out / "table_ii.json"
     zones = [int(z) for z in plan.zones]

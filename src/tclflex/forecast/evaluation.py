@@ -12,8 +12,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tclflex.errors import ConfigError
 from tclflex.forecast.features import ZoneSeries, load_batch, origins, solar_batch
-from tclflex.forecast.train import MAPE_FLOOR, TARGET_NAMES, load_weights, normalise_load, normalise_solar, predict
+from tclflex.forecast.train import (
+    MAPE_FLOOR,
+    TARGET_NAMES,
+    load_weights,
+    normalise_load,
+    normalise_solar,
+    predict,
+    weight_sets,
+)
 
 FloatArray = NDArray[np.float64]
 Predictor = Callable[[ZoneSeries, NDArray[np.int64], NDArray[np.int64]], FloatArray]
@@ -38,6 +47,18 @@ def baseline(kind: str) -> Predictor:
 
 
 def seq2seq_predictor(weights_dir: Path) -> Predictor:
+    """The learned models of a weights folder; an ensemble's forecast is the mean of its members'."""
+    members = [_one_set(folder) for folder in weight_sets(weights_dir)]
+    if len(members) == 1:
+        return members[0]
+
+    def run(series: ZoneSeries, t: NDArray[np.int64], b: NDArray[np.int64]) -> FloatArray:
+        return np.asarray(np.mean([member(series, t, b) for member in members], axis=0))
+
+    return run
+
+
+def _one_set(weights_dir: Path) -> Predictor:
     load_model, load_cfg, load_norm, _ = load_weights(weights_dir / "load.pt")
     solar_model, solar_cfg, solar_norm, _ = load_weights(weights_dir / "solar.pt")
 
@@ -88,7 +109,14 @@ def shipped_models() -> dict[str, Path]:
     from tclflex.forecast.learned import shipped_weights_dir
 
     folders = {name: shipped_weights_dir(name) for name in SEQ2SEQ_MODELS}
-    return {name: f for name, f in folders.items() if (f / "load.pt").is_file() or name == "seq2seq"}
+    return {name: f for name, f in folders.items() if name == "seq2seq" or _holds_weights(f)}
+
+
+def _holds_weights(folder: Path) -> bool:
+    try:
+        return bool(weight_sets(folder))
+    except ConfigError:
+        return False
 
 
 def score(series_list: list[ZoneSeries], predictors: dict[str, Predictor]) -> dict[str, Any]:

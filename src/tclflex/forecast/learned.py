@@ -42,9 +42,10 @@ def _cache_dir() -> Path:
 
 
 def _fingerprint(weights_dir: Path, data: DistrictData, stats: BuildingStats) -> str:
+    from tclflex.forecast.train import weight_files
+
     digest = hashlib.sha256()
-    for name in ("load.pt", "solar.pt"):
-        path = weights_dir / name
+    for path in weight_files(weights_dir):
         if not path.is_file():
             raise ConfigError(f"{path}: no forecaster weights; run `tclflex forecast train` to make them")
         digest.update(path.read_bytes())

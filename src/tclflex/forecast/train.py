@@ -375,17 +375,77 @@ def load_weights(path: Path) -> tuple[Any, Any, Normaliser, dict[str, Any]]:
     return model, config, Normaliser(**blob["normaliser"]), blob
 
 
+MEMBER_PREFIX = "member-"
+
+
+def weight_sets(folder: Path) -> list[Path]:
+    """The weight sets (folders with load.pt and solar.pt) of a model folder: the folder itself, or for an
+    ensemble its ``member-*`` subfolders in order; an error that names what to run if it holds neither."""
+    if (folder / "load.pt").is_file():
+        return [folder]
+    members = sorted(p for p in folder.glob(f"{MEMBER_PREFIX}*") if (p / "load.pt").is_file())
+    if not members:
+        raise ConfigError(f"{folder / 'load.pt'}: no forecaster weights; run `tclflex forecast train` to make them")
+    return members
+
+
+def weight_files(folder: Path) -> list[Path]:
+    """Every load.pt and solar.pt of a model folder's weight sets (what a cache of its forecasts is keyed on)."""
+    return [s / name for s in weight_sets(folder) for name in ("load.pt", "solar.pt")]
+
+
+def assemble_ensemble(members: list[Path], out_dir: Path) -> str:
+    """An ensemble (beyond the paper) of trained weight sets, each copied into ``out_dir/member-<i>``: checked to
+    load and to share one loss and one normaliser; its forecast is the members' mean. Returns its model name
+    (``seq2seq``, ``seq2seq-mape``); :func:`write_table_ii` scores it."""
+    import shutil
+
+    if len(members) < 2:
+        raise ConfigError("an ensemble needs at least two weight sets")
+    sets = [s for m in members for s in weight_sets(m)]
+    losses: set[str] = set()
+    norms: list[Normaliser] = []
+    for s in sets:
+        for kind in ("load", "solar"):
+            _, model_config, norm, _ = load_weights(s / f"{kind}.pt")
+            losses.add(model_config.loss)
+            norms.append(norm)
+    if len(losses) != 1 or any(n != norms[0] for n in norms):
+        raise ConfigError(f"the weight sets {[str(s) for s in sets]} mix losses or normalisers: not one model")
+    if out_dir.exists() and any(out_dir.iterdir()):
+        raise ConfigError(f"{out_dir}: not empty; an ensemble is written into a new folder")
+    for i, s in enumerate(sets):
+        member = out_dir / f"{MEMBER_PREFIX}{i}"
+        member.mkdir(parents=True)
+        for name in ("load.pt", "solar.pt", "metrics.json", "table_ii.txt"):
+            if (s / name).is_file():
+                shutil.copy2(s / name, member / name)
+    return model_name(losses.pop())
+
+
+def write_table_ii(out_dir: Path, name: str, zones: tuple[int, ...], about: dict[str, Any]) -> dict[str, Any]:
+    """Score the model in ``out_dir`` (Table II's rows for ``name``, on the even months of ``zones``) and write
+    metrics.json (``about`` and the scores) and table_ii.txt beside its weights."""
+    import json
+
+    from tclflex.forecast.evaluation import format_table, score, table_ii_predictors
+
+    scores = score(all_series(zones), table_ii_predictors({name: out_dir}))
+    metrics = {**about, "scores": scores}
+    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    (out_dir / "table_ii.txt").write_text(format_table(scores) + "\n")
+    return metrics
+
+
 def all_series(zones: tuple[int, ...]) -> list[ZoneSeries]:
     return [zone_series(load_zone(z), z - 1) for z in zones]
 
 
 def train_forecasters(out_dir: Path, config: TrainConfig, report: Report) -> dict[str, Any]:
     """Train the load and solar models on the odd months, score them (Table II), write weights and metrics."""
-    import json
 
     import torch
 
-    from tclflex.forecast.evaluation import format_table, score, table_ii_predictors
     from tclflex.forecast.seq2seq import ModelConfig
 
     torch.set_num_threads(config.threads)
@@ -411,9 +471,5 @@ def train_forecasters(out_dir: Path, config: TrainConfig, report: Report) -> dic
         save_weights(out_dir / f"{kind}.pt", kind, model, model_config, norm, info)
         infos[kind] = info
     report("scoring on the even months")
-    scores = score(series, table_ii_predictors({model_name(load_config.loss): out_dir}))
-    table = format_table(scores)
-    metrics = {"config": asdict(config), "training": infos, "scores": scores}
-    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
-    (out_dir / "table_ii.txt").write_text(table + "\n")
-    return metrics
+    about = {"config": asdict(config), "training": infos}
+    return write_table_ii(out_dir, model_name(load_config.loss), config.zones, about)
