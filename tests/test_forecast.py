@@ -396,7 +396,7 @@ def test_an_ensemble_forecasts_its_members_mean(
     ens = tmp_path / "ensemble"
     scored: list[tuple[Path, str]] = []
 
-    def fake_table(out: Path, name: str, zones: tuple[int, ...], about: dict[str, object]) -> dict[str, object]:
+    def fake_table(out: Path, name: str, series: object, about: dict[str, object]) -> dict[str, object]:
         scored.append((out, name))  # scoring is Table II's own code, tested above; here only what reaches it
         (out / "table_ii.txt").write_text("table\n")
         return {}

@@ -172,12 +172,12 @@ def _cmd_forecast_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_forecast_ensemble(args: argparse.Namespace) -> int:
-    from tclflex.forecast.train import assemble_ensemble, write_table_ii
+    from tclflex.forecast.train import all_series, assemble_ensemble, write_table_ii
 
     out = Path(args.out)
     name = assemble_ensemble([Path(m) for m in args.members], out)
     print(f"scoring the ensemble ({name}) on the even months", file=sys.stderr, flush=True)
-    write_table_ii(out, name, ZONES, {"members": args.members})
+    write_table_ii(out, name, all_series(ZONES), {"members": args.members})
     print((out / "table_ii.txt").read_text().rstrip())
     print(f"ensemble of {len(args.members)} weight folders written to {out}", file=sys.stderr)
     return 0

@@ -400,9 +400,9 @@ def assemble_ensemble(members: list[Path], out_dir: Path) -> str:
     (``seq2seq``, ``seq2seq-mape``); :func:`write_table_ii` scores it."""
     import shutil
 
-    if len(members) < 2:
-        raise ConfigError("an ensemble needs at least two weight sets")
     sets = [s for m in members for s in weight_sets(m)]
+    if len(sets) < 2:
+        raise ConfigError("an ensemble needs at least two weight sets")
     losses: set[str] = set()
     norms: list[Normaliser] = []
     for s in sets:
@@ -423,14 +423,14 @@ def assemble_ensemble(members: list[Path], out_dir: Path) -> str:
     return model_name(losses.pop())
 
 
-def write_table_ii(out_dir: Path, name: str, zones: tuple[int, ...], about: dict[str, Any]) -> dict[str, Any]:
-    """Score the model in ``out_dir`` (Table II's rows for ``name``, on the even months of ``zones``) and write
+def write_table_ii(out_dir: Path, name: str, series: list[ZoneSeries], about: dict[str, Any]) -> dict[str, Any]:
+    """Score the model in ``out_dir`` (Table II's rows for ``name``, on the even months of ``series``) and write
     metrics.json (``about`` and the scores) and table_ii.txt beside its weights."""
     import json
 
     from tclflex.forecast.evaluation import format_table, score, table_ii_predictors
 
-    scores = score(all_series(zones), table_ii_predictors({name: out_dir}))
+    scores = score(series, table_ii_predictors({name: out_dir}))
     metrics = {**about, "scores": scores}
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
     (out_dir / "table_ii.txt").write_text(format_table(scores) + "\n")
@@ -443,7 +443,6 @@ def all_series(zones: tuple[int, ...]) -> list[ZoneSeries]:
 
 def train_forecasters(out_dir: Path, config: TrainConfig, report: Report) -> dict[str, Any]:
     """Train the load and solar models on the odd months, score them (Table II), write weights and metrics."""
-
     import torch
 
     from tclflex.forecast.seq2seq import ModelConfig
@@ -472,4 +471,4 @@ def train_forecasters(out_dir: Path, config: TrainConfig, report: Report) -> dic
         infos[kind] = info
     report("scoring on the even months")
     about = {"config": asdict(config), "training": infos}
-    return write_table_ii(out_dir, model_name(load_config.loss), config.zones, about)
+    return write_table_ii(out_dir, model_name(load_config.loss), series, about)
