@@ -273,6 +273,42 @@ def test_mape_loss_is_table_ii_mape_in_physical_units() -> None:
         ModelConfig(loss="l1")
 
 
+def test_target_weights_train_and_stop_on_the_chosen_targets(tiny_weights: Path, tmp_path: Path) -> None:
+    """``target_weights = (1, 0, 0)``: the MAPE the training early-stops on is the total load's alone, by hand in
+    kWh on the validation windows (the restored best model's); the MSE's weighting by hand; bad weights refused
+    before any training; the weights survive a save and load."""
+    from tclflex.forecast.train import _evaluate_loss, _loss, train_forecasters
+
+    series = [zone_series(load_zone(1), 0)]
+    norm = Normaliser.fit(series)
+    start, *_ = load_weights(tiny_weights / "load.pt")
+    config = TrainConfig(zones=(1,), max_train_windows=300, seed=0)
+    total_only = replace(TINY, loss="mape", target_weights=(1, 0, 0), max_epochs=2)
+    model, info = fit_model("load", series, norm, total_only, config, lambda _m: None, start.state_dict())
+    val = _windows(series, "load", "val", 24, 12, norm)
+    actual = val["targets"] * val["target_std"][:, None, :] + val["target_mean"][:, None, :]
+    b = np.arange(len(actual)) % series[0].data.n_buildings
+    scored = actual[..., 0] > 0.05 * series[0].targets[series[0].month % 2 == 1, :, 0].max(axis=0)[b][:, None]
+    error = np.abs(predict(model, val)[..., 0] - actual[..., 0])[scored] / actual[..., 0][scored]
+    assert info["best_val_mape"] == pytest.approx(float(np.mean(error)), rel=1e-4)
+    assert _evaluate_loss(model, val, "mape") != pytest.approx(info["best_val_mape"], rel=1e-3)  # all three differ
+    rng = np.random.default_rng(1)
+    pred, target = (torch.from_numpy(rng.normal(size=(5, 12, 3)).astype(np.float32)) for _ in range(2))
+    weighted = _loss("mse", pred, target, None, torch.tensor([2.0, 1.0, 0.0]))
+    by_hand = (2 * ((pred - target)[..., 0] ** 2).mean() + ((pred - target)[..., 1] ** 2).mean()) / 3
+    assert float(weighted) == pytest.approx(float(by_hand), rel=1e-5)
+    assert float(_loss("mse", pred, target, None, torch.ones(3))) == pytest.approx(float(((pred - target) ** 2).mean()))
+    save_weights(tmp_path / "w" / "load.pt", "load", model, total_only, norm, info)
+    assert load_weights(tmp_path / "w" / "load.pt")[1].target_weights == (1.0, 0.0, 0.0)
+    for bad in ((0, 0, 0), (1, -1, 0)):
+        with pytest.raises(ConfigError, match="target_weights"):
+            ModelConfig(target_weights=bad)
+    wrong = TrainConfig(zones=(1,), load={"target_weights": (1, 0)})
+    with pytest.raises(ConfigError, match="2 entries, the model 3"):
+        train_forecasters(tmp_path / "out", wrong, lambda _m: None)
+    assert not (tmp_path / "out" / "solar.pt").exists()
+
+
 def test_mape_training_from_shipped_start(tiny_weights: Path, tmp_path: Path) -> None:
     """Fine-tuning: training with the MAPE loss from saved weights starts where they are (with a learning rate of 0
     the model is unchanged) and lowers the MAPE with a positive one; a start of another architecture is refused."""
@@ -324,11 +360,14 @@ def test_forecast_train_options_reach_the_training(tmp_path: Path, monkeypatch: 
 
     monkeypatch.setattr(train_module, "train_forecasters", fake_train)
     argv = ["forecast", "train", "--out", str(tmp_path), "--loss", "mape", "--init-from", "w",
-            "--learning-rate", "3e-4", "--load-dropout", "0.25", "--max-minutes", "12"]  # fmt: skip
+            "--learning-rate", "3e-4", "--load-dropout", "0.25", "--max-minutes", "12",
+            "--load-target-weights", "1,0,0.5"]  # fmt: skip
     assert cli.main(argv) == 0
     (config,) = seen
     assert config.init_from == "w" and config.max_minutes == 12
-    assert config.load == {"loss": "mape", "learning_rate": 3e-4, "recurrent_dropout": 0.25}
+    assert config.load == {"loss": "mape", "learning_rate": 3e-4, "recurrent_dropout": 0.25,
+                           "target_weights": (1.0, 0.0, 0.5)}  # fmt: skip
+    assert cli.main(["forecast", "train", "--out", str(tmp_path), "--load-target-weights", "1,x"]) == 2
     assert config.solar == {"hidden": 32, "recurrent_dropout": 0.5, "learning_rate": 3e-4, "loss": "mape"}
     assert ModelConfig(**config.load).loss == "mape"
 

@@ -148,6 +148,14 @@ def _evaluate_keys(result: dict[str, object]) -> dict[str, object]:
     return {k: result[k] for k in ("zone", "protocol", "hours", "score", "metrics", "raw")}
 
 
+def _floats(option: str, text: str) -> tuple[float, ...]:
+    """A comma-separated list of numbers, e.g. ``1,0,0``; a ConfigError naming ``option`` otherwise."""
+    try:
+        return tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise ConfigError(f"{option} must be a comma-separated list of numbers, got {text!r}") from None
+
+
 def _cmd_forecast_train(args: argparse.Namespace) -> int:
     from tclflex.forecast.learned import shipped_weights_dir
     from tclflex.forecast.train import TrainConfig, train_forecasters
@@ -156,13 +164,15 @@ def _cmd_forecast_train(args: argparse.Namespace) -> int:
     quick: dict[str, Any] = {"max_epochs": args.max_epochs} if args.max_epochs else {}
     if args.learning_rate is not None:
         quick["learning_rate"] = args.learning_rate
-    load_dropout = {"recurrent_dropout": args.load_dropout} if args.load_dropout is not None else {}
+    load_only: dict[str, Any] = {"recurrent_dropout": args.load_dropout} if args.load_dropout is not None else {}
+    if args.load_target_weights:
+        load_only["target_weights"] = _floats("--load-target-weights", args.load_target_weights)
     config = TrainConfig(
         max_minutes=args.max_minutes,
         max_train_windows=args.max_windows,
         seed=args.seed,
         init_from=args.init_from or "",
-        load={**quick, "loss": args.loss, **load_dropout},
+        load={**quick, "loss": args.loss, **load_only},
         solar={"hidden": 32, "recurrent_dropout": 0.5, **quick, "loss": args.loss},
     )
     metrics = train_forecasters(out, config, lambda m: print(m, file=sys.stderr, flush=True))
@@ -395,6 +405,11 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--learning-rate", type=float, help="Adam's step size (default: the paper's 1e-3)")
     tr.add_argument("--load-dropout", type=float, help="the load model's recurrent dropout (default: the paper's 0.75)")
     tr.add_argument("--init-from", metavar="DIR", help="start from these weights (load.pt, solar.pt): fine-tuning")
+    tr.add_argument(
+        "--load-target-weights",
+        metavar="W,W,W",
+        help="the load model's loss weight of total load, cooling and hot water (default 1,1,1; 1,0,0: total only)",
+    )
     tr.set_defaults(func=_cmd_forecast_train)
     en = fc_sub.add_parser(
         "ensemble",

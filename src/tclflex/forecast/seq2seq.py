@@ -50,6 +50,9 @@ class ModelConfig:
             standardised targets), or ``"mape"`` (beyond the paper: the mean absolute percentage error over the
             target hours whose actual exceeds 5 % of that series' maximum over the training months, the score of
             Table II; its forecasts lean low, to the conditional median and below).
+        target_weights: the loss's weight of each target (the load model: total load, cooling, hot water), for
+            training and early stopping alike; empty = all 1 (the paper's). Beyond the paper: ``(1, 0, 0)``
+            trains on the total load alone.
     """
 
     hidden: int = 128
@@ -63,10 +66,15 @@ class ModelConfig:
     max_epochs: int = 50
     patience: int = 2
     loss: str = "mse"
+    target_weights: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if self.loss not in LOSSES:
             raise ConfigError(f"loss must be one of {LOSSES}, got {self.loss!r}")
+        weights = tuple(float(w) for w in self.target_weights)  # a list when read back from a weights file
+        if any(not w >= 0 for w in weights) or (weights and not any(weights)):
+            raise ConfigError(f"target_weights must be >= 0 and not all 0, got {self.target_weights!r}")
+        object.__setattr__(self, "target_weights", weights)
 
 
 class BilinearAttention(nn.Module):

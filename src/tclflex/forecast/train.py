@@ -198,13 +198,24 @@ def _model_inputs(w: dict[str, FloatArray], idx: NDArray[np.int64]) -> tuple[Any
                  ("weather_past", "weather_future", "building", "last", "lags", "targets"))  # fmt: skip
 
 
-def _loss(loss: str, pred: Any, target: Any, mape_weight: Any) -> Any:
-    """The batch's loss: the MSE of the standardised targets, or the MAPE over the scored hours."""
+def _loss(loss: str, pred: Any, target: Any, mape_weight: Any, target_weight: Any = None) -> Any:
+    """The batch's loss: the MSE of the standardised targets (weighted per target by ``target_weight``, (K,),
+    if given), or the MAPE over the scored hours (``mape_weight`` carries the target weights already)."""
     import torch
 
     if loss == "mse":
-        return torch.mean((pred - target) ** 2)
+        if target_weight is None:
+            return torch.mean((pred - target) ** 2)
+        return torch.sum(target_weight * (pred - target) ** 2) / (pred[..., 0].numel() * torch.sum(target_weight))
     return torch.sum(mape_weight * torch.abs(pred - target)) / torch.clamp(torch.count_nonzero(mape_weight), min=1)
+
+
+def _target_weights(model_config: Any, n_targets: int) -> FloatArray:
+    """(K,) float32 the loss's weight per target (``ModelConfig.target_weights``; empty = all 1)."""
+    weights = model_config.target_weights or (1.0,) * n_targets
+    if len(weights) != n_targets:
+        raise ConfigError(f"target_weights has {len(weights)} entries, the model {n_targets} targets")
+    return np.asarray(weights, dtype=np.float32)
 
 
 def fit_model(
@@ -242,6 +253,10 @@ def fit_model(
     if init_state is not None:
         model.load_state_dict(init_state)
     loss_name = model_config.loss
+    weight_np = _target_weights(model_config, train["last"].shape[-1])
+    for part in (train, val):  # the MAPE's per-hour weights take the target weights (a no-op when all 1)
+        part["mape_weight"] = part["mape_weight"] * weight_np
+    target_weight = torch.from_numpy(weight_np)
     optimiser = torch.optim.Adam(model.parameters(), lr=model_config.learning_rate)
     best, best_state, stale = math.inf, None, 0
     history = []
@@ -256,11 +271,11 @@ def fit_model(
             optimiser.zero_grad()
             pred = model(wp, wfut, bld, last, lags, tgt, model_config.teacher_forcing)
             weight = torch.from_numpy(train["mape_weight"][idx]) if loss_name == "mape" else None
-            loss = _loss(loss_name, pred, tgt, weight)
+            loss = _loss(loss_name, pred, tgt, weight, target_weight)
             loss.backward()
             optimiser.step()
             total += float(loss.detach()) * len(last)
-        val_loss = _evaluate_loss(model, val, loss_name)
+        val_loss = _evaluate_loss(model, val, loss_name, target_weight=target_weight)
         minutes = (time.perf_counter() - t0) / 60
         history.append({"epoch": epoch + 1, f"train_{loss_name}": total / n_train, f"val_{loss_name}": val_loss,
                         "minutes": minutes})  # fmt: skip
@@ -291,11 +306,17 @@ def fit_model(
     return model, info
 
 
-def _evaluate_loss(model: Any, w: dict[str, FloatArray], loss: str = "mse", batch: int = 2048) -> float:
-    """The loss over all of ``w``'s windows (MSE: mean over windows; MAPE: mean over the scored hours)."""
+def _evaluate_loss(
+    model: Any, w: dict[str, FloatArray], loss: str = "mse", batch: int = 2048, target_weight: Any = None
+) -> float:
+    """The loss over all of ``w``'s windows (MSE: mean over windows, weighted per target by ``target_weight``;
+    MAPE: mean over the scored hours)."""
     import torch
 
     model.eval()
+    if target_weight is None:
+        target_weight = torch.ones(w["targets"].shape[-1])
+    per_window = w["targets"].shape[1] * float(torch.sum(target_weight))  # the MSE's weighted count in a window
     total, n, scored = 0.0, len(w["last"]), 0
     with torch.no_grad():
         for start in range(0, n, batch):
@@ -303,7 +324,7 @@ def _evaluate_loss(model: Any, w: dict[str, FloatArray], loss: str = "mse", batc
             wp, wf, bld, last, lags, tgt = _model_inputs(w, idx)
             err = model(wp, wf, bld, last, lags) - tgt
             if loss == "mse":
-                total += float(torch.sum(err**2)) / tgt[0].numel()
+                total += float(torch.sum(target_weight * err**2)) / per_window
             else:
                 weight = torch.from_numpy(w["mape_weight"][idx])
                 total += float(torch.sum(weight * torch.abs(err)))
@@ -454,7 +475,8 @@ def train_forecasters(out_dir: Path, config: TrainConfig, report: Report) -> dic
     load_config = ModelConfig(**config.load)
     plan = [("solar", ModelConfig(**config.solar)), ("load", load_config)]
     init_states: dict[str, Any] = {}
-    for kind, model_config in plan:  # every starting point checked before any training
+    for kind, model_config in plan:  # every setting and starting point checked before any training
+        _target_weights(model_config, len(LOAD_TARGETS) if kind == "load" else 1)
         if config.init_from:
             path = Path(config.init_from) / f"{kind}.pt"
             init_model, init_config, init_norm, _ = load_weights(path)
