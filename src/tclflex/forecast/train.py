@@ -205,7 +205,7 @@ def _loss(loss: str, pred: Any, target: Any, mape_weight: Any, target_weight: An
 
     if loss == "mse":
         if target_weight is None:
-            return torch.mean((pred - target) ** 2)
+            target_weight = torch.ones(pred.shape[-1])
         return torch.sum(target_weight * (pred - target) ** 2) / (pred[..., 0].numel() * torch.sum(target_weight))
     return torch.sum(mape_weight * torch.abs(pred - target)) / torch.clamp(torch.count_nonzero(mape_weight), min=1)
 
