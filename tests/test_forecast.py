@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -311,7 +312,8 @@ def test_target_weights_train_and_stop_on_the_chosen_targets(tiny_weights: Path,
 
 def test_mape_training_from_shipped_start(tiny_weights: Path, tmp_path: Path) -> None:
     """Fine-tuning: training with the MAPE loss from saved weights starts where they are (with a learning rate of 0
-    the model is unchanged) and lowers the MAPE with a positive one; a start of another architecture is refused."""
+    the model is unchanged) and lowers the MAPE with a positive one; a start of another architecture, an ensemble
+    or a folder without weights is refused before any training."""
     from tclflex.forecast.train import train_forecasters
 
     series = [zone_series(load_zone(1), 0)]
@@ -330,6 +332,14 @@ def test_mape_training_from_shipped_start(tiny_weights: Path, tmp_path: Path) ->
     wide = TrainConfig(zones=(1,), init_from=str(tiny_weights), load={"hidden": 16}, solar={"hidden": 8})
     with pytest.raises(ConfigError, match="architecture"):
         train_forecasters(tmp_path / "out", wide, lambda _m: None)
+    ensemble = tmp_path / "ensemble"
+    for member in ("member-0", "member-1"):
+        shutil.copytree(tiny_weights, ensemble / member)
+    with pytest.raises(ConfigError, match=r"is an ensemble \(member-0, member-1\).*pass one of them"):
+        train_forecasters(tmp_path / "out", TrainConfig(zones=(1,), init_from=str(ensemble)), lambda _m: None)
+    with pytest.raises(ConfigError, match="run `tclflex forecast train`"):
+        train_forecasters(tmp_path / "out", TrainConfig(zones=(1,), init_from=str(tmp_path / "none")), lambda _m: None)
+    assert not (tmp_path / "out" / "solar.pt").exists()
 
 
 def test_shipped_models_load_with_their_loss() -> None:

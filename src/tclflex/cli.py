@@ -404,7 +404,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.add_argument("--learning-rate", type=float, help="Adam's step size (default: the paper's 1e-3)")
     tr.add_argument("--load-dropout", type=float, help="the load model's recurrent dropout (default: the paper's 0.75)")
-    tr.add_argument("--init-from", metavar="DIR", help="start from these weights (load.pt, solar.pt): fine-tuning")
+    tr.add_argument(
+        "--init-from", metavar="DIR", help="start from one weight set (load.pt, solar.pt; not an ensemble): fine-tuning"
+    )
     tr.add_argument(
         "--load-target-weights",
         metavar="W,W,W",

@@ -410,6 +410,16 @@ def weight_sets(folder: Path) -> list[Path]:
     return members
 
 
+def _one_weight_set(folder: Path) -> Path:
+    """``folder`` if it is one weight set (what training can start from); an error naming its members if it is an
+    ensemble, and the error of :func:`weight_sets` if it holds no weights."""
+    sets = weight_sets(folder)
+    if sets != [folder]:
+        names = ", ".join(p.name for p in sets)
+        raise ConfigError(f"{folder} is an ensemble ({names}); training starts from one weight set: pass one of them")
+    return folder
+
+
 def weight_files(folder: Path) -> list[Path]:
     """Every load.pt and solar.pt of a model folder's weight sets (what a cache of its forecasts is keyed on)."""
     return [s / name for s in weight_sets(folder) for name in ("load.pt", "solar.pt")]
@@ -478,7 +488,7 @@ def train_forecasters(out_dir: Path, config: TrainConfig, report: Report) -> dic
     for kind, model_config in plan:  # every setting and starting point checked before any training
         _target_weights(model_config, len(LOAD_TARGETS) if kind == "load" else 1)
         if config.init_from:
-            path = Path(config.init_from) / f"{kind}.pt"
+            path = _one_weight_set(Path(config.init_from)) / f"{kind}.pt"
             init_model, init_config, init_norm, _ = load_weights(path)
             architecture = ("hidden", "attention", "lookback_h", "horizon_h")
             if init_norm != norm or any(getattr(init_config, a) != getattr(model_config, a) for a in architecture):
