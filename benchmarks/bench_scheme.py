@@ -1,10 +1,12 @@
 """The whole closed loop of the paper's scheme: one zone-year, and all four zones x 5 seeds.
 
-    python benchmarks/bench_scheme.py [--skip-all]
+    python benchmarks/bench_scheme.py [--skip-all] [--mpc]
 
 The paper's configuration (ES on, kappa learned from a perturbed start), oracle forecasts, full year. Prints
 the seconds of one pass and their split (simulator, forecasts, QPs, aggregator, parameter learning), then the
-wall time of 4 zones x 5 seeds run in one worker process per core.
+wall time of 4 zones x 5 seeds run in one worker process per core. ``--mpc``: instead, one full-year pass of
+zone 1 with the receding-horizon LP aggregator (configs/mpc_weekly.toml with oracle forecasts), its hourly LPs
+warm-started (the default) and from scratch, side by side.
 """
 
 from __future__ import annotations
@@ -13,16 +15,21 @@ import argparse
 import os
 import platform
 import time
+from pathlib import Path
 
-from tclflex.config import RunConfig
+from tclflex.config import RunConfig, load_config
 from tclflex.experiment import jobs_for, run_all, run_job
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--skip-all", action="store_true", help="only the single pass")
+    parser.add_argument("--mpc", action="store_true", help="the mpc aggregator's pass, warm and cold LPs")
     args = parser.parse_args()
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
+    if args.mpc:
+        _mpc()
+        return
     config = RunConfig()
     job = jobs_for(["1"], ["full-year"], 1, None)[0]
     run_job(jobs_for(["1"], ["full-year"], 1, "0:48")[0], config, None, None)  # warm the numba caches
@@ -40,6 +47,22 @@ def main() -> None:
     wall = time.perf_counter() - t0
     print(f"4 zones x 5 seeds, full year: {wall:.1f} s wall with {os.cpu_count()} workers (target <= 300 s); "
           f"{sum(r['seconds'] for _, r in results):.1f} s of passes")  # fmt: skip
+
+
+def _mpc() -> None:
+    mpc = load_config(Path(__file__).parent.parent / "configs" / "mpc_weekly.toml").replace(forecaster="oracle")
+    job = jobs_for(["1"], ["full-year"], 1, None)[0]
+    run_job(jobs_for(["1"], ["full-year"], 1, "0:48")[0], mpc, None, None)  # warm the numba caches
+    seconds = {}
+    for warm in (True, False):
+        t0 = time.perf_counter()
+        result = run_job(job, mpc.replace(mpc_warm_start=warm), None, None)
+        seconds[warm] = time.perf_counter() - t0
+        name = "warm-started LPs" if warm else "LPs from scratch"
+        print(
+            f"mpc 36 h, zone 1, seed 0, full year, oracle, {name}: {seconds[warm]:.1f} s, score {result['score']:.2f}"
+        )
+    print(f"  ratio (from scratch / warm-started): {seconds[False] / seconds[True]:.2f}")
 
 
 if __name__ == "__main__":

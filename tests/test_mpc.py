@@ -30,31 +30,43 @@ def zone1():  # type: ignore[no-untyped-def]
     return data, district, CostReference.from_rbc_load(rbc)
 
 
-def _batteries(district, soc_fraction):  # type: ignore[no-untyped-def]
+def _batteries(district, soc_fraction, hour=HOUR):  # type: ignore[no-untyped-def]
     controllers = controllers_for(district, learn=False)
     fc = OracleForecaster(district.data)
     b = district.n_buildings
     return controllers.problem(
         soc_fraction,
         np.zeros((b, WINDOW)),
-        fc.thermal_loads_kwh(HOUR, WINDOW),
-        np.broadcast_to(fc.outdoor_temperature_c(HOUR, WINDOW), (b, WINDOW)),
-    ), fc.net_demand_kwh(HOUR, WINDOW).sum(axis=0)
+        fc.thermal_loads_kwh(hour, WINDOW),
+        np.broadcast_to(fc.outdoor_temperature_c(hour, WINDOW), (b, WINDOW)),
+    ), fc.net_demand_kwh(hour, WINDOW).sum(axis=0)
 
 
-def test_window_lp_is_optimal_against_cvxpy(zone1) -> None:  # type: ignore[no-untyped-def]
+@pytest.mark.parametrize("warm_start", [False, True])
+def test_window_lp_is_optimal_against_cvxpy(zone1, warm_start: bool) -> None:  # type: ignore[no-untyped-def]
     """The planner's plan after 30 metered hours is feasible in the buildings' models and reaches the optimum
-    that CVXPY (Clarabel) finds for the same objective written independently."""
+    that CVXPY (Clarabel) finds for the same objective written independently; warm-started from the plans of
+    the three hours before (other windows, states and metered hours), in fewer simplex iterations than cold."""
     _, district, ref = zone1
     vb, idle = _batteries(district, np.full((district.n_buildings, 2), 0.3))
     n_run = 24 * 10
-    planner = RecedingHorizonPlanner(n_run, ref)
+    planner = RecedingHorizonPlanner(n_run, ref, warm_start)
     rng = np.random.default_rng(0)
     realised = idle.mean() + 5 * rng.standard_normal(30)
-    for e in realised:
+    for j, e in enumerate(realised):
+        if warm_start and j >= 27:  # the hours before: their own windows, starting states and forecasts
+            soc = np.clip(0.3 + 0.1 * rng.standard_normal((district.n_buildings, 2)), 0.0, 1.0)
+            assert planner.plan(j, *_batteries(district, soc, HOUR - 30 + j)) is not None
         planner.record(e)
     i = len(realised)
+    before = planner.simplex_iterations
     u = planner.plan(i, vb, idle)
+    if warm_start:
+        cold = RecedingHorizonPlanner(n_run, ref, warm_start=False)
+        for e in realised:
+            cold.record(e)
+        assert cold.plan(i, vb, idle) is not None
+        assert 0 < planner.simplex_iterations - before < cold.simplex_iterations / 2
     has = vb.has_tank
     # feasible in the batteries: bounds, state of charge inside [0, capacity]
     assert np.all(u[~has[:, None, :].repeat(WINDOW, 1)] == 0)

@@ -146,7 +146,7 @@ def run_scheme(
             raise ConfigError("the mpc aggregator needs the zone's full data (training_data) for its cost reference")
         train = training_district(training_data)
         rbc_train = simulate(train, rbc_actions(train.data.hour, n_build)).district_net_kwh[0]
-        planner = RecedingHorizonPlanner(n, CostReference.from_rbc_load(rbc_train))
+        planner = RecedingHorizonPlanner(n, CostReference.from_rbc_load(rbc_train), config.mpc_warm_start)
     idle_net = no_storage_net_kwh(district.data)  # (H, B): what each building knows its past no-storage load was
     t_out = district.data.weather[:, 0]
     rbc_net = simulate(district, rbc_actions(district.data.hour[hours], n_build), start=start).district_net_kwh[0]

@@ -18,11 +18,16 @@ saves 1 / eta kWh of later consumption). A building whose forecast load exceeds 
 leave its tank idle in the plan, so the LP is always feasible; should HiGHS still fail, that hour's requests
 are the filter's (``plan_requests``, flexibility-weighted). Each building is then asked to shift, over the QP's
 horizon T <= H, the electricity the plan gives it (sum over its tanks of u_h / eta_h), which its QP tracks.
+
+Each hour's LP is the last hour's window moved on by one hour, so HiGHS starts from the last optimal basis,
+mapped column by column and row by row onto the new window (``mpc_warm_start``, on by default): about a
+quarter of the simplex iterations of a solve from scratch (``benchmarks/bench_scheme.py --mpc``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,6 +37,68 @@ from tclflex.control.qp import TrackingProblem
 from tclflex.errors import ConfigError
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+_BASIC, _LOWER, _UPPER, _ZERO = 1, 0, 2, 3  # highspy.HighsBasisStatus values
+
+
+def _keys(group: int, tank: IntArray | int, hour: IntArray) -> IntArray:
+    """What LP columns or rows stand for, as integers: their kind, tank and run hour (or day, or block)."""
+    return (group * 10_000 + np.asarray(tank, dtype=np.int64)) * 10_000_000 + np.asarray(hour, dtype=np.int64)
+
+
+def _statuses(status: list[Any]) -> IntArray:
+    return np.fromiter((int(x) for x in status), dtype=np.int64, count=len(status))
+
+
+def _carry(old_keys: IntArray, old_status: IntArray, new_keys: IntArray, missing: int) -> IntArray:
+    """The old status of each new key; a key the old LP lacks (the window's new last hour, a new day or block)
+    takes the status of the same kind's hour (day, block) before it, else ``missing``."""
+    order = np.argsort(old_keys)
+    ordered = old_keys[order]
+    out = np.full(new_keys.size, missing, dtype=np.int64)
+    if not ordered.size:
+        return out
+    for offset in (1, 0):  # the predecessor's status first, then the key's own where it has one
+        key = new_keys - offset
+        at = np.minimum(np.searchsorted(ordered, key), ordered.size - 1)
+        hit = ordered[at] == key
+        out[hit] = old_status[order[at[hit]]]
+    return out
+
+
+def _nonbasic_at_bounds(status: IntArray, lower: FloatArray, upper: FloatArray) -> IntArray:
+    """Nonbasic statuses made consistent with the bounds (a carried bound may have become infinite)."""
+    out = status.copy()
+    nonbasic = out != _BASIC
+    lo, hi = np.isfinite(lower), np.isfinite(upper)
+    out[nonbasic & (out == _LOWER) & ~lo] = _ZERO
+    out[nonbasic & (out == _UPPER) & ~hi] = _ZERO
+    zero = nonbasic & (out == _ZERO)
+    out[zero & hi] = _UPPER
+    out[zero & lo] = _LOWER
+    return out
+
+
+def _carried_basis(previous: tuple[tuple[IntArray, IntArray], IntArray, IntArray], keys: tuple[IntArray, IntArray],
+                   lp: Any) -> Any:  # fmt: skip
+    """The previous hour's optimal basis mapped onto this hour's LP by what its columns and rows stand for: an
+    'alien' basis, which HiGHS repairs into a valid one (its count of basic variables may be off by the hours
+    that left and entered the window)."""
+    import highspy
+
+    (old_cols, old_rows), old_col_status, old_row_status = previous
+    cols = _carry(old_cols, old_col_status, keys[0], _LOWER)
+    rows = _carry(old_rows, old_row_status, keys[1], _BASIC)
+    cols = _nonbasic_at_bounds(cols, np.asarray(lp.col_lower_), np.asarray(lp.col_upper_))
+    rows = _nonbasic_at_bounds(rows, np.asarray(lp.row_lower_), np.asarray(lp.row_upper_))
+    basis = highspy.HighsBasis()
+    status = highspy.HighsBasisStatus
+    basis.col_status = [status(int(x)) for x in cols]
+    basis.row_status = [status(int(x)) for x in rows]
+    basis.valid = True
+    basis.alien = True
+    return basis
 
 
 @dataclass(frozen=True)
@@ -59,9 +126,11 @@ class CostReference:
 
 
 class RecedingHorizonPlanner:
-    """The LP of the module docstring, re-built and solved (HiGHS simplex) every hour of a run of ``n_hours``."""
+    """The LP of the module docstring, re-built and solved (HiGHS simplex) every hour of a run of ``n_hours``;
+    with ``warm_start``, from the last hour's optimal basis, carried over by what each column and row stands for
+    (a tank's state at a run hour, the district load at a run hour, a day's peak, ...)."""
 
-    def __init__(self, n_hours: int, reference: CostReference) -> None:
+    def __init__(self, n_hours: int, reference: CostReference, warm_start: bool = True) -> None:
         if n_hours < 2:
             raise ConfigError(f"a run needs at least 2 hours, got {n_hours}")
         self.n_hours = n_hours
@@ -70,6 +139,9 @@ class RecedingHorizonPlanner:
         self.n_blocks = -(-n_hours // cost.LOAD_FACTOR_BLOCK_HOURS)
         self._realised: list[float] = []
         self.failures = 0  # hours whose LP did not solve
+        self.simplex_iterations = 0  # over the run so far
+        self.warm_start = warm_start
+        self._basis: tuple[tuple[IntArray, IntArray], IntArray, IntArray] | None = None  # last optimum's
 
     def record(self, district_net_kwh: float) -> None:
         """The metered district load of the hour just simulated."""
@@ -108,6 +180,13 @@ class RecedingHorizonPlanner:
         n_cols = c_m + blocks.size
         lp_rows = SparseRows()
         add = lp_rows.add
+        tank_of = np.repeat(np.arange(n_k), h_len)
+        run_kh = np.tile(run_hour, n_k)
+        row_keys = [_keys(0, tank_of, run_kh), _keys(1, 0, run_hour)]  # what each row and column stands for
+        col_keys = np.concatenate([
+            _keys(0, tank_of, run_kh), _keys(1, 0, run_hour), _keys(2, 0, run_hour), _keys(3, 0, run_hour),
+            _keys(4, 0, days), _keys(5, 0, np.zeros(1, dtype=np.int64)), _keys(6, 0, blocks),
+        ])  # fmt: skip
 
         eff = np.stack([vb.efficiency[b, :, k] for b, k in tanks]) if n_k else np.zeros((0, h_len))
         u_lo = np.stack([vb.u_low_kwh[b, :, k] for b, k in tanks]) if n_k else np.zeros((0, h_len))
@@ -151,6 +230,7 @@ class RecedingHorizonPlanner:
             if prev is not None:
                 bound[0] = -sign * prev
             lp_rows.close(bound, np.full(hh.size, np.inf))
+            row_keys.append(_keys(2 if sign > 0 else 3, 0, run_hour[hh]))
         # epigraphs: pos, the day's peak, the annual peak, the block's max, each >= e[h]
         targets = (
             c_pos + hrs,
@@ -158,11 +238,12 @@ class RecedingHorizonPlanner:
             np.full(h_len, c_p),
             c_m + np.searchsorted(blocks, block),
         )
-        for target in targets:
+        for group, target in enumerate(targets, start=4):
             rr = lp_rows.n_rows + hrs
             add(rr, target, 1.0)
             add(rr, c_e + hrs, -1.0)
             lp_rows.close(np.zeros(h_len), np.full(h_len, np.inf))
+            row_keys.append(_keys(group, 0, run_hour))
         realised = np.asarray(self._realised)
         col_lo = np.full(n_cols, -np.inf)
         col_hi = np.full(n_cols, np.inf)
@@ -204,10 +285,18 @@ class RecedingHorizonPlanner:
         h = self._highs
         h.clearModel()
         h.passModel(lp)
+        keys = (col_keys, np.concatenate(row_keys))
+        if self._basis is not None:  # warm start: the last hour's basis, carried over to this window
+            h.setBasis(_carried_basis(self._basis, keys, lp))
         h.run()
+        self.simplex_iterations += int(h.getInfo().simplex_iteration_count)
         if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
             self.failures += 1
+            self._basis = None
             return None
+        if self.warm_start:
+            basis = h.getBasis()
+            self._basis = (keys, _statuses(basis.col_status), _statuses(basis.row_status))
         u = np.zeros((n_b, h_len, 2))
         x = np.asarray(h.getSolution().col_value)[:c_e].reshape(n_k, h_len)
         x_prev = np.concatenate([x0[:, None], x[:, :-1]], axis=1)
