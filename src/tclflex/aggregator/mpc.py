@@ -283,14 +283,18 @@ class RecedingHorizonPlanner:
         if not hasattr(self, "_highs"):
             self._highs = quiet_highs()
         h = self._highs
-        h.clearModel()
-        h.passModel(lp)
         keys = (col_keys, np.concatenate(row_keys))
-        if self._basis is not None:  # warm start: the last hour's basis, carried over to this window
-            h.setBasis(_carried_basis(self._basis, keys, lp))
-        h.run()
-        self.simplex_iterations += int(h.getInfo().simplex_iteration_count)
-        if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+        starts = [_carried_basis(self._basis, keys, lp), None] if self._basis is not None else [None]
+        for start in starts:  # warm from the last hour's basis, carried over to this window; else from scratch
+            h.clearModel()
+            h.passModel(lp)
+            if start is not None:
+                h.setBasis(start)
+            h.run()
+            self.simplex_iterations += int(h.getInfo().simplex_iteration_count)
+            if h.getModelStatus() == highspy.HighsModelStatus.kOptimal:
+                break
+        else:
             self.failures += 1
             self._basis = None
             return None
