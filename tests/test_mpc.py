@@ -162,3 +162,24 @@ def test_window_lp_stays_feasible_when_a_forecast_exceeds_the_device(zone1) -> N
     assert u is not None and planner.failures == 0
     np.testing.assert_allclose(u[0, :, 0], 0.0, atol=1e-9)
     assert np.abs(u[1:]).sum() > 0  # the others still plan
+
+
+def test_basis_carry_maps_by_meaning_and_fills_the_new_hour() -> None:
+    """The warm start's mapping, by hand: a window of a tank's hours 10-12 moved on to 11-13 keeps each hour's
+    status, hour 13 takes hour 12's; kinds do not mix; nonbasic statuses follow the bounds."""
+    from tclflex.aggregator.mpc import _BASIC, _LOWER, _UPPER, _ZERO, _carry, _keys, _nonbasic_at_bounds
+
+    old = np.concatenate([_keys(0, 2, np.array([10, 11, 12])), _keys(1, 0, np.array([10, 11, 12]))])
+    status = np.array([_LOWER, _BASIC, _UPPER, _BASIC, _UPPER, _LOWER])
+    new = np.concatenate([_keys(0, 2, np.array([11, 12, 13])), _keys(1, 0, np.array([11, 12, 13])),
+                          _keys(0, 3, np.array([11]))])  # fmt: skip
+    np.testing.assert_array_equal(
+        _carry(old, status, new, missing=_ZERO), [_BASIC, _UPPER, _UPPER, _UPPER, _LOWER, _LOWER, _ZERO]
+    )
+    inf = np.inf
+    fixed = _nonbasic_at_bounds(
+        np.array([_LOWER, _UPPER, _ZERO, _BASIC, _ZERO]),
+        np.array([-inf, 0.0, 1.0, -inf, -inf]),
+        np.array([5.0, inf, 2.0, inf, inf]),
+    )
+    np.testing.assert_array_equal(fixed, [_UPPER, _LOWER, _LOWER, _BASIC, _ZERO])
