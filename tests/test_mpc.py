@@ -132,6 +132,7 @@ def test_mpc_aggregator_in_closed_loop_beats_the_filter(zone1) -> None:  # type:
                       training, training_data=data)  # fmt: skip
     assert mpc.evaluation.score < flex.evaluation.score - 1.0
     assert mpc.clipped_energy_share < 1e-3
+    assert mpc.lp_failures == 0 and mpc.lp_simplex_iterations > 0 and flex.lp_simplex_iterations == 0
 
 
 def test_mpc_configuration_errors(zone1) -> None:  # type: ignore[no-untyped-def]
@@ -183,3 +184,17 @@ def test_basis_carry_maps_by_meaning_and_fills_the_new_hour() -> None:
         np.array([5.0, inf, 2.0, inf, inf]),
     )
     np.testing.assert_array_equal(fixed, [_UPPER, _LOWER, _LOWER, _BASIC, _ZERO])
+
+
+def test_mpc_pass_reports_its_lps_in_result_json(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """A pass's result.json says how many hours' LPs failed and how many simplex iterations they took; only an
+    mpc pass has the entry."""
+    import json
+
+    from tclflex.experiment import jobs_for, run_job
+
+    job = jobs_for(["1"], ["full-year"], 1, "4344:4368")[0]
+    mpc = run_job(job, RunConfig(es_enabled=False, aggregator="mpc", mpc_horizon_h=24), tmp_path, None)
+    assert mpc["mpc_lp"]["failed_hours"] == 0 and mpc["mpc_lp"]["simplex_iterations"] > 0
+    assert json.loads((tmp_path / job.key / "result.json").read_text())["mpc_lp"] == mpc["mpc_lp"]
+    assert "mpc_lp" not in run_job(job, RunConfig(es_enabled=False), None, None)

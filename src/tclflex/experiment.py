@@ -106,6 +106,8 @@ def run_job(
         "time_split_s": run.time_split,
         "policy": {"omega": run.omega.tolist(), "phi": run.phi.tolist()},
     }
+    if config.aggregator == "mpc":
+        result["mpc_lp"] = {"failed_hours": run.lp_failures, "simplex_iterations": run.lp_simplex_iterations}
     if out is not None:
         folder = out / job.key
         folder.mkdir(parents=True, exist_ok=True)

@@ -67,6 +67,8 @@ class SchemeRun:
         clipped_energy_share: share of the tank energy asked for that the physics did not deliver.
         clipped_tank_hours: share of tank-hours with any clipping.
         time_split: seconds per part of the loop.
+        lp_failures: with the ``mpc`` aggregator, the hours whose LP did not solve (their requests were the
+            flexibility filter's); lp_simplex_iterations: its LPs' simplex iterations over the pass (0 without it).
         actions: (N, B, 2) the actions applied (fractions of capacity; replayed through ``simulate`` they give
             ``district_net_kwh`` again).
     """
@@ -83,6 +85,8 @@ class SchemeRun:
     clipped_tank_hours: float
     actions: FloatArray
     time_split: dict[str, float] = field(default_factory=dict)
+    lp_failures: int = 0
+    lp_simplex_iterations: int = 0
 
 
 def training_net_demand(full_data_net_kwh: FloatArray, month: NDArray[np.int64]) -> FloatArray:
@@ -265,4 +269,6 @@ def run_scheme(
         clipped_tank_hours=float(clipped[:, district.has_tank].mean()),
         time_split=split.as_dict(),
         actions=applied,
+        lp_failures=planner.failures if planner is not None else 0,
+        lp_simplex_iterations=planner.simplex_iterations if planner is not None else 0,
     )
