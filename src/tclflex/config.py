@@ -53,7 +53,7 @@ class RunConfig:
         aggregator: ``filter`` (the paper's Eqs. (1a)-(1c)) or ``mpc`` (beyond the paper: a receding-horizon LP
             over the buildings' virtual batteries, ``aggregator/mpc.py``; the ES and ``apportion`` do not apply).
         mpc_horizon_h: the ``mpc`` aggregator's window H [h] (>= horizon_h).
-        mpc_warm_start: start each hour's LP from the last hour's optimal basis (3-4x faster; the same optimum to
+        mpc_warm_start: start each hour's LP from the last hour's optimal basis (a pass 2.5x faster; the same optimum to
             the solver's tolerance, though a tie between optimal plans may break the other way); off: every LP
             from scratch, as for the figures measured before 2026-12-16.
         hourly_gain: beyond the paper, the filter policy gets a gain per hour of the day on its shift, trained by

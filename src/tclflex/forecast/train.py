@@ -485,10 +485,11 @@ def train_forecasters(out_dir: Path, config: TrainConfig, report: Report) -> dic
     load_config = ModelConfig(**config.load)
     plan = [("solar", ModelConfig(**config.solar)), ("load", load_config)]
     init_states: dict[str, Any] = {}
+    start_dir = _one_weight_set(Path(config.init_from)) if config.init_from else None
     for kind, model_config in plan:  # every setting and starting point checked before any training
         _target_weights(model_config, len(LOAD_TARGETS) if kind == "load" else 1)
-        if config.init_from:
-            path = _one_weight_set(Path(config.init_from)) / f"{kind}.pt"
+        if start_dir is not None:
+            path = start_dir / f"{kind}.pt"
             init_model, init_config, init_norm, _ = load_weights(path)
             architecture = ("hidden", "attention", "lookback_h", "horizon_h")
             if init_norm != norm or any(getattr(init_config, a) != getattr(model_config, a) for a in architecture):
