@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tclflex.data import DistrictData, load_zone, schema
-from tclflex.data.district_data import make_district_data
+from helpers import changed_after
+from tclflex.data import load_zone, schema
 from tclflex.errors import ConfigError
 from tclflex.forecast.base import make_forecaster
 from tclflex.forecast.evaluation import baseline, score
@@ -32,22 +32,10 @@ from tclflex.forecast.seq2seq import ModelConfig  # noqa: E402
 TINY = ModelConfig(hidden=8, attention=8, recurrent_dropout=0.3, batch_size=32, max_epochs=3, patience=5)
 
 
-def _changed_after(data: DistrictData, t: int, rng: np.random.Generator) -> DistrictData:
-    """The same district with every row after t replaced by noise (weather forecasts included)."""
-    weather = data.weather.copy()
-    weather[t + 1 :] = rng.uniform(-50, 50, weather[t + 1 :].shape)
-    series = data.series.copy()
-    series[:, t + 1 :] = rng.uniform(0, 100, series[:, t + 1 :].shape)
-    return make_district_data(
-        name=data.name, buildings=data.buildings, month=data.month, hour=data.hour, day_type=data.day_type,
-        daylight_savings=data.daylight_savings, weather=weather, series=series,
-    )  # fmt: skip
-
-
 def test_features_use_nothing_after_the_origin() -> None:
     data = load_zone(1)
     t = np.array([3000, 5000])
-    changed = _changed_after(data, 5000, np.random.default_rng(0))
+    changed = changed_after(data, 5000, np.random.default_rng(0))
     stats = building_stats(data, 0)  # the history is fixed knowledge, computed once
     a, b = zone_series(data, 0, stats), zone_series(changed, 0, stats)
     bb = np.array([2, 7])
@@ -139,7 +127,7 @@ def test_learned_forecaster_has_no_leakage(tiny_weights: Path, tmp_path: Path, m
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     data = load_zone(1)
     t = 4000
-    changed = _changed_after(data, t, np.random.default_rng(1))
+    changed = changed_after(data, t, np.random.default_rng(1))
     stats = building_stats(data, 0)
     a = Seq2SeqForecaster(data, data, tiny_weights, stats)
     b = Seq2SeqForecaster(changed, changed, tiny_weights, stats)
@@ -414,7 +402,7 @@ def test_linear_hot_water_models_have_no_leakage_and_blend() -> None:
     pred = models.predict(t, b)
     assert pred.shape == (4, 12) and (pred >= 0).all() and pred[0].any()
     assert series.has_dhw[0] or not pred[2].any()  # a building without hot water gets 0
-    changed = zone_series(_changed_after(data, 5000, np.random.default_rng(2)), 0, stats)
+    changed = zone_series(changed_after(data, 5000, np.random.default_rng(2)), 0, stats)
     np.testing.assert_array_equal(models.predict(t[:3], b[:3], changed), pred[:3])  # rows after t unseen
     assert not np.array_equal(models.predict(t[3:], b[3:], changed), pred[3:])
 

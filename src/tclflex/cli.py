@@ -193,7 +193,26 @@ def _cmd_forecast_ensemble(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_forecast_boost(args: argparse.Namespace) -> int:
+    from tclflex.forecast.boosted import BoostConfig, score_boosted, shipped_boosted_dir, train_boosted
+    from tclflex.forecast.train import all_series
+
+    out = Path(args.out) if args.out else shipped_boosted_dir()
+    config = BoostConfig(
+        learning_rate=args.learning_rate, num_leaves=args.leaves, max_rounds=args.max_rounds,
+        max_minutes=args.max_minutes, origin_stride=args.origin_stride, threads=args.threads, seed=args.seed,
+    )  # fmt: skip
+    series = all_series(config.zones)
+    model = train_boosted(series, config, lambda m: print(m, file=sys.stderr, flush=True))
+    model.save(out)
+    print(f"scoring on the even months beside {out}", file=sys.stderr, flush=True)
+    print(score_boosted(out, series))
+    print(f"trees, configuration and Table II written to {out}", file=sys.stderr)
+    return 0
+
+
 def _cmd_forecast_evaluate(args: argparse.Namespace) -> int:
+    from tclflex.forecast.boosted import MODEL_FILE, shipped_boosted_dir
     from tclflex.forecast.evaluation import format_table, score, shipped_models, table_ii_predictors
     from tclflex.forecast.train import all_series, load_weights, model_name, weight_sets
 
@@ -202,7 +221,9 @@ def _cmd_forecast_evaluate(args: argparse.Namespace) -> int:
         models = {model_name(model_config.loss): Path(args.weights)}
     else:
         models = shipped_models()
-    scores = score(all_series(ZONES), table_ii_predictors(models))
+    shipped = shipped_boosted_dir()
+    boosted = Path(args.boosted) if args.boosted else (shipped if (shipped / MODEL_FILE).is_file() else None)
+    scores = score(all_series(ZONES), table_ii_predictors(models, boosted))
     print(json.dumps(scores, indent=2) if args.json else format_table(scores))
     return 0
 
@@ -425,6 +446,27 @@ def build_parser() -> argparse.ArgumentParser:
     fe = fc_sub.add_parser("evaluate", help="Table II on the even months, with persistence and yesterday")
     fe.add_argument("--weights", metavar="DIR", help="weights to score (default: the package's own, both losses)")
     fe.add_argument("--json", action="store_true", help="per target: rmse and mape with mean and std")
+    fe.add_argument(
+        "--boosted",
+        metavar="DIR",
+        help="the boosted total-load model of the seq2seq-mape+lin+gbm row (default: the package's own)",
+    )
+    bo = fc_sub.add_parser(
+        "boost",
+        help="train the gradient-boosted total-load model (beyond the paper) on the odd months",
+        description="Fit LightGBM trees to the total load of the four zones' odd months for the MAPE (early-stopped "
+        "on the last five days of each month), write them with their configuration, and score Table II's "
+        "seq2seq-mape+lin+gbm row (seq2seq-mape's total load averaged with the trees') on the even months.",
+    )  # fmt: skip
+    bo.add_argument("--out", metavar="DIR", help="where to write the trees (default: the package's own)")
+    bo.add_argument("--learning-rate", type=float, default=0.1, help="LightGBM's shrinkage (default 0.1)")
+    bo.add_argument("--leaves", type=int, default=63, help="leaves per tree (default 63)")
+    bo.add_argument("--max-rounds", type=int, default=3000, help="at most this many trees (default 3000)")
+    bo.add_argument("--max-minutes", type=float, default=25.0, help="wall-clock budget of the fit (default 25)")
+    bo.add_argument("--origin-stride", type=int, default=1, help="train on every n-th origin (default 1: all)")
+    bo.add_argument("--threads", type=int, default=2, help="LightGBM's threads (default 2)")
+    bo.add_argument("--seed", type=int, default=0)
+    bo.set_defaults(func=_cmd_forecast_boost)
     fe.set_defaults(func=_cmd_forecast_evaluate)
 
     orc = sub.add_parser(

@@ -27,6 +27,8 @@ from tclflex.forecast.train import (
 FloatArray = NDArray[np.float64]
 Predictor = Callable[[ZoneSeries, NDArray[np.int64], NDArray[np.int64]], FloatArray]
 """(series, origins, building) -> (N, H, 4): total load, cooling, hot water, solar per kW."""
+LoadPredictor = Callable[[ZoneSeries, NDArray[np.int64], NDArray[np.int64]], FloatArray]
+"""(series, origins, building) -> (N, H): one target's forecast (the boosted total load)."""
 
 
 def _actual(series: ZoneSeries, hours: NDArray[np.int64], b: NDArray[np.int64]) -> FloatArray:
@@ -94,12 +96,50 @@ def hot_water_blend(base: Predictor, weight: float = 0.5) -> Predictor:
     return run
 
 
-def table_ii_predictors(models: dict[str, Path]) -> dict[str, Predictor]:
+TOTAL_LOAD = TARGET_NAMES.index("total_load_kwh")
+
+
+def total_load_blend(base: Predictor, trees: LoadPredictor, weight: float = 0.5) -> Predictor:
+    """``base`` with its total-load forecast averaged with ``trees``' (the boosted model's
+    ``BoostedTotalLoad.predict``, ``forecast.boosted``): (1 - weight) * base + weight * trees; the other targets
+    are ``base``'s."""
+
+    def run(series: ZoneSeries, t: NDArray[np.int64], b: NDArray[np.int64]) -> FloatArray:
+        out = base(series, t, b).copy()
+        out[..., TOTAL_LOAD] = (1 - weight) * out[..., TOTAL_LOAD] + weight * trees(series, t, b)
+        return out
+
+    return run
+
+
+def memoised(predictor: Callable[[ZoneSeries, NDArray[np.int64], NDArray[np.int64]], FloatArray],
+             ) -> Callable[[ZoneSeries, NDArray[np.int64], NDArray[np.int64]], FloatArray]:  # fmt: skip
+    """``predictor`` remembering its last call: several Table II rows built on one model score it once."""
+    last: list[Any] = []
+
+    def run(series: ZoneSeries, t: NDArray[np.int64], b: NDArray[np.int64]) -> FloatArray:
+        if last and last[0] is series and np.array_equal(last[1], t) and np.array_equal(last[2], b):
+            return np.asarray(last[3])
+        out = predictor(series, t, b)
+        last[:] = [series, t.copy(), b.copy(), out]
+        return out
+
+    return run
+
+
+def table_ii_predictors(models: dict[str, Path], boosted: Path | None = None) -> dict[str, Predictor]:
     """Table II's rows: the learned models (name -> weights folder; ``seq2seq-mape`` also with its hot water
-    averaged with the linear models, ``seq2seq-mape+lin``), then persistence and same-hour-yesterday."""
+    averaged with the linear models, ``seq2seq-mape+lin``, and, given the folder of a boosted total-load model,
+    with its total load averaged with the trees' too, ``seq2seq-mape+lin+gbm``), then persistence and
+    same-hour-yesterday."""
     learned = {name: seq2seq_predictor(path) for name, path in models.items()}
     if "seq2seq-mape" in learned:
         learned["seq2seq-mape+lin"] = hot_water_blend(learned["seq2seq-mape"])
+        if boosted is not None:
+            from tclflex.forecast.boosted import BoostedTotalLoad
+
+            trees = BoostedTotalLoad.load(boosted)
+            learned["seq2seq-mape+lin+gbm"] = total_load_blend(learned["seq2seq-mape+lin"], trees.predict)
     return {**learned, "persistence": baseline("persistence"), "yesterday": baseline("yesterday")}
 
 
@@ -167,16 +207,16 @@ PAPER_TABLE_II = {
 def format_table(scores: dict[str, Any]) -> str:
     names = {"total_load_kwh": "total load [kWh]", "dhw_load_kwh": "hot water [kWh]",
              "cooling_load_kwh": "cooling [kWh]", "solar_w_per_kw": "solar [W/kW]"}  # fmt: skip
-    lines = [f"{'target':<18} {'method':<16} {'RMSE':>18} {'MAPE':>18}", "-" * 73]
+    lines = [f"{'target':<18} {'method':<20} {'RMSE':>18} {'MAPE':>18}", "-" * 77]
     for name in ("total_load_kwh", "dhw_load_kwh", "cooling_load_kwh", "solar_w_per_kw"):
         for method, targets in scores.items():
             r, m = targets[name]["rmse"], targets[name]["mape"]
             lines.append(
-                f"{names[name]:<18} {method:<16} {r['mean']:>9.2f} +- {r['std']:<5.2f}"
+                f"{names[name]:<18} {method:<20} {r['mean']:>9.2f} +- {r['std']:<5.2f}"
                 f" {100 * m['mean']:>8.1f} +- {100 * m['std']:<4.1f}%"
             )
         paper = PAPER_TABLE_II[name]
-        lines.append(f"{names[name]:<18} {'paper':<16} {paper['rmse']:>18} {paper['mape']:>18}")
+        lines.append(f"{names[name]:<18} {'paper':<20} {paper['rmse']:>18} {paper['mape']:>18}")
     lines.append("(even months, 12 h horizon, mean +- std over buildings; solar over the 4 zones; MAPE over hours")
     lines.append(" whose actual exceeds 5 % of the series' maximum)")
     return "\n".join(lines)

@@ -159,8 +159,8 @@ def _windows(series: list[ZoneSeries], kind: str, split: str, lookback: int, hor
     for s in series:
         t = origins(s, lookback, horizon, "train" if split in ("train", "val") else split)
         if split in ("train", "val"):
-            day_of_month = _day_of_month(s.data)[t]
-            t = t[(day_of_month >= 26) == (split == "val")]
+            day = day_of_month(s.data)[t]
+            t = t[(day >= 26) == (split == "val")]
         train_months = s.month % 2 == 1
         if kind == "load":
             tt = np.repeat(t, s.data.n_buildings)
@@ -185,7 +185,8 @@ def mape_weights(w: dict[str, FloatArray], series_max: FloatArray) -> FloatArray
     return weight.astype(np.float32)
 
 
-def _day_of_month(data: DistrictData) -> NDArray[np.int64]:
+def day_of_month(data: DistrictData) -> NDArray[np.int64]:
+    """(H,) the day of the month (1..31) of every hour."""
     first = np.concatenate([[True], data.month[1:] != data.month[:-1]])
     start_of_month = np.maximum.accumulate(np.where(first, np.arange(data.n_hours), 0))
     return np.asarray((np.arange(data.n_hours) - start_of_month) // 24 + 1)
