@@ -155,3 +155,43 @@ def test_forecast_boost_options_reach_the_training(tmp_path: Path, monkeypatch: 
     assert (config.learning_rate, config.num_leaves, config.max_rounds, config.max_minutes) == (0.05, 15, 9, 3.0)
     assert (config.origin_stride, config.threads, config.seed) == (4, 1, 2)
     assert cli.main(["forecast", "boost", "--leaves", "1"]) == 2
+
+
+def test_closed_loop_gbm_forecaster_averages_the_total_load(
+    tiny: BoostedTotalLoad, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``+gbm`` in the closed loop: the net demand of lead k is the mean of the learned model's total load and the
+    trees', less the PV forecast (Eq. (3)); the thermal loads are the learned model's."""
+    import tclflex.forecast.evaluation as evaluation
+    from tclflex.forecast.base import FORECASTER_NAMES
+    from tclflex.forecast.learned import Seq2SeqForecaster
+
+    assert {"seq2seq+gbm", "seq2seq-mape+gbm+weekly", "seq2seq+gbm+yesterday"} <= set(FORECASTER_NAMES)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+
+    def constant(weights_dir: Path) -> object:
+        def run(s: object, t: np.ndarray, b: np.ndarray) -> np.ndarray:
+            out = np.empty((len(t), 12, 4))
+            out[..., 0], out[..., 1], out[..., 2], out[..., 3] = 40.0, 30.0, 5.0, 100.0
+            return out
+
+        return run
+
+    monkeypatch.setattr(evaluation, "seq2seq_predictor", constant)
+    weights = tmp_path / "weights"
+    weights.mkdir()
+    for name in ("load.pt", "solar.pt"):
+        (weights / name).write_bytes(name.encode())  # read for the cache key only (the predictor is replaced)
+    tiny.save(tmp_path / "trees")
+    data = load_zone(1)
+    stats = building_stats(data, 0)
+    plain = Seq2SeqForecaster(data, data, weights, stats)
+    blended = Seq2SeqForecaster(data, data, weights, stats, boosted_dir=tmp_path / "trees")
+    hour = 3000
+    trees = tiny.predict(zone_series(data, 0, stats), np.full(9, hour), np.arange(9))  # (B, 12)
+    pv_kwh = np.array([x.pv_installed_kw for x in data.buildings]) * 100.0 / 1000.0
+    np.testing.assert_allclose(plain.net_demand_kwh(hour, 13)[:, 1:], np.repeat(40.0 - pv_kwh[:, None], 12, axis=1))
+    np.testing.assert_allclose(blended.net_demand_kwh(hour, 13)[:, 1:], 0.5 * (40.0 + trees) - pv_kwh[:, None])
+    np.testing.assert_array_equal(blended.thermal_loads_kwh(hour, 13), plain.thermal_loads_kwh(hour, 13))
+    with pytest.raises(ConfigError, match="tclflex forecast boost"):
+        Seq2SeqForecaster(data, data, weights, stats, boosted_dir=tmp_path / "none")

@@ -53,6 +53,7 @@ def test_quick_report_files(quick: tuple[Path, subprocess.CompletedProcess[str]]
     assert page.count('src="data:image/png;base64,') == len(images)
     for unit in ("[kWh/h]", "x 100", "[fraction of capacity]", "full-year"):
         assert unit in md or unit in page
+    assert "seq2seq-mape+lin+gbm" in (out / "table_ii.csv").read_text()  # the shipped trees' row (Table II)
 
 
 def test_quick_report_numbers_match_csv(quick: tuple[Path, subprocess.CompletedProcess[str]]) -> None:

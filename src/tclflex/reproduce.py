@@ -162,7 +162,12 @@ def make_plan(quick: bool) -> Plan:
 
 def _check_installed() -> None:
     missing = []
-    for module, extra in (("matplotlib", "report"), ("torch", "forecast"), ("stable_baselines3", "rl")):
+    for module, extra in (
+        ("matplotlib", "report"),
+        ("torch", "forecast"),
+        ("lightgbm", "forecast"),
+        ("stable_baselines3", "rl"),
+    ):
         try:
             __import__(module)
         except ImportError:
@@ -299,13 +304,15 @@ def _table_ii(plan: Plan, out: Path, say: Say) -> dict[str, Any]:
     """Table II over the plan's zones, cached in OUT/table_ii.json by the shipped weights' digest."""
     import hashlib
 
+    from tclflex.forecast.boosted import MODEL_FILE, shipped_boosted_dir
     from tclflex.forecast.evaluation import score, shipped_models, table_ii_predictors
     from tclflex.forecast.train import all_series, weight_files
 
     models = shipped_models()
-    digest = hashlib.sha256(
-        b"".join(name.encode() + f.read_bytes() for name, w in models.items() for f in weight_files(w))
-    ).hexdigest()[:16]
+    boosted = shipped_boosted_dir() if (shipped_boosted_dir() / MODEL_FILE).is_file() else None
+    files = [(name, f) for name, w in models.items() for f in weight_files(w)]
+    files += [("boosted", boosted / MODEL_FILE)] if boosted is not None else []
+    digest = hashlib.sha256(b"".join(name.encode() + f.read_bytes() for name, f in files)).hexdigest()[:16]
     path = out / "table_ii.json"
     zones = [int(z) for z in plan.zones]
     if path.is_file():
@@ -313,7 +320,7 @@ def _table_ii(plan: Plan, out: Path, say: Say) -> dict[str, Any]:
         if stored.get("weights") == digest and stored.get("zones") == zones:
             return dict(stored)
     t0 = time.perf_counter()
-    predictors = table_ii_predictors(models)
+    predictors = table_ii_predictors(models, boosted)
     result = {"weights": digest, "zones": zones, "scores": score(all_series(tuple(zones)), predictors)}
     experiment.write_atomic(path, json.dumps(result, indent=2))
     say(f"Table II: forecasters scored on zones {zones} ({time.perf_counter() - t0:.1f} s)")

@@ -121,6 +121,14 @@ class BoostConfig:
         }  # fmt: skip
 
 
+def _lightgbm() -> Any:
+    try:
+        import lightgbm
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise ImportError("the boosted total-load model needs LightGBM: pip install 'tclflex[forecast]'") from exc
+    return lightgbm
+
+
 def load_scale_kwh(series: ZoneSeries, b: IntArray) -> FloatArray:
     """(N,) each building's mean total load over the training months: the unit of the model's loads."""
     return np.asarray(np.maximum(series.stats.state_mean[b, TOTAL], 1e-3))
@@ -128,9 +136,11 @@ def load_scale_kwh(series: ZoneSeries, b: IntArray) -> FloatArray:
 
 def design(series: ZoneSeries, t: IntArray, b: IntArray, lead: int) -> NDArray[np.float32]:
     """(N, len(FEATURES)) the features of the total load at t+lead of buildings b, from rows <= t of ``series``
-    (lags before the data's first hour read its first hour)."""
+    (lags before the data's first hour read its first hour; the calendar of target hours past its last hour is
+    the last hour's)."""
     data, state = series.data, series.building
     target = t + lead
+    in_data = np.minimum(target, data.n_hours - 1)  # the calendar of hours past the data's end: its last hour's
     scale = load_scale_kwh(series, b)
 
     def at(column: int, hours: IntArray) -> FloatArray:
@@ -138,7 +148,7 @@ def design(series: ZoneSeries, t: IntArray, b: IntArray, lead: int) -> NDArray[n
 
     n = len(t)
     columns: list[Any] = [
-        (data.hour[target] - 1) % 24, data.day_type[target], (target // 24) % 365, np.full(n, lead),
+        (data.hour[in_data] - 1) % 24, data.day_type[in_data], (target // 24) % 365, np.full(n, lead),
         np.full(n, series.zone), b,
         *(at(TOTAL, t - lag) for lag in LAGS_BEFORE_ORIGIN_H),
         *(at(TOTAL, target - lag) for lag in LAGS_BEFORE_TARGET_H),
@@ -207,7 +217,7 @@ class BoostedTotalLoad:
     def load(folder: Path) -> BoostedTotalLoad:
         """The model saved in ``folder``; an error naming ``tclflex forecast boost`` if it is missing or of
         another format."""
-        import lightgbm as lgb
+        lgb = _lightgbm()
 
         model, about_file = folder / MODEL_FILE, folder / ABOUT_FILE
         if not model.is_file() or not about_file.is_file():
@@ -229,7 +239,7 @@ def shipped_boosted_dir() -> Path:
 def train_boosted(series: list[ZoneSeries], config: BoostConfig, report: Report) -> BoostedTotalLoad:
     """Fit the total-load trees on the odd months of ``series`` (progress every 100 trees through ``report``),
     early-stopped on the validation days' MAPE, within ``config.max_minutes``."""
-    import lightgbm as lgb
+    lgb = _lightgbm()
 
     start = time.perf_counter()
     rows = _training_rows(series, config, report)

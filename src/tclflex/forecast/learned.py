@@ -41,7 +41,8 @@ def _cache_dir() -> Path:
     return Path(base) / "tclflex" / "forecasts"
 
 
-def _fingerprint(weights_dir: Path, data: DistrictData, stats: BuildingStats) -> str:
+def _fingerprint(weights_dir: Path, data: DistrictData, stats: BuildingStats, boosted_dir: Path | None = None) -> str:
+    from tclflex.forecast.boosted import MODEL_FILE
     from tclflex.forecast.train import weight_files
 
     digest = hashlib.sha256()
@@ -49,6 +50,8 @@ def _fingerprint(weights_dir: Path, data: DistrictData, stats: BuildingStats) ->
         if not path.is_file():
             raise ConfigError(f"{path}: no forecaster weights; run `tclflex forecast train` to make them")
         digest.update(path.read_bytes())
+    if boosted_dir is not None:
+        digest.update(b"boosted" + (boosted_dir / MODEL_FILE).read_bytes())
     for arr in (data.weather, data.series, data.month, data.hour, stats.static, stats.state_mean, stats.state_std):
         digest.update(np.ascontiguousarray(arr).tobytes())
     digest.update(repr([(b.name, b.pv_installed_kw) for b in data.buildings]).encode())
@@ -61,19 +64,27 @@ def zone_index(data: DistrictData) -> int:
 
 
 def predict_all_hours(
-    full_data: DistrictData, weights_dir: Path | None = None, stats: BuildingStats | None = None
+    full_data: DistrictData,
+    weights_dir: Path | None = None,
+    stats: BuildingStats | None = None,
+    boosted_dir: Path | None = None,
 ) -> FloatArray:
     """(H, B, 12, 4) the models' forecasts made at every hour of the full data (leads 1..12); ``stats`` default
-    to the full data's training months."""
-    from tclflex.forecast.evaluation import seq2seq_predictor
+    to the full data's training months; given ``boosted_dir``, the total load is averaged with the boosted
+    trees' there (``evaluation.total_load_blend``)."""
+    from tclflex.forecast.boosted import BoostedTotalLoad
+    from tclflex.forecast.evaluation import seq2seq_predictor, total_load_blend
 
     wdir = weights_dir or shipped_weights_dir()
     stats = stats if stats is not None else building_stats(full_data, zone_index(full_data))
-    cache = _cache_dir() / f"{_fingerprint(wdir, full_data, stats)}.npy"
+    trees = BoostedTotalLoad.load(boosted_dir) if boosted_dir is not None else None  # checked before the cache
+    cache = _cache_dir() / f"{_fingerprint(wdir, full_data, stats, boosted_dir)}.npy"
     if cache.is_file():
         return np.asarray(np.load(cache))
     series = zone_series(full_data, zone_index(full_data), stats)
     predictor = seq2seq_predictor(wdir)
+    if trees is not None:
+        predictor = total_load_blend(predictor, trees.predict)
     h, b = full_data.n_hours, full_data.n_buildings
     t = np.repeat(np.arange(h), b)
     bb = np.tile(np.arange(b), h)
@@ -89,7 +100,8 @@ def predict_all_hours(
 
 
 class Seq2SeqForecaster:
-    """The learned forecasts for a district that is the full data or hours taken from it (the test split)."""
+    """The learned forecasts for a district that is the full data or hours taken from it (the test split); with
+    ``boosted_dir``, the total load averaged with the boosted trees' (``+gbm``)."""
 
     def __init__(
         self,
@@ -97,13 +109,14 @@ class Seq2SeqForecaster:
         full_data: DistrictData,
         weights_dir: Path | None = None,
         stats: BuildingStats | None = None,
+        boosted_dir: Path | None = None,
     ) -> None:
         src = data.hours_in_source
         if full_data.n_hours <= int(src.max()):
             raise ConfigError("the seq2seq forecaster needs the full data the district was taken from")
         if data.source_hour is not None and full_data.source_hour is None and full_data.n_hours == data.n_hours:
             raise ConfigError("the seq2seq forecaster needs the full data the district was taken from")
-        pred = predict_all_hours(full_data, weights_dir, stats)[src]  # (H, B, 12, 4)
+        pred = predict_all_hours(full_data, weights_dir, stats, boosted_dir)[src]  # (H, B, 12, 4)
         pv_kw = np.array([x.pv_installed_kw for x in data.buildings])
         actual_net = no_storage_net_kwh(data)  # (H, B)
         net_pred = pred[..., 0] - pv_kw[None, :, None] * pred[..., 3] / 1000.0  # (H, B, 12), Eq. (3)
