@@ -195,3 +195,11 @@ def test_closed_loop_gbm_forecaster_averages_the_total_load(
     np.testing.assert_array_equal(blended.thermal_loads_kwh(hour, 13), plain.thermal_loads_kwh(hour, 13))
     with pytest.raises(ConfigError, match="tclflex forecast boost"):
         Seq2SeqForecaster(data, data, weights, stats, boosted_dir=tmp_path / "none")
+
+
+def test_the_time_budget_stops_the_fit_and_keeps_the_best_trees(zone1: object) -> None:
+    config = BoostConfig(**{**TINY.__dict__, "max_minutes": 1e-9})
+    model = train_boosted([zone1], config, lambda m: None)  # type: ignore[list-item]
+    assert model.about["stopped_by"] == "max_minutes"
+    assert model.about["best_iteration"] == 1 and len(model.about["validation_history"]) == 1
+    assert model.booster.current_iteration() == 1
