@@ -203,3 +203,23 @@ def test_the_time_budget_stops_the_fit_and_keeps_the_best_trees(zone1: object) -
     assert model.about["stopped_by"] == "max_minutes"
     assert model.about["best_iteration"] == 1 and len(model.about["validation_history"]) == 1
     assert model.booster.current_iteration() == 1
+
+
+def test_memoised_predictor_runs_once_per_call_of_new_arguments(zone1: object) -> None:
+    from tclflex.forecast.evaluation import memoised
+
+    calls: list[int] = []
+
+    def predictor(s: object, t: np.ndarray, b: np.ndarray) -> np.ndarray:
+        calls.append(len(t))
+        return np.full((len(t), 12, 4), float(t.sum()))
+
+    run = memoised(predictor)
+    t, b = np.array([10, 20]), np.array([0, 1])
+    first = run(zone1, t, b)  # type: ignore[arg-type]
+    np.testing.assert_array_equal(run(zone1, t.copy(), b.copy()), first)  # type: ignore[arg-type]
+    assert calls == [2]
+    assert run(zone1, t + 1, b)[0, 0, 0] == 32.0 and calls == [2, 2]  # type: ignore[arg-type]
+    other = zone_series(load_zone(2), 1)
+    run(other, t + 1, b)
+    assert calls == [2, 2, 2]  # another series is another call

@@ -132,9 +132,9 @@ def table_ii_predictors(models: dict[str, Path], boosted: Path | None = None) ->
     averaged with the linear models, ``seq2seq-mape+lin``, and, given the folder of a boosted total-load model,
     with its total load averaged with the trees' too, ``seq2seq-mape+lin+gbm``), then persistence and
     same-hour-yesterday."""
-    learned = {name: seq2seq_predictor(path) for name, path in models.items()}
+    learned = {name: memoised(seq2seq_predictor(path)) for name, path in models.items()}  # each scored once
     if "seq2seq-mape" in learned:
-        learned["seq2seq-mape+lin"] = hot_water_blend(learned["seq2seq-mape"])
+        learned["seq2seq-mape+lin"] = memoised(hot_water_blend(learned["seq2seq-mape"]))
         if boosted is not None:
             from tclflex.forecast.boosted import BoostedTotalLoad
 
