@@ -451,6 +451,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="the boosted total-load model of the seq2seq-mape+lin+gbm row (default: the package's own)",
     )
+    fe.set_defaults(func=_cmd_forecast_evaluate)
     bo = fc_sub.add_parser(
         "boost",
         help="train the gradient-boosted total-load model (beyond the paper) on the odd months",
@@ -467,7 +468,6 @@ def build_parser() -> argparse.ArgumentParser:
     bo.add_argument("--threads", type=int, default=2, help="LightGBM's threads (default 2)")
     bo.add_argument("--seed", type=int, default=0)
     bo.set_defaults(func=_cmd_forecast_boost)
-    fe.set_defaults(func=_cmd_forecast_evaluate)
 
     orc = sub.add_parser(
         "oracle",

@@ -112,9 +112,9 @@ def total_load_blend(base: Predictor, trees: LoadPredictor, weight: float = 0.5)
     return run
 
 
-def memoised(predictor: Callable[[ZoneSeries, NDArray[np.int64], NDArray[np.int64]], FloatArray],
-             ) -> Callable[[ZoneSeries, NDArray[np.int64], NDArray[np.int64]], FloatArray]:  # fmt: skip
-    """``predictor`` remembering its last call: several Table II rows built on one model score it once."""
+def memoised(predictor: Predictor) -> Predictor:
+    """``predictor`` (or a ``LoadPredictor``) remembering its last call: several Table II rows built on one model
+    score it once."""
     last: list[Any] = []
 
     def run(series: ZoneSeries, t: NDArray[np.int64], b: NDArray[np.int64]) -> FloatArray:
