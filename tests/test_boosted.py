@@ -4,6 +4,7 @@ determinism, the reported validation MAPE; the blend of Table II's seq2seq-mape+
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -90,7 +91,7 @@ def test_tiny_training_learns_round_trips_and_is_deterministic(
     np.testing.assert_array_equal(loaded.predict(zone1, t, b), pred)  # type: ignore[arg-type]
     again = train_boosted([zone1], TINY, lambda m: None)  # type: ignore[list-item]
     np.testing.assert_array_equal(again.predict(zone1, t, b), pred)  # type: ignore[arg-type]
-    other = train_boosted([zone1], BoostConfig(**{**TINY.__dict__, "seed": 1}), lambda m: None)  # type: ignore[list-item]
+    other = train_boosted([zone1], replace(TINY, seed=1), lambda m: None)  # type: ignore[list-item]
     assert not np.array_equal(other.predict(zone1, t, b), pred)  # type: ignore[arg-type]
 
 
@@ -198,7 +199,7 @@ def test_closed_loop_gbm_forecaster_averages_the_total_load(
 
 
 def test_the_time_budget_stops_the_fit_and_keeps_the_best_trees(zone1: object) -> None:
-    config = BoostConfig(**{**TINY.__dict__, "max_minutes": 1e-9})
+    config = replace(TINY, max_minutes=1e-9)
     model = train_boosted([zone1], config, lambda m: None)  # type: ignore[list-item]
     assert model.about["stopped_by"] == "max_minutes"
     assert model.about["best_iteration"] == 1 and len(model.about["validation_history"]) == 1

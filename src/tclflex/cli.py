@@ -20,6 +20,7 @@ from tclflex.errors import ConfigError, TclflexError
 from tclflex.evaluate import POLICIES, Evaluation, evaluate_actions, policy_actions, protocol_period
 from tclflex.files import read_actions_csv, write_trace_csv
 from tclflex.forecast.base import FORECASTER_NAMES
+from tclflex.forecast.boosted import BoostConfig
 from tclflex.forecast.train import LOSSES
 from tclflex.protocol import PROTOCOLS
 from tclflex.sim import District, Trajectory
@@ -194,7 +195,7 @@ def _cmd_forecast_ensemble(args: argparse.Namespace) -> int:
 
 
 def _cmd_forecast_boost(args: argparse.Namespace) -> int:
-    from tclflex.forecast.boosted import BoostConfig, score_boosted, shipped_boosted_dir, train_boosted
+    from tclflex.forecast.boosted import score_boosted, shipped_boosted_dir, train_boosted
     from tclflex.forecast.train import all_series
 
     out = Path(args.out) if args.out else shipped_boosted_dir()
@@ -459,14 +460,20 @@ def build_parser() -> argparse.ArgumentParser:
         "on the last five days of each month), write them with their configuration, and score Table II's "
         "seq2seq-mape+lin+gbm row (seq2seq-mape's total load averaged with the trees') on the even months.",
     )  # fmt: skip
+    boost = BoostConfig()  # the options' defaults are the configuration's
     bo.add_argument("--out", metavar="DIR", help="where to write the trees (default: the package's own)")
-    bo.add_argument("--learning-rate", type=float, default=0.1, help="LightGBM's shrinkage (default 0.1)")
-    bo.add_argument("--leaves", type=int, default=63, help="leaves per tree (default 63)")
-    bo.add_argument("--max-rounds", type=int, default=3000, help="at most this many trees (default 3000)")
-    bo.add_argument("--max-minutes", type=float, default=25.0, help="wall-clock budget of the fit (default 25)")
-    bo.add_argument("--origin-stride", type=int, default=1, help="train on every n-th origin (default 1: all)")
-    bo.add_argument("--threads", type=int, default=2, help="LightGBM's threads (default 2)")
-    bo.add_argument("--seed", type=int, default=0)
+    bo.add_argument("--learning-rate", type=float, default=boost.learning_rate,
+                    help=f"LightGBM's shrinkage (default {boost.learning_rate})")  # fmt: skip
+    bo.add_argument("--leaves", type=int, default=boost.num_leaves,
+                    help=f"leaves per tree (default {boost.num_leaves})")  # fmt: skip
+    bo.add_argument("--max-rounds", type=int, default=boost.max_rounds,
+                    help=f"at most this many trees (default {boost.max_rounds})")  # fmt: skip
+    bo.add_argument("--max-minutes", type=float, default=boost.max_minutes,
+                    help=f"wall-clock budget of the fit (default {boost.max_minutes:g})")  # fmt: skip
+    bo.add_argument("--origin-stride", type=int, default=boost.origin_stride,
+                    help=f"train on every n-th origin (default {boost.origin_stride}: all)")  # fmt: skip
+    bo.add_argument("--threads", type=int, default=boost.threads, help=f"LightGBM's threads (default {boost.threads})")
+    bo.add_argument("--seed", type=int, default=boost.seed)
     bo.set_defaults(func=_cmd_forecast_boost)
 
     orc = sub.add_parser(
