@@ -21,8 +21,8 @@ import numpy as np
 
 from tclflex.control.qp import TrackingProblem, solve
 from tclflex.data import load_zone
-from tclflex.evaluate import protocol_district
-from tclflex.loop import record_qp_instances
+from tclflex.scheme.tracking import record_qp_instances
+from tclflex.sim.evaluate import protocol_district
 
 
 def subset(problem: TrackingProblem, idx: np.ndarray) -> TrackingProblem:

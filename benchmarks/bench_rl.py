@@ -15,7 +15,7 @@ import platform
 
 from tclflex.baselines.rl import RLConfig, run_ppo, run_td3
 from tclflex.data import load_zone
-from tclflex.evaluate import protocol_district
+from tclflex.sim.evaluate import protocol_district
 
 
 def main() -> None:

@@ -118,7 +118,7 @@ def forecaster_cost() -> None:
     from tclflex.data import load_zone
     from tclflex.forecast.evaluation import seq2seq_predictor
     from tclflex.forecast.features import building_stats, zone_series
-    from tclflex.forecast.learned import shipped_weights_dir
+    from tclflex.forecast.weights import shipped_weights_dir
 
     data = load_zone(1)
     series = zone_series(data, 0, building_stats(data, 0))

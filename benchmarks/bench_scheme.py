@@ -17,8 +17,8 @@ import platform
 import time
 from pathlib import Path
 
-from tclflex.config import RunConfig, load_config
-from tclflex.experiment import jobs_for, run_all, run_job
+from tclflex.app.experiment import jobs_for, run_all, run_job
+from tclflex.scheme.config import RunConfig, load_config
 
 
 def main() -> None:

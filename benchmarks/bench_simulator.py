@@ -17,7 +17,7 @@ import numpy as np
 
 from tclflex.baselines import rbc_actions
 from tclflex.data import load_zone
-from tclflex.protocol import default_hours
+from tclflex.data.protocol import default_hours
 from tclflex.sim import build_district, simulate
 from tclflex.sim.env import DecentralisedEnv
 

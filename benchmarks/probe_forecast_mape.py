@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from tclflex.data import DistrictData, load_zone, schema
 from tclflex.forecast.features import total_load_kwh
 from tclflex.forecast.linear import design, fit_mape
-from tclflex.forecast.train import MAPE_FLOOR
+from tclflex.forecast.targets import MAPE_FLOOR
 
 FloatArray = NDArray[np.float64]
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tclflex.protocol import PROTOCOLS
+from tclflex.data.protocol import PROTOCOLS
 
 DEFAULT = ["perfect_foresight", "ours_oracle", "no_es_oracle", "ours_flex_oracle", "flex_no_es_oracle",
            "ours_seq2seq", "no_es_seq2seq", "ours_flex_seq2seq", "flex_no_es_seq2seq"]  # fmt: skip

@@ -22,9 +22,9 @@ import numpy as np
 
 from tclflex.control.parameters import PARAMETER_NAMES, ModelParameters
 from tclflex.data import load_zone
-from tclflex.evaluate import protocol_district
 from tclflex.forecast.base import OracleForecaster
-from tclflex.loop import controllers_for, moving_average_requests, track_requests, true_parameters
+from tclflex.scheme.tracking import controllers_for, moving_average_requests, track_requests, true_parameters
+from tclflex.sim.evaluate import protocol_district
 
 SHORT = ("eta_tech", "T_target", "cool_cap", "cool_loss", "heater_eff", "dhw_cap", "dhw_loss")
 

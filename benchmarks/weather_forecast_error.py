@@ -19,7 +19,7 @@ import numpy as np
 from tclflex.data import load_zone, schema
 from tclflex.forecast.features import WEATHER_BASE, interpolated_weather_forecast, weather_forecast
 from tclflex.forecast.linear import HORIZON_H
-from tclflex.forecast.train import MAPE_FLOOR
+from tclflex.forecast.targets import MAPE_FLOOR
 
 
 def main() -> None:

@@ -9,8 +9,8 @@ from typing import Any
 import pytest
 
 from tclflex.data import load_zone
-from tclflex.evaluate import protocol_district
 from tclflex.sim import District
+from tclflex.sim.evaluate import protocol_district
 
 REFERENCE_DIR = Path(__file__).parent / "reference"
 _skipped: list[str] = []

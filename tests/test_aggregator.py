@@ -9,10 +9,10 @@ import pytest
 
 from tclflex.aggregator import es
 from tclflex.aggregator.policy import PolicyLayout, initial_theta, plan_requests
-from tclflex.config import RunConfig, config_from_dict, load_config
-from tclflex.errors import ConfigError
+from tclflex.core.errors import ConfigError
 from tclflex.forecast.base import OracleForecaster, no_storage_net_kwh
-from tclflex.loop import moving_average_requests
+from tclflex.scheme.config import RunConfig, config_from_dict, load_config
+from tclflex.scheme.tracking import moving_average_requests
 from tclflex.sim import District
 
 
@@ -189,7 +189,7 @@ def test_shipped_configurations_load() -> None:
     mpc ones say what the README's rows say."""
     from pathlib import Path
 
-    from tclflex.forecast.base import FORECASTER_NAMES
+    from tclflex.forecast.registry import FORECASTER_NAMES
 
     folder = Path(__file__).resolve().parents[1] / "configs"
     configs = {p.stem: load_config(p) for p in sorted(folder.glob("*.toml"))}
@@ -200,6 +200,6 @@ def test_shipped_configurations_load() -> None:
     weekly = configs["mpc_weekly"]
     assert (weekly.aggregator, weekly.mpc_horizon_h, weekly.forecaster) == ("mpc", 36, "seq2seq+weekly")
     assert not configs["mpc_weekly_true_parameters"].buildings.learn_parameters
-    from tclflex.reproduce import MPC_WEEKLY
+    from tclflex.app.reproduce import MPC_WEEKLY
 
     assert weekly == MPC_WEEKLY  # the report's best row is the file's configuration

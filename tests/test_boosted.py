@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from helpers import changed_after
+from tclflex.core.errors import ConfigError
 from tclflex.data import load_zone
-from tclflex.errors import ConfigError
 from tclflex.forecast.features import building_stats, zone_series
 
 pytest.importorskip("lightgbm")  # a dev install has it; a skip fails the run (conftest)
@@ -139,7 +139,7 @@ def test_shipped_boosted_model_loads_within_the_size_limit() -> None:
 
 
 def test_forecast_boost_options_reach_the_training(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from tclflex import cli
+    from tclflex.app import cli
 
     seen: list[BoostConfig] = []
 
@@ -148,7 +148,7 @@ def test_forecast_boost_options_reach_the_training(tmp_path: Path, monkeypatch: 
         raise ConfigError("stop here")
 
     monkeypatch.setattr(boosted, "train_boosted", fake_train)
-    monkeypatch.setattr("tclflex.forecast.train.all_series", lambda zones: [])
+    monkeypatch.setattr("tclflex.forecast.workflow.all_series", lambda zones: [])
     argv = ["forecast", "boost", "--out", str(tmp_path), "--learning-rate", "0.05", "--leaves", "15", "--max-rounds",
             "9", "--max-minutes", "3", "--origin-stride", "4", "--threads", "1", "--seed", "2"]  # fmt: skip
     assert cli.main(argv) == 2
@@ -164,8 +164,8 @@ def test_closed_loop_gbm_forecaster_averages_the_total_load(
     """``+gbm`` in the closed loop: the net demand of lead k is the mean of the learned model's total load and the
     trees', less the PV forecast (Eq. (3)); the thermal loads are the learned model's."""
     import tclflex.forecast.evaluation as evaluation
-    from tclflex.forecast.base import FORECASTER_NAMES
     from tclflex.forecast.learned import Seq2SeqForecaster
+    from tclflex.forecast.registry import FORECASTER_NAMES
 
     assert {"seq2seq+gbm", "seq2seq-mape+gbm+weekly", "seq2seq+gbm+yesterday"} <= set(FORECASTER_NAMES)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))

@@ -16,9 +16,9 @@ from tclflex.control.parameters import (
     pem_loss_and_gradient,
     predicted_electricity,
 )
-from tclflex.errors import ConfigError
+from tclflex.core.errors import ConfigError
 from tclflex.forecast.base import OracleForecaster
-from tclflex.loop import controllers_for, moving_average_requests, track_requests, true_parameters
+from tclflex.scheme.tracking import controllers_for, moving_average_requests, track_requests, true_parameters
 from tclflex.sim import District, simulate
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "tclflex"

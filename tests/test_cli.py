@@ -13,14 +13,14 @@ import numpy as np
 import pytest
 
 from helpers import extract_zone
+from tclflex.app.files import write_actions_csv
 from tclflex.data import load_zone
-from tclflex.evaluate import protocol_district
-from tclflex.files import write_actions_csv
+from tclflex.sim.evaluate import protocol_district
 
 
 def run(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "tclflex.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=300
+        [sys.executable, "-m", "tclflex.app.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=300
     )
 
 
@@ -72,7 +72,7 @@ def test_actions_csv_round_trip_and_hours(tmp_path: Path) -> None:
     )
     assert out.returncode == 0, out.stderr
     assert "10 rows beyond the 100 simulated hours are ignored" in out.stderr
-    from tclflex.evaluate import evaluate_actions
+    from tclflex.sim.evaluate import evaluate_actions
 
     expected, _ = evaluate_actions(district, actions[:100], hours, protocol="full-year")
     assert json.loads(out.stdout)[0]["score"] == pytest.approx(expected.score, rel=1e-12)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tclflex import cost
-from tclflex.errors import TclflexError
+from tclflex.core import cost
+from tclflex.core.errors import TclflexError
 
 
 def test_hand_computed_metrics() -> None:

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from helpers import edit_cell, extract_zone
+from tclflex.core.errors import DataError
 from tclflex.data import load_folder, load_zone, schema
-from tclflex.errors import DataError
 
 
 def test_bundled_zones_are_small_and_licensed() -> None:

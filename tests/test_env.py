@@ -9,7 +9,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from tclflex.baselines import rbc_actions
-from tclflex.errors import ActionsError, ConfigError
+from tclflex.core.errors import ActionsError, ConfigError
 from tclflex.sim import District, simulate
 from tclflex.sim.env import OBSERVATION_NAMES, CentralEnv, DecentralisedEnv, reward_2020
 

@@ -10,9 +10,8 @@ import numpy as np
 import pytest
 
 from helpers import changed_after
+from tclflex.core.errors import ConfigError
 from tclflex.data import load_zone, schema
-from tclflex.errors import ConfigError
-from tclflex.forecast.base import make_forecaster
 from tclflex.forecast.evaluation import baseline, score
 from tclflex.forecast.features import (
     WEATHER_BASE,
@@ -22,6 +21,7 @@ from tclflex.forecast.features import (
     weather_forecast,
     zone_series,
 )
+from tclflex.forecast.registry import make_forecaster
 from tclflex.forecast.train import Normaliser, TrainConfig, _windows, fit_model, load_weights, predict, save_weights
 
 torch = pytest.importorskip("torch")  # a dev install has it; a skip fails the run (conftest)
@@ -75,7 +75,7 @@ def test_weather_forecast_reads_the_latest_published_prediction() -> None:
 
 
 def test_mape_definition_reproduces_spec_baselines() -> None:
-    from tclflex.forecast.train import all_series
+    from tclflex.forecast.workflow import all_series
 
     scores = score(all_series((1, 2, 3, 4)), {"yesterday": baseline("yesterday")})["yesterday"]
     # SPEC.md: same-hour-yesterday over the even months, 12 h: 26 % total, 37 % cooling, 59 % hot water, 55 % solar
@@ -162,7 +162,7 @@ def test_missing_or_mismatched_weights(tmp_path: Path) -> None:
 
 
 def test_seq2seq_needs_the_full_data() -> None:
-    from tclflex.protocol import protocol_data
+    from tclflex.data.protocol import protocol_data
 
     test_split = protocol_data(load_zone(1), "test-split")
     with pytest.raises(ConfigError, match="full data"):
@@ -197,8 +197,8 @@ def test_weekly_beyond_the_horizon_on_the_test_split() -> None:
     """seq2seq+weekly's filler: the mean of the same hour 24 h and 168 h before (wrapped into the past for
     leads past 24), looked up in the full data, so a test-split hour sees its real past; later rows of the full
     data, however changed, do not change it."""
+    from tclflex.data.protocol import protocol_data
     from tclflex.forecast.base import LaggedBeyondHorizon, OracleForecaster, no_storage_net_kwh
-    from tclflex.protocol import protocol_data
 
     full = load_zone(3)
     test_split = protocol_data(full, "test-split")
@@ -266,7 +266,8 @@ def test_target_weights_train_and_stop_on_the_chosen_targets(tiny_weights: Path,
     """``target_weights = (1, 0, 0)``: the MAPE the training early-stops on is the total load's alone, by hand in
     kWh on the validation windows (the restored best model's); the MSE's weighting by hand; bad weights refused
     before any training; the weights survive a save and load."""
-    from tclflex.forecast.train import _evaluate_loss, _loss, train_forecasters
+    from tclflex.forecast.train import _evaluate_loss, _loss
+    from tclflex.forecast.workflow import train_forecasters
 
     series = [zone_series(load_zone(1), 0)]
     norm = Normaliser.fit(series)
@@ -302,7 +303,7 @@ def test_mape_training_from_shipped_start(tiny_weights: Path, tmp_path: Path) ->
     """Fine-tuning: training with the MAPE loss from saved weights starts where they are (with a learning rate of 0
     the model is unchanged) and lowers the MAPE with a positive one; a start of another architecture, an ensemble
     or a folder without weights is refused before any training."""
-    from tclflex.forecast.train import train_forecasters
+    from tclflex.forecast.workflow import train_forecasters
 
     series = [zone_series(load_zone(1), 0)]
     norm = Normaliser.fit(series)
@@ -345,8 +346,8 @@ def test_shipped_models_load_with_their_loss() -> None:
 
 def test_forecast_train_options_reach_the_training(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """`tclflex forecast train`'s options (those of scripts/train_mape_forecasters.sh) reach TrainConfig."""
-    import tclflex.forecast.train as train_module
-    from tclflex import cli
+    import tclflex.forecast.workflow as train_module
+    from tclflex.app import cli
 
     seen: list[TrainConfig] = []
 
@@ -417,11 +418,12 @@ def test_linear_hot_water_models_have_no_leakage_and_blend() -> None:
 def test_an_ensemble_forecasts_its_members_mean(
     tiny_weights: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import tclflex.forecast.train as train_module
-    from tclflex import cli
+    import tclflex.forecast.workflow as train_module
+    from tclflex.app import cli
     from tclflex.forecast.evaluation import seq2seq_predictor
     from tclflex.forecast.learned import _fingerprint
-    from tclflex.forecast.train import assemble_ensemble, weight_sets
+    from tclflex.forecast.train import assemble_ensemble
+    from tclflex.forecast.weights import weight_sets
 
     other = tmp_path / "other"  # a second member: the tiny models with every weight perturbed
     other.mkdir()

@@ -8,13 +8,13 @@ import pytest
 
 from tclflex.aggregator.mpc import CostReference, RecedingHorizonPlanner
 from tclflex.baselines import rbc_actions
-from tclflex.config import BuildingsConfig, RunConfig
+from tclflex.core.errors import ConfigError
 from tclflex.data import load_zone
-from tclflex.errors import ConfigError
 from tclflex.forecast.base import OracleForecaster, no_storage_net_kwh
-from tclflex.loop import controllers_for
-from tclflex.offline_es import training_district
 from tclflex.scheme import run_scheme, training_net_demand
+from tclflex.scheme.config import BuildingsConfig, RunConfig
+from tclflex.scheme.offline_es import training_district
+from tclflex.scheme.tracking import controllers_for
 from tclflex.sim import build_district, simulate
 
 HOUR = 4400
@@ -191,7 +191,7 @@ def test_mpc_pass_reports_its_lps_in_result_json(tmp_path) -> None:  # type: ign
     mpc pass has the entry."""
     import json
 
-    from tclflex.experiment import jobs_for, run_job
+    from tclflex.app.experiment import jobs_for, run_job
 
     job = jobs_for(["1"], ["full-year"], 1, "4344:4368")[0]
     mpc = run_job(job, RunConfig(es_enabled=False, aggregator="mpc", mpc_horizon_h=24), tmp_path, None)

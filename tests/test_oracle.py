@@ -11,14 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tclflex import cost
-from tclflex.config import BuildingsConfig, RunConfig
+from tclflex.baselines.oracle import perfect_foresight
+from tclflex.core import cost
 from tclflex.data import load_zone
-from tclflex.evaluate import evaluate_actions, policy_actions, rbc_raw_costs
 from tclflex.forecast.base import no_storage_net_kwh
-from tclflex.oracle import perfect_foresight
 from tclflex.scheme import run_scheme, training_net_demand
+from tclflex.scheme.config import BuildingsConfig, RunConfig
 from tclflex.sim import District
+from tclflex.sim.evaluate import evaluate_actions, policy_actions, rbc_raw_costs
 
 FIVE_DAYS = slice(4000, 4120)
 
@@ -89,7 +89,7 @@ def test_first_solve_matches_cvxpy(zone1: District) -> None:
 
 def test_cli_oracle_json_and_actions(tmp_path: Path) -> None:
     out = subprocess.run(
-        [sys.executable, "-m", "tclflex.cli", "oracle", "--zone", "2", "--hours", "100:196", "--json",
+        [sys.executable, "-m", "tclflex.app.cli", "oracle", "--zone", "2", "--hours", "100:196", "--json",
          "--out", str(tmp_path)],
         capture_output=True, text=True, timeout=600,
     )  # fmt: skip
@@ -97,7 +97,7 @@ def test_cli_oracle_json_and_actions(tmp_path: Path) -> None:
     [result] = json.loads(out.stdout)  # stdout holds only the JSON (HiGHS's banner silenced)
     assert set(result) == {"zone", "protocol", "hours", "score", "metrics", "raw"} and result["hours"] == 96
     replay = subprocess.run(
-        [sys.executable, "-m", "tclflex.cli", "evaluate", "--zone", "2", "--hours", "100:196", "--json",
+        [sys.executable, "-m", "tclflex.app.cli", "evaluate", "--zone", "2", "--hours", "100:196", "--json",
          "--actions", str(tmp_path / "zone2_full-year" / "actions.csv")],
         capture_output=True, text=True, timeout=600,
     )  # fmt: skip
@@ -107,7 +107,7 @@ def test_cli_oracle_json_and_actions(tmp_path: Path) -> None:
 
 def test_cli_oracle_bad_hours() -> None:
     out = subprocess.run(
-        [sys.executable, "-m", "tclflex.cli", "oracle", "--zone", "1", "--hours", "10:11"],
+        [sys.executable, "-m", "tclflex.app.cli", "oracle", "--zone", "1", "--hours", "10:11"],
         capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert out.returncode == 2 and out.stderr.startswith("tclflex: error:") and "--hours" in out.stderr

@@ -7,8 +7,8 @@ import pytest
 
 from tclflex.control import qp_active_set
 from tclflex.control.qp import Status, TrackingProblem, solve, solver_names
-from tclflex.errors import ConfigError
-from tclflex.loop import record_qp_instances
+from tclflex.core.errors import ConfigError
+from tclflex.scheme.tracking import record_qp_instances
 from tclflex.sim import District
 
 

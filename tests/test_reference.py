@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from conftest import REFERENCE_DIR
-from tclflex import cost
 from tclflex.baselines import no_storage_actions, rbc_actions
+from tclflex.core import cost
 from tclflex.data import load_zone
-from tclflex.evaluate import evaluate_actions, policy_actions, protocol_district
 from tclflex.sim import COOLING, DHW, District, simulate
+from tclflex.sim.evaluate import evaluate_actions, policy_actions, protocol_district
 
 # The figures the issue names (reference.json holds them to full precision).
 NO_STORAGE_FULL_YEAR = {1: 99.99, 2: 104.43, 3: 105.43, 4: 104.29}

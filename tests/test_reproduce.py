@@ -12,17 +12,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tclflex.app.experiment import stored_config_matches
+from tclflex.app.reproduce import _prepare_method_folder
 from tclflex.baselines.rl import RLConfig
-from tclflex.config import RunConfig
-from tclflex.experiment import stored_config_matches
-from tclflex.reproduce import _prepare_method_folder
+from tclflex.scheme.config import RunConfig
 
 pytest.importorskip("matplotlib")  # a dev install has it; a skip fails the run (conftest)
 
 
 def _reproduce(out: Path) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "tclflex.cli", "reproduce", "--quick", "--out", str(out), "--jobs", "1"],
+        [sys.executable, "-m", "tclflex.app.cli", "reproduce", "--quick", "--out", str(out), "--jobs", "1"],
         capture_output=True, text=True, timeout=900,
     )  # fmt: skip
 

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from tclflex.baselines.rl import PPOConfig, RLConfig, TD3Config, rl_config_from_dict, run_ppo, run_td3
-from tclflex.errors import ConfigError
-from tclflex.evaluate import evaluate_actions
+from tclflex.core.errors import ConfigError
 from tclflex.sim import District
+from tclflex.sim.evaluate import evaluate_actions
 
 pytest.importorskip("stable_baselines3")  # a dev install has it; a skip fails the run (conftest)
 
@@ -62,7 +62,7 @@ def test_config_errors() -> None:
 
 def test_cli_baseline(tmp_path: Path) -> None:
     out = subprocess.run(
-        [sys.executable, "-m", "tclflex.cli", "baseline", "ppo", "--zone", "3", "--seeds", "1", "--hours", "0:96",
+        [sys.executable, "-m", "tclflex.app.cli", "baseline", "ppo", "--zone", "3", "--seeds", "1", "--hours", "0:96",
          "--json", "--out", str(tmp_path / "o")],
         capture_output=True, text=True, timeout=600,
     )  # fmt: skip
@@ -72,7 +72,7 @@ def test_cli_baseline(tmp_path: Path) -> None:
     assert (tmp_path / "o" / "zone3_full-year" / "seed0" / "result.json").is_file()
     assert "PPO" in (tmp_path / "o" / "table.txt").read_text()
     again = subprocess.run(
-        [sys.executable, "-m", "tclflex.cli", "baseline", "ppo", "--zone", "3", "--seeds", "1", "--hours", "0:96",
+        [sys.executable, "-m", "tclflex.app.cli", "baseline", "ppo", "--zone", "3", "--seeds", "1", "--hours", "0:96",
          "--resume", "--out", str(tmp_path / "o")],
         capture_output=True, text=True, timeout=600,
     )  # fmt: skip

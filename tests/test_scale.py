@@ -11,16 +11,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tclflex.cli import main
-from tclflex.config import BuildingsConfig, RunConfig
+from tclflex.app.cli import main
+from tclflex.core.errors import BackendError, ConfigError, DataError
 from tclflex.data import load_folder
-from tclflex.errors import BackendError, ConfigError, DataError
 from tclflex.forecast.base import no_storage_net_kwh
 from tclflex.scale import synth
 from tclflex.scale.backends import make_backend
 from tclflex.scale.run import ClassPolicyLayout, es_generation, run_district, training_day_starts
 from tclflex.scale.shard import SUM_BITS, ScaleConfig, fixed_sum, from_fixed
 from tclflex.scheme import run_scheme, training_net_demand
+from tclflex.scheme.config import BuildingsConfig, RunConfig
 from tclflex.sim import build_district
 
 IDENTITY = synth.SynthOptions(

@@ -10,13 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tclflex.config import BuildingsConfig, RunConfig
+from tclflex.core.errors import ConfigError
 from tclflex.data import load_zone
-from tclflex.errors import ConfigError
-from tclflex.evaluate import protocol_district, rbc_raw_costs, score_district_net
 from tclflex.forecast.base import no_storage_net_kwh
 from tclflex.scheme import run_scheme, training_net_demand
+from tclflex.scheme.config import BuildingsConfig, RunConfig
 from tclflex.sim import District
+from tclflex.sim.evaluate import protocol_district, rbc_raw_costs, score_district_net
 
 # Measured outside the project (the aggregator issue): exact 2020 dynamics, full year, the paper's structure
 # with its initial policy, no ES update, true building parameters, no parameter learning.
@@ -76,7 +76,7 @@ def test_es_moves_the_policy_and_same_seed_same_run(zone1: District) -> None:
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "tclflex.cli", *args], capture_output=True, text=True, timeout=600)
+    return subprocess.run([sys.executable, "-m", "tclflex.app.cli", *args], capture_output=True, text=True, timeout=600)
 
 
 def test_cli_run_outputs_and_resume(tmp_path: Path) -> None:

@@ -8,10 +8,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from tclflex.core.errors import ActionsError
 from tclflex.data import load_zone
-from tclflex.errors import ActionsError
-from tclflex.evaluate import protocol_district
 from tclflex.sim import District, simulate, step
+from tclflex.sim.evaluate import protocol_district
 
 
 def oracle_district_net(district: District, actions: np.ndarray, start: int) -> np.ndarray:

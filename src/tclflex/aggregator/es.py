@@ -15,11 +15,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
 
-from tclflex.errors import ConfigError
-
-FloatArray = NDArray[np.float64]
+from tclflex.core.errors import ConfigError
+from tclflex.core.types import FloatArray
 
 
 @dataclass(frozen=True)

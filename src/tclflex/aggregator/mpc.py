@@ -30,14 +30,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from tclflex import cost
-from tclflex.control.qp import TrackingProblem
-from tclflex.errors import ConfigError
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
+from tclflex.aggregator.lp import SparseRows, quiet_highs
+from tclflex.control.problem import TrackingProblem
+from tclflex.core import cost
+from tclflex.core.errors import ConfigError
+from tclflex.core.types import FloatArray, IntArray
 
 _BASIC, _LOWER, _UPPER, _ZERO = 1, 0, 2, 3  # highspy.HighsBasisStatus values
 
@@ -156,8 +154,6 @@ class RecedingHorizonPlanner:
             idle_forecast_kwh: (H,) the forecast district no-storage net demand.
         """
         import highspy
-
-        from tclflex.oracle import SparseRows, quiet_highs
 
         if len(self._realised) != i:
             raise ConfigError(f"plan({i}) after {len(self._realised)} recorded hours")

@@ -27,11 +27,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
-from tclflex.errors import ConfigError
+from tclflex.core.errors import ConfigError
+from tclflex.core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 HOURS_PER_DAY = 24
 
 

@@ -26,12 +26,12 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from tclflex.errors import ConfigError
-from tclflex.evaluate import Evaluation
+from tclflex.core.errors import ConfigError
+from tclflex.core.types import FloatArray
 from tclflex.sim import District
 from tclflex.sim.env import CentralEnv, DecentralisedEnv
+from tclflex.sim.evaluate import Evaluation
 
-FloatArray = NDArray[np.float64]
 Progress = Callable[[int, int], None]
 
 

@@ -28,11 +28,11 @@ from tclflex.control.parameters import (
     pem_loss_and_gradient,
     predicted_electricity,
 )
-from tclflex.control.qp import DEFAULT_EPS, TrackingProblem, TrackingSolution, get_solver
+from tclflex.control.problem import DEFAULT_EPS, TrackingProblem, TrackingSolution
+from tclflex.control.qp import Solver, get_solver
 from tclflex.control.virtual_battery import input_bounds
-from tclflex.errors import ConfigError
-
-FloatArray = NDArray[np.float64]
+from tclflex.core.errors import ConfigError
+from tclflex.core.types import FloatArray
 
 
 @dataclass(frozen=True)
@@ -97,7 +97,9 @@ class BuildingControllers:
         has_tank: NDArray[np.bool_],
         initial_parameters: ModelParameters,
         config: ControllerConfig | None = None,
+        solve: Solver | None = None,
     ) -> None:
+        """``solve`` replaces the registered solver ``config.solver`` (to record or instrument the QPs)."""
         self.config = config or ControllerConfig()
         self.rated_power_kw = np.asarray(rated_power_kw, dtype=np.float64)
         self.has_tank = np.asarray(has_tank, dtype=np.bool_)
@@ -109,7 +111,7 @@ class BuildingControllers:
         self.initial = initial_parameters
         self.theta = np.ones((n, N_PARAMETERS))
         self._accumulated = np.zeros((n, N_PARAMETERS))
-        self._solve = get_solver(self.config.solver)
+        self._solve = solve if solve is not None else get_solver(self.config.solver)
         self._buffer: list[tuple[FloatArray, ...]] = []
         self.log: list[LearningLogEntry] = []
         self._hours_seen = 0

@@ -24,10 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from tclflex.errors import ConfigError
-from tclflex.physics import carnot_cop, carnot_cop_gradient
-
-FloatArray = NDArray[np.float64]
+from tclflex.core.errors import ConfigError
+from tclflex.core.physics import carnot_cop, carnot_cop_gradient
+from tclflex.core.types import FloatArray
 
 PARAMETER_NAMES: tuple[str, ...] = (
     "hp_technical_efficiency",

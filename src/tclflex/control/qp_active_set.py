@@ -25,9 +25,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from tclflex.control.qp import Status, TrackingProblem, TrackingSolution
-
-FloatArray = NDArray[np.float64]
+from tclflex.control.problem import Status, TrackingProblem, TrackingSolution
+from tclflex.core.types import FloatArray
 
 _OPTIMAL = int(Status.OPTIMAL)
 _INFEASIBLE = int(Status.INFEASIBLE)

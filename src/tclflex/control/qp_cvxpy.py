@@ -16,14 +16,13 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from tclflex.control.qp import Status, TrackingProblem, TrackingSolution
+from tclflex.control.problem import Status, TrackingProblem, TrackingSolution
 from tclflex.control.qp_active_set import solve_active_set
 from tclflex.control.virtual_battery import state_matrix, state_offset
-from tclflex.errors import ConfigError
+from tclflex.core.errors import ConfigError
+from tclflex.core.types import FloatArray
 
-FloatArray = NDArray[np.float64]
 CLARABEL_SETTINGS: dict[str, Any] = {"tol_gap_abs": 1e-14, "tol_gap_rel": 1e-14, "tol_feas": 1e-13, "max_iter": 500}
 
 

@@ -28,9 +28,8 @@ Eq. (7): -Q_{0,t} <= u_t <= eta_t P_m - Q_{0,t} (the device supplies between not
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from tclflex.core.types import FloatArray
 
 
 def condensed_dynamics(decay: float, horizon: int, x0_kwh: float, delta: float = 1.0) -> tuple[FloatArray, ...]:

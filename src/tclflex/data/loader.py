@@ -9,7 +9,7 @@ A district folder holds
 * one CSV per building, named by its ``File_Name``, with the columns of ``schema.BUILDING_COLUMNS``
   (other columns are ignored).
 
-Every file must have the same number of hourly rows. Any problem raises :class:`~tclflex.errors.DataError`
+Every file must have the same number of hourly rows. Any problem raises :class:`~tclflex.core.errors.DataError`
 naming the file, and where it applies the column and the row; nothing is returned half-built.
 The bundled zones are such folders packed as ``tar.xz`` archives and go through the same code.
 """
@@ -29,9 +29,10 @@ from typing import Protocol
 
 import numpy as np
 
+from tclflex.core.errors import DataError
+from tclflex.core.types import FloatArray
 from tclflex.data import schema
-from tclflex.data.district_data import BuildingAttributes, DistrictData, FloatArray, make_district_data
-from tclflex.errors import DataError
+from tclflex.data.district_data import BuildingAttributes, DistrictData, make_district_data
 
 ZONES: tuple[int, ...] = (1, 2, 3, 4)
 

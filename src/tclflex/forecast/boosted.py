@@ -35,11 +35,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tclflex.errors import ConfigError
+from tclflex.core.errors import ConfigError
+from tclflex.core.types import FloatArray, IntArray
 from tclflex.forecast.features import ZoneSeries, origins, weather_forecast
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 Report = Callable[[str], None]
 
 HORIZON_H = 12
@@ -167,7 +166,7 @@ def design(series: ZoneSeries, t: IntArray, b: IntArray, lead: int) -> NDArray[n
 
 def _training_rows(series: list[ZoneSeries], config: BoostConfig, report: Report) -> dict[str, Any]:
     """Features, targets, weights and the validation mask of every scored (origin, building, lead) row."""
-    from tclflex.forecast.train import MAPE_FLOOR, day_of_month
+    from tclflex.forecast.targets import MAPE_FLOOR, day_of_month
 
     parts: dict[str, list[Any]] = {"x": [], "y": [], "w": [], "val": []}
     for s in series:
@@ -294,37 +293,3 @@ def train_boosted(series: list[ZoneSeries], config: BoostConfig, report: Report)
         "seconds": seconds,
     }
     return BoostedTotalLoad(booster, about)
-
-
-def score_boosted(folder: Path, series: list[ZoneSeries], seq2seq_mape: Path | None = None) -> str:
-    """Table II's ``seq2seq-mape+lin`` and ``seq2seq-mape+lin+gbm`` rows (the shipped ``seq2seq-mape`` weights,
-    or ``seq2seq_mape``) with the trees in ``folder``, and the trees' total load alone, on the even months of
-    ``series``; writes metrics.json and table_ii.txt into ``folder`` and returns the table."""
-    from tclflex.forecast.evaluation import (
-        format_table,
-        hot_water_blend,
-        memoised,
-        score,
-        seq2seq_predictor,
-        total_load_blend,
-    )
-    from tclflex.forecast.learned import shipped_weights_dir
-
-    weights = seq2seq_mape if seq2seq_mape is not None else shipped_weights_dir("seq2seq-mape")
-    trees = BoostedTotalLoad.load(folder)
-    base = memoised(hot_water_blend(seq2seq_predictor(weights)))
-    tree_forecast = memoised(trees.predict)
-    rows = {
-        "seq2seq-mape+lin": base,
-        "seq2seq-mape+lin+gbm": total_load_blend(base, tree_forecast),
-        "gbm (total)": total_load_blend(base, tree_forecast, weight=1.0),
-    }
-    scores = score(series, rows)
-    table = (
-        format_table(scores) + "\n(gbm (total): the trees' total load alone; its other targets are seq2seq-mape+lin's)"
-    )
-    about = {k: v for k, v in trees.about.items() if k != "validation_history"}  # that is in boosted.json
-    metrics = {"model": about, "seq2seq_mape": str(weights), "scores": scores}
-    (folder / "metrics.json").write_text(json.dumps(metrics, indent=2))
-    (folder / "table_ii.txt").write_text(table + "\n")
-    return table

@@ -12,19 +12,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tclflex.errors import ConfigError
+from tclflex.core.errors import ConfigError
+from tclflex.core.types import FloatArray
 from tclflex.forecast.features import ZoneSeries, load_batch, origins, solar_batch
-from tclflex.forecast.train import (
-    MAPE_FLOOR,
-    TARGET_NAMES,
-    load_weights,
-    normalise_load,
-    normalise_solar,
-    predict,
-    weight_sets,
-)
+from tclflex.forecast.targets import MAPE_FLOOR, TARGET_NAMES
+from tclflex.forecast.train import load_weights, normalise_load, normalise_solar, predict
+from tclflex.forecast.weights import weight_sets
 
-FloatArray = NDArray[np.float64]
 Predictor = Callable[[ZoneSeries, NDArray[np.int64], NDArray[np.int64]], FloatArray]
 """(series, origins, building) -> (N, H, 4): total load, cooling, hot water, solar per kW."""
 LoadPredictor = Callable[[ZoneSeries, NDArray[np.int64], NDArray[np.int64]], FloatArray]
@@ -145,8 +139,7 @@ def table_ii_predictors(models: dict[str, Path], boosted: Path | None = None) ->
 
 def shipped_models() -> dict[str, Path]:
     """The shipped learned models that are in the package, by name."""
-    from tclflex.forecast.base import SEQ2SEQ_MODELS
-    from tclflex.forecast.learned import shipped_weights_dir
+    from tclflex.forecast.weights import SEQ2SEQ_MODELS, shipped_weights_dir
 
     folders = {name: shipped_weights_dir(name) for name in SEQ2SEQ_MODELS}
     return {name: f for name, f in folders.items() if name == "seq2seq" or _holds_weights(f)}

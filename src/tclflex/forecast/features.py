@@ -26,11 +26,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from tclflex.core.types import FloatArray, IntArray
 from tclflex.data import DistrictData, schema
 from tclflex.forecast.base import no_storage_net_kwh
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 #: Targets of the load model, per building: total load without storage, cooling load, hot-water load [kWh].
 LOAD_TARGETS: tuple[str, ...] = ("total_load_kwh", "cooling_load_kwh", "dhw_load_kwh")

@@ -13,27 +13,16 @@ from __future__ import annotations
 
 import hashlib
 import os
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
 
+from tclflex.core.errors import ConfigError
+from tclflex.core.types import FloatArray
 from tclflex.data import DistrictData, schema
-from tclflex.errors import ConfigError
-from tclflex.forecast.base import SEQ2SEQ_MODELS, no_storage_net_kwh, window
+from tclflex.forecast.base import no_storage_net_kwh, window
 from tclflex.forecast.features import BuildingStats, building_stats, weather_forecast, zone_series
-
-FloatArray = NDArray[np.float64]
-
-
-def shipped_weights_dir(model: str = "seq2seq") -> Path:
-    """The folder of a model's weights shipped inside the package: ``seq2seq`` (trained on the MSE, the paper's
-    loss) or ``seq2seq-mape`` (the same fine-tuned on the MAPE, beyond the paper)."""
-    if model not in SEQ2SEQ_MODELS:
-        raise ConfigError(f"learned forecaster must be one of {tuple(SEQ2SEQ_MODELS)}, got {model!r}")
-    root = Path(str(resources.files("tclflex.forecast").joinpath("weights")))
-    return root / SEQ2SEQ_MODELS[model] if SEQ2SEQ_MODELS[model] else root
+from tclflex.forecast.weights import shipped_weights_dir
 
 
 def _cache_dir() -> Path:
@@ -43,7 +32,7 @@ def _cache_dir() -> Path:
 
 def _fingerprint(weights_dir: Path, data: DistrictData, stats: BuildingStats, boosted_dir: Path | None = None) -> str:
     from tclflex.forecast.boosted import MODEL_FILE
-    from tclflex.forecast.train import weight_files
+    from tclflex.forecast.weights import weight_files
 
     digest = hashlib.sha256()
     for path in weight_files(weights_dir):

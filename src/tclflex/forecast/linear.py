@@ -15,14 +15,12 @@ per-building linear model fitted for the MAPE follows better than the shared seq
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
+from tclflex.core.types import FloatArray, IntArray
 from tclflex.data import DistrictData
 from tclflex.forecast.features import ZoneSeries, weather_forecast
-from tclflex.forecast.train import MAPE_FLOOR
+from tclflex.forecast.targets import MAPE_FLOOR
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 HORIZON_H = 12
 LAGS_BEFORE_ORIGIN_H = (0, 1, 2)  # x[t - l]
 LAGS_BEFORE_TARGET_H = (24, 48, 168, 336)  # x[t + k - l]; all > HORIZON_H, so in the past of the origin

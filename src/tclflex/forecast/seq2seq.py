@@ -21,8 +21,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from tclflex.errors import ConfigError
-from tclflex.forecast.train import LOSSES
+from tclflex.core.errors import ConfigError
+from tclflex.forecast.targets import LOSSES
 
 try:
     import torch

@@ -29,32 +29,22 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tclflex.data import DistrictData, load_zone
-from tclflex.errors import ConfigError
+from tclflex.core.errors import ConfigError
+from tclflex.core.types import FloatArray
 from tclflex.forecast.features import (
-    LOAD_TARGETS,
-    SOLAR_TARGET,
     Batch,
     ZoneSeries,
     load_batch,
     origins,
     solar_batch,
-    zone_series,
 )
+from tclflex.forecast.targets import MAPE_FLOOR, day_of_month, model_name
+from tclflex.forecast.weights import MEMBER_PREFIX, weight_sets
 
-FloatArray = NDArray[np.float64]
 Report = Callable[[str], None]
-TARGET_NAMES: tuple[str, ...] = (*LOAD_TARGETS, SOLAR_TARGET)
 # 3: the weather features read the latest published prediction of each lead (features.weather_forecast); weights
 # trained on format 2's interpolated features are refused rather than fed features they never saw
 WEIGHTS_FORMAT = 3
-LOSSES: tuple[str, ...] = ("mse", "mape")  # what training can minimise (``seq2seq.ModelConfig.loss``)
-MAPE_FLOOR = 0.05  # hours whose actual value is below 5 % of the series' maximum are not scored by MAPE
-
-
-def model_name(loss: str) -> str:
-    """Table II's (and the forecasters') name of a learned model trained on ``loss``: seq2seq, seq2seq-mape."""
-    return "seq2seq" if loss == "mse" else f"seq2seq-{loss}"
 
 
 @dataclass(frozen=True)
@@ -185,13 +175,6 @@ def mape_weights(w: dict[str, FloatArray], series_max: FloatArray) -> FloatArray
     return weight.astype(np.float32)
 
 
-def day_of_month(data: DistrictData) -> NDArray[np.int64]:
-    """(H,) the day of the month (1..31) of every hour."""
-    first = np.concatenate([[True], data.month[1:] != data.month[:-1]])
-    start_of_month = np.maximum.accumulate(np.where(first, np.arange(data.n_hours), 0))
-    return np.asarray((np.arange(data.n_hours) - start_of_month) // 24 + 1)
-
-
 def _model_inputs(w: dict[str, FloatArray], idx: NDArray[np.int64]) -> tuple[Any, ...]:
     import torch
 
@@ -211,7 +194,7 @@ def _loss(loss: str, pred: Any, target: Any, mape_weight: Any, target_weight: An
     return torch.sum(mape_weight * torch.abs(pred - target)) / torch.clamp(torch.count_nonzero(mape_weight), min=1)
 
 
-def _target_weights(model_config: Any, n_targets: int) -> FloatArray:
+def target_weights(model_config: Any, n_targets: int) -> FloatArray:
     """(K,) float32 the loss's weight per target (``ModelConfig.target_weights``; empty = all 1)."""
     weights = model_config.target_weights or (1.0,) * n_targets
     if len(weights) != n_targets:
@@ -254,7 +237,7 @@ def fit_model(
     if init_state is not None:
         model.load_state_dict(init_state)
     loss_name = model_config.loss
-    weight_np = _target_weights(model_config, train["last"].shape[-1])
+    weight_np = target_weights(model_config, train["last"].shape[-1])
     for part in (train, val):  # the MAPE's per-hour weights take the target weights (a no-op when all 1)
         part["mape_weight"] = part["mape_weight"] * weight_np
     target_weight = torch.from_numpy(weight_np)
@@ -397,35 +380,6 @@ def load_weights(path: Path) -> tuple[Any, Any, Normaliser, dict[str, Any]]:
     return model, config, Normaliser(**blob["normaliser"]), blob
 
 
-MEMBER_PREFIX = "member-"
-
-
-def weight_sets(folder: Path) -> list[Path]:
-    """The weight sets (folders with load.pt and solar.pt) of a model folder: the folder itself, or for an
-    ensemble its ``member-*`` subfolders in order; an error that names what to run if it holds neither."""
-    if (folder / "load.pt").is_file():
-        return [folder]
-    members = sorted(p for p in folder.glob(f"{MEMBER_PREFIX}*") if (p / "load.pt").is_file())
-    if not members:
-        raise ConfigError(f"{folder / 'load.pt'}: no forecaster weights; run `tclflex forecast train` to make them")
-    return members
-
-
-def _one_weight_set(folder: Path) -> Path:
-    """``folder`` if it is one weight set (what training can start from); an error naming its members if it is an
-    ensemble, and the error of :func:`weight_sets` if it holds no weights."""
-    sets = weight_sets(folder)
-    if sets != [folder]:
-        names = ", ".join(p.name for p in sets)
-        raise ConfigError(f"{folder} is an ensemble ({names}); training starts from one weight set: pass one of them")
-    return folder
-
-
-def weight_files(folder: Path) -> list[Path]:
-    """Every load.pt and solar.pt of a model folder's weight sets (what a cache of its forecasts is keyed on)."""
-    return [s / name for s in weight_sets(folder) for name in ("load.pt", "solar.pt")]
-
-
 def assemble_ensemble(members: list[Path], out_dir: Path) -> str:
     """An ensemble (beyond the paper) of trained weight sets, each copied into ``out_dir/member-<i>``: checked to
     load and to share one loss and one normaliser; its forecast is the members' mean. Returns its model name
@@ -453,56 +407,3 @@ def assemble_ensemble(members: list[Path], out_dir: Path) -> str:
             if (s / name).is_file():
                 shutil.copy2(s / name, member / name)
     return model_name(losses.pop())
-
-
-def write_table_ii(out_dir: Path, name: str, series: list[ZoneSeries], about: dict[str, Any]) -> dict[str, Any]:
-    """Score the model in ``out_dir`` (Table II's rows for ``name``, on the even months of ``series``) and write
-    metrics.json (``about`` and the scores) and table_ii.txt beside its weights."""
-    import json
-
-    from tclflex.forecast.evaluation import format_table, score, table_ii_predictors
-
-    scores = score(series, table_ii_predictors({name: out_dir}))
-    metrics = {**about, "scores": scores}
-    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
-    (out_dir / "table_ii.txt").write_text(format_table(scores) + "\n")
-    return metrics
-
-
-def all_series(zones: tuple[int, ...]) -> list[ZoneSeries]:
-    return [zone_series(load_zone(z), z - 1) for z in zones]
-
-
-def train_forecasters(out_dir: Path, config: TrainConfig, report: Report) -> dict[str, Any]:
-    """Train the load and solar models on the odd months, score them (Table II), write weights and metrics."""
-    import torch
-
-    from tclflex.forecast.seq2seq import ModelConfig
-
-    torch.set_num_threads(config.threads)
-    series = all_series(config.zones)
-    norm = Normaliser.fit(series)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    load_config = ModelConfig(**config.load)
-    plan = [("solar", ModelConfig(**config.solar)), ("load", load_config)]
-    init_states: dict[str, Any] = {}
-    start_dir = _one_weight_set(Path(config.init_from)) if config.init_from else None
-    for kind, model_config in plan:  # every setting and starting point checked before any training
-        _target_weights(model_config, len(LOAD_TARGETS) if kind == "load" else 1)
-        if start_dir is not None:
-            path = start_dir / f"{kind}.pt"
-            init_model, init_config, init_norm, _ = load_weights(path)
-            architecture = ("hidden", "attention", "lookback_h", "horizon_h")
-            if init_norm != norm or any(getattr(init_config, a) != getattr(model_config, a) for a in architecture):
-                raise ConfigError(f"{path}: not this training's architecture or normaliser; cannot start from it")
-            init_states[kind] = init_model.state_dict()
-    infos = {}
-    for kind, model_config in plan:
-        start = f"from {config.init_from}" if config.init_from else "from scratch"
-        report(f"training the {kind} model ({model_config.hidden} hidden units, {model_config.loss} loss, {start})")
-        model, info = fit_model(kind, series, norm, model_config, config, report, init_states.get(kind))
-        save_weights(out_dir / f"{kind}.pt", kind, model, model_config, norm, info)
-        infos[kind] = info
-    report("scoring on the even months")
-    about = {"config": asdict(config), "training": infos}
-    return write_table_ii(out_dir, model_name(load_config.loss), series, about)

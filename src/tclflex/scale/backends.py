@@ -2,7 +2,7 @@
 
 Every backend answers the same calls (``call(method, [args per shard])`` -> the shards' answers, in order),
 and the coordinator talks to shards only through them, with the messages of :mod:`tclflex.scale.shard`.
-A worker that dies or fails makes the call raise :class:`~tclflex.errors.BackendError` naming the worker and
+A worker that dies or fails makes the call raise :class:`~tclflex.core.errors.BackendError` naming the worker and
 what it was doing; the backend is then closed, and no result is returned.
 """
 
@@ -21,7 +21,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from tclflex.errors import BackendError, ConfigError
+from tclflex.core.errors import BackendError, ConfigError
 from tclflex.scale.shard import ScaleConfig, Shard
 from tclflex.scale.synth import SyntheticDistrict
 

@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from tclflex import cost
 from tclflex.aggregator import es
-from tclflex.experiment import write_atomic
+from tclflex.core import cost
+from tclflex.core.io import write_atomic
 from tclflex.scale.backends import make_backend
 from tclflex.scale.run import ClassPolicyLayout, es_generation, run_district, training_day_starts
 from tclflex.scale.shard import ScaleConfig

@@ -23,14 +23,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from tclflex import cost
 from tclflex.aggregator import es
 from tclflex.aggregator.policy import district_shift
-from tclflex.errors import ConfigError
+from tclflex.core import cost
+from tclflex.core.errors import ConfigError
+from tclflex.core.types import FloatArray
 from tclflex.scale.backends import Backend
 from tclflex.scale.shard import Command, ScaleConfig, ShardOutcome, ShardReport, from_fixed, peak_memory_bytes
 
-FloatArray = NDArray[np.float64]
 Progress = Callable[[int, int], None]
 """(hours done, hours in all) -> None."""
 

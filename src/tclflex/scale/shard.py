@@ -34,16 +34,14 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numpy.typing import NDArray
 
-from tclflex.baselines import rbc_actions
 from tclflex.control.building import BuildingControllers, ControllerConfig
 from tclflex.control.parameters import ModelParameters
-from tclflex.control.qp import DEFAULT_EPS, Status
-from tclflex.errors import ConfigError
+from tclflex.control.problem import DEFAULT_EPS, Status
+from tclflex.core.errors import ConfigError
+from tclflex.core.types import FloatArray
 from tclflex.scale.synth import HourlyPhysics, SyntheticDistrict
 from tclflex.sim import HourPhysics, step_physics
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
+from tclflex.sim.policies import rbc_actions
 
 
 @dataclass(frozen=True)

@@ -31,13 +31,12 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from tclflex.core.errors import ConfigError, DataError
+from tclflex.core.physics import carnot_cop
+from tclflex.core.types import FloatArray, IntArray
 from tclflex.data import ZONES, DistrictData, load_zone, schema
-from tclflex.errors import ConfigError, DataError
-from tclflex.physics import carnot_cop
 from tclflex.sim import devices
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 Float32Array = NDArray[np.float32]
 
 FORMAT_VERSION = 1

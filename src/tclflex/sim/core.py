@@ -20,10 +20,9 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from tclflex.errors import ActionsError
+from tclflex.core.errors import ActionsError
+from tclflex.core.types import FloatArray
 from tclflex.sim.district import District
-
-FloatArray = NDArray[np.float64]
 
 #: A tank action counts as clipped when the energy delivered differs from action * capacity by more than this.
 CLIP_TOLERANCE_KWH = 1e-9

@@ -8,9 +8,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from tclflex.physics import carnot_cop
-
-FloatArray = NDArray[np.float64]
+from tclflex.core.physics import carnot_cop
+from tclflex.core.types import FloatArray
 
 #: Smallest tank capacity [kWh] (the release's guard against dividing by zero).
 MIN_CAPACITY_KWH = 1e-5

@@ -13,11 +13,9 @@ from typing import TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
+from tclflex.core.types import BoolArray, FloatArray
 from tclflex.data import DistrictData, schema
 from tclflex.sim import devices
-
-FloatArray = NDArray[np.float64]
-BoolArray = NDArray[np.bool_]
 
 COOLING = 0
 DHW = 1

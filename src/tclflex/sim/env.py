@@ -17,7 +17,7 @@ data if the period ends there). A building without a hot-water tank reports a ho
 
 Reward (the 2020 release's, SPEC.md): price = max(0, 0.01 * sum_b e_b), r_b = min(0, -price * e_b). The
 reward returned is sum_b r_b; ``info["building_rewards"]`` holds the (B,) r_b for per-building learners.
-At the end of the episode ``info["cost"]`` is the :class:`~tclflex.evaluate.Evaluation` of the episode.
+At the end of the episode ``info["cost"]`` is the :class:`~tclflex.sim.evaluate.Evaluation` of the episode.
 ``step`` does no file I/O.
 """
 
@@ -30,14 +30,13 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
+from tclflex.core.errors import ActionsError, ConfigError
+from tclflex.core.types import FloatArray
 from tclflex.data import schema
-from tclflex.errors import ActionsError, ConfigError
-from tclflex.evaluate import rbc_raw_costs, score_district_net
-from tclflex.protocol import default_hours
+from tclflex.data.protocol import default_hours
 from tclflex.sim.core import step
 from tclflex.sim.district import District
-
-FloatArray = NDArray[np.float64]
+from tclflex.sim.evaluate import rbc_raw_costs, score_district_net
 
 _WEATHER_NAMES = ("t_out", "rh_out", "diffuse_solar_rad", "direct_solar_rad")
 #: The 20 states shared by all buildings, in the release's order.

@@ -6,7 +6,7 @@ Actions CSV: one row per simulated hour, in order; columns ``building_{i}_coolin
 ``building_{i}_dhw_storage`` (the DHW column may be missing for a building without a hot-water tank, and is
 ignored there); an ``hour`` column is allowed and ignored; rows beyond the simulated hours are ignored with
 a warning. Too few rows, an unknown or missing column, a non-number, NaN or infinity raise
-:class:`~tclflex.errors.ActionsError`.
+:class:`~tclflex.core.errors.ActionsError`.
 
 Trace CSV: ``hour`` (the hour of the protocol's data), ``district_net_kwh``, ``building_{i}_net_kwh``,
 ``building_{i}_cooling_soc`` and ``building_{i}_dhw_soc`` (state of charge after the hour, a fraction
@@ -20,13 +20,11 @@ import math
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
 
-from tclflex.errors import ActionsError
+from tclflex.core.errors import ActionsError
+from tclflex.core.types import FloatArray
 from tclflex.sim import District, Trajectory
 from tclflex.sim.district import TANK_NAMES
-
-FloatArray = NDArray[np.float64]
 
 
 def action_column(building: int, tank: int) -> str:

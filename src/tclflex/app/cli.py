@@ -14,16 +14,16 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from tclflex import cost
+from tclflex.app.files import read_actions_csv, write_trace_csv
+from tclflex.core import cost
+from tclflex.core.errors import ConfigError, TclflexError
 from tclflex.data import ZONES, DistrictData, load_folder, load_zone
-from tclflex.errors import ConfigError, TclflexError
-from tclflex.evaluate import POLICIES, Evaluation, evaluate_actions, policy_actions, protocol_period
-from tclflex.files import read_actions_csv, write_trace_csv
-from tclflex.forecast.base import FORECASTER_NAMES
+from tclflex.data.protocol import PROTOCOLS
 from tclflex.forecast.boosted import BoostConfig
-from tclflex.forecast.train import LOSSES
-from tclflex.protocol import PROTOCOLS
+from tclflex.forecast.registry import FORECASTER_NAMES
+from tclflex.forecast.targets import LOSSES
 from tclflex.sim import District, Trajectory
+from tclflex.sim.evaluate import POLICIES, Evaluation, evaluate_actions, policy_actions, protocol_period
 
 _SHORT = {
     "ramping": "ramping",
@@ -89,7 +89,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from tclflex.config import RunConfig, load_config
+    from tclflex.scheme.config import RunConfig, load_config
 
     config = load_config(args.config) if args.config else RunConfig()
     if args.forecaster is not None:
@@ -101,7 +101,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _cmd_baseline(args: argparse.Namespace) -> int:
     from tclflex.baselines.rl import RLConfig, rl_config_from_dict
-    from tclflex.config import read_table
+    from tclflex.scheme.config import read_table
 
     config = rl_config_from_dict(read_table(args.config)) if args.config else RLConfig()
     if args.passes is not None:
@@ -110,7 +110,7 @@ def _cmd_baseline(args: argparse.Namespace) -> int:
 
 
 def _run_jobs(args: argparse.Namespace, config: Any, method: str, label: str) -> int:
-    from tclflex import experiment
+    from tclflex.app import experiment
 
     if args.seeds < 1:
         raise ConfigError(f"--seeds must be at least 1, got {args.seeds}")
@@ -158,8 +158,9 @@ def _floats(option: str, text: str) -> tuple[float, ...]:
 
 
 def _cmd_forecast_train(args: argparse.Namespace) -> int:
-    from tclflex.forecast.learned import shipped_weights_dir
-    from tclflex.forecast.train import TrainConfig, train_forecasters
+    from tclflex.forecast.train import TrainConfig
+    from tclflex.forecast.weights import shipped_weights_dir
+    from tclflex.forecast.workflow import train_forecasters
 
     out = Path(args.out) if args.out else shipped_weights_dir()
     quick: dict[str, Any] = {"max_epochs": args.max_epochs} if args.max_epochs else {}
@@ -183,7 +184,8 @@ def _cmd_forecast_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_forecast_ensemble(args: argparse.Namespace) -> int:
-    from tclflex.forecast.train import all_series, assemble_ensemble, write_table_ii
+    from tclflex.forecast.train import assemble_ensemble
+    from tclflex.forecast.workflow import all_series, write_table_ii
 
     out = Path(args.out)
     name = assemble_ensemble([Path(m) for m in args.members], out)
@@ -195,8 +197,8 @@ def _cmd_forecast_ensemble(args: argparse.Namespace) -> int:
 
 
 def _cmd_forecast_boost(args: argparse.Namespace) -> int:
-    from tclflex.forecast.boosted import score_boosted, shipped_boosted_dir, train_boosted
-    from tclflex.forecast.train import all_series
+    from tclflex.forecast.boosted import shipped_boosted_dir, train_boosted
+    from tclflex.forecast.workflow import all_series, score_boosted
 
     out = Path(args.out) if args.out else shipped_boosted_dir()
     config = BoostConfig(
@@ -215,7 +217,10 @@ def _cmd_forecast_boost(args: argparse.Namespace) -> int:
 def _cmd_forecast_evaluate(args: argparse.Namespace) -> int:
     from tclflex.forecast.boosted import MODEL_FILE, shipped_boosted_dir
     from tclflex.forecast.evaluation import format_table, score, shipped_models, table_ii_predictors
-    from tclflex.forecast.train import all_series, load_weights, model_name, weight_sets
+    from tclflex.forecast.targets import model_name
+    from tclflex.forecast.train import load_weights
+    from tclflex.forecast.weights import weight_sets
+    from tclflex.forecast.workflow import all_series
 
     if args.weights:
         _, model_config, _, _ = load_weights(weight_sets(Path(args.weights))[0] / "load.pt")
@@ -230,9 +235,9 @@ def _cmd_forecast_evaluate(args: argparse.Namespace) -> int:
 
 
 def _cmd_oracle(args: argparse.Namespace) -> int:
-    from tclflex.experiment import write_atomic
-    from tclflex.files import write_actions_csv
-    from tclflex.oracle import perfect_foresight
+    from tclflex.app.files import write_actions_csv
+    from tclflex.baselines.oracle import perfect_foresight
+    from tclflex.core.io import write_atomic
 
     runs = [protocol_period(data, args.protocol, args.hours) for data in _districts(args)]  # all checked first
     plans = []
@@ -256,12 +261,12 @@ def _cmd_oracle(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from tclflex.reproduce import main_progress, reproduce
+    from tclflex.app.reproduce import main_progress, reproduce
 
     default = "results/reproduce-quick" if args.quick else "results/reproduce"
     out = Path(args.out) if args.out else Path(default)
     results = reproduce(out, quick=args.quick, workers=args.jobs, say=main_progress, report_only=args.report_only)
-    from tclflex.report import table_iii_rows
+    from tclflex.app.report import table_iii_rows
 
     for protocol in results["meta"]["protocols"]:
         header, rows = table_iii_rows(results, protocol)
@@ -299,7 +304,7 @@ def _cmd_data_synth(args: argparse.Namespace) -> int:
 
 def _cmd_scale(args: argparse.Namespace) -> int:
     from tclflex.aggregator.es import ESConfig
-    from tclflex.protocol import parse_hours
+    from tclflex.data.protocol import parse_hours
     from tclflex.scale import synth
     from tclflex.scale.job import ScaleJob, run_job
     from tclflex.scale.shard import ScaleConfig

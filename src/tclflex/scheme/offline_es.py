@@ -13,19 +13,18 @@ online buildings' current kappa, frozen. The training district's days are used i
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
-from tclflex import cost
 from tclflex.aggregator import es
 from tclflex.aggregator.policy import PolicyLayout, plan_requests
-from tclflex.baselines import rbc_actions
 from tclflex.control.building import BuildingControllers, ControllerConfig
 from tclflex.control.parameters import ModelParameters
+from tclflex.core import cost
+from tclflex.core.types import FloatArray
 from tclflex.data import DistrictData
-from tclflex.forecast.base import make_forecaster, no_storage_net_kwh
+from tclflex.forecast.base import no_storage_net_kwh
+from tclflex.forecast.registry import make_forecaster
 from tclflex.sim import District, build_district, simulate, step
-
-FloatArray = NDArray[np.float64]
+from tclflex.sim.policies import rbc_actions
 
 
 def training_district(data: DistrictData) -> District:

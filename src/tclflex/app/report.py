@@ -16,11 +16,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tclflex import cost
+from tclflex.core import cost
+from tclflex.core.types import FloatArray
 from tclflex.data import load_zone
-from tclflex.evaluate import evaluate_actions, policy_actions, protocol_period
+from tclflex.sim.evaluate import evaluate_actions, policy_actions, protocol_period
 
-FloatArray = NDArray[np.float64]
 METRIC_LABELS = {
     "ramping": "ramping",
     "1-load_factor": "1 - load factor",
@@ -361,7 +361,7 @@ def figure_learning(results: dict[str, Any], out: Path, method: str, protocol: s
 
 def write_report(out: Path, results: dict[str, Any]) -> None:
     """Write report.md, report.html and figures/*.png from the collected results and the passes' files."""
-    from tclflex.experiment import write_atomic
+    from tclflex.core.io import write_atomic
 
     meta = results["meta"]
     figures = out / "figures"

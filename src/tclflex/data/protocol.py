@@ -13,8 +13,8 @@ from typing import Literal, get_args
 
 import numpy as np
 
+from tclflex.core.errors import ConfigError, DataError
 from tclflex.data import DistrictData
-from tclflex.errors import ConfigError, DataError
 
 ProtocolName = Literal["full-year", "test-split"]
 PROTOCOLS: tuple[str, ...] = get_args(ProtocolName)

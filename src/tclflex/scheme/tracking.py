@@ -12,14 +12,15 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from tclflex.control.building import BuildingControllers, LearningLogEntry
+from tclflex.control.building import BuildingControllers, ControllerConfig, LearningLogEntry
 from tclflex.control.parameters import ModelParameters
-from tclflex.control.qp import TrackingProblem, TrackingSolution
+from tclflex.control.problem import TrackingProblem, TrackingSolution
+from tclflex.control.qp import Solver, get_solver
+from tclflex.core.types import FloatArray
 from tclflex.data import schema
 from tclflex.forecast.base import Forecaster, OracleForecaster, window
 from tclflex.sim import District, step
 
-FloatArray = NDArray[np.float64]
 RequestSource = Callable[[int, int], FloatArray]
 """(hour, horizon) -> (B, T) the electricity shift asked of each building over the horizon."""
 
@@ -46,16 +47,16 @@ def true_parameters(district: District) -> ModelParameters:
 
 
 def controllers_for(
-    district: District, parameters: ModelParameters | None = None, **config: object
+    district: District, parameters: ModelParameters | None = None, *, solve: Solver | None = None, **config: object
 ) -> BuildingControllers:
-    """Controllers for every building of the district: rated powers and tank layout as the buildings know them."""
-    from tclflex.control.building import ControllerConfig
-
+    """Controllers for every building of the district: rated powers and tank layout as the buildings know them
+    (``solve``: a QP solver in place of the configured one)."""
     return BuildingControllers(
         rated_power_kw=np.array(district.nominal_power_kw),
         has_tank=np.array(district.has_tank),
         initial_parameters=parameters if parameters is not None else true_parameters(district),
         config=ControllerConfig(**config),  # type: ignore[arg-type]
+        solve=solve,
     )
 
 
@@ -183,15 +184,14 @@ def moving_average_requests(district: District, taps: int = 25) -> RequestSource
 def record_qp_instances(district: District, hours: slice, requests: RequestSource | None = None) -> TrackingProblem:
     """Every (building, hour) QP the controllers solve over ``hours`` (oracle forecasts, true parameters),
     following ``requests`` (default: the moving-average aggregator), as one batch."""
-    controllers = controllers_for(district, learn=False)
     recorded: list[TrackingProblem] = []
-    solve_fast = controllers._solve
+    solve_fast = get_solver(ControllerConfig().solver)
 
     def recording(problem: TrackingProblem) -> TrackingSolution:
         recorded.append(problem)
         return solve_fast(problem)
 
-    controllers._solve = recording
+    controllers = controllers_for(district, learn=False, solve=recording)
     source = requests if requests is not None else moving_average_requests(district)
     track_requests(district, controllers, source, OracleForecaster(district.data), hours)
     names = ("request_kwh", "efficiency", "u_low_kwh", "u_high_kwh", "x0_kwh", "capacity_kwh", "decay", "has_tank")

@@ -19,11 +19,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 import numpy as np
-from numpy.typing import NDArray
 
-from tclflex.errors import TclflexError
-
-FloatArray = NDArray[np.float64]
+from tclflex.core.errors import TclflexError
+from tclflex.core.types import FloatArray
 
 #: The five metrics of the 2020 score, in the release's order.
 SCORE_METRICS: tuple[str, ...] = (

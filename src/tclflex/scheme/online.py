@@ -18,22 +18,23 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from tclflex import cost
 from tclflex.aggregator import es
 from tclflex.aggregator.policy import PolicyLayout, initial_theta, plan_requests
-from tclflex.baselines import rbc_actions
-from tclflex.config import RunConfig
 from tclflex.control.building import ControllerConfig
 from tclflex.control.parameters import AdagradConfig, ModelParameters
+from tclflex.core import cost
+from tclflex.core.errors import ConfigError
+from tclflex.core.types import FloatArray
 from tclflex.data import DistrictData
-from tclflex.errors import ConfigError
-from tclflex.evaluate import Evaluation, rbc_raw_costs, score_district_net
-from tclflex.forecast.base import make_forecaster, no_storage_net_kwh
-from tclflex.loop import controllers_for, true_parameters
-from tclflex.offline_es import SameDayRollouts, training_district
+from tclflex.forecast.base import no_storage_net_kwh
+from tclflex.forecast.registry import make_forecaster
+from tclflex.scheme.config import RunConfig
+from tclflex.scheme.offline_es import SameDayRollouts, training_district
+from tclflex.scheme.tracking import controllers_for, true_parameters
 from tclflex.sim import District, simulate, step
+from tclflex.sim.evaluate import Evaluation, rbc_raw_costs, score_district_net
+from tclflex.sim.policies import rbc_actions
 
-FloatArray = NDArray[np.float64]
 Progress = Callable[[int, int, float], None]
 """(days done, days in all, score so far) -> None."""
 

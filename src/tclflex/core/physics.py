@@ -8,9 +8,9 @@ of any import from ``sim/``.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-FloatArray = NDArray[np.float64]
+from tclflex.core.types import FloatArray
 
 #: The COP the 2020 release uses where its formula gives a value below 0 or above 20.
 COP_LIMIT = 20.0

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from tclflex.aggregator.es import ESConfig
-from tclflex.errors import ConfigError
+from tclflex.core.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -47,7 +47,7 @@ class RunConfig:
         es_enabled: train the aggregator's policy online with the evolution strategy.
         es_same_day_offline: evaluate the N perturbations of an update on the same day, in parallel scenarios of
             a district built from the training months, while the online pass runs the unperturbed policy
-            (``tclflex.offline_es``); off in the paper's setup.
+            (``tclflex.scheme.offline_es``); off in the paper's setup.
         apportion: ``fixed`` (the paper's time-invariant Phi, Eq. (1c)) or ``flexibility`` (beyond the paper: Phi
             weighted each hour by what each building's tanks can still absorb or release, ``plan_requests``).
         aggregator: ``filter`` (the paper's Eqs. (1a)-(1c)) or ``mpc`` (beyond the paper: a receding-horizon LP

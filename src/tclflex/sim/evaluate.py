@@ -8,12 +8,12 @@ from typing import Any, Literal, get_args
 import numpy as np
 from numpy.typing import NDArray
 
-from tclflex import cost
-from tclflex.baselines import no_storage_actions, rbc_actions
+from tclflex.core import cost
+from tclflex.core.errors import ConfigError
 from tclflex.data import DistrictData
-from tclflex.errors import ConfigError
-from tclflex.protocol import default_hours, parse_hours, protocol_data
+from tclflex.data.protocol import default_hours, parse_hours, protocol_data
 from tclflex.sim import District, Trajectory, build_district, simulate
+from tclflex.sim.policies import no_storage_actions, rbc_actions
 
 PolicyName = Literal["none", "rbc"]
 POLICIES: tuple[str, ...] = get_args(PolicyName)

@@ -34,15 +34,16 @@ from typing import Any
 
 import numpy as np
 
-from tclflex import cost
-from tclflex.config import config_from_dict
+from tclflex.app.files import write_actions_csv, write_trace_csv
 from tclflex.control.parameters import PARAMETER_NAMES
+from tclflex.core import cost
+from tclflex.core.errors import ConfigError
+from tclflex.core.io import write_atomic
 from tclflex.data import DistrictData, load_folder, load_zone
-from tclflex.errors import ConfigError
-from tclflex.evaluate import evaluate_actions, policy_actions, protocol_period
-from tclflex.files import write_actions_csv, write_trace_csv
 from tclflex.forecast.base import no_storage_net_kwh
 from tclflex.scheme import SchemeRun, run_scheme, training_net_demand
+from tclflex.scheme.config import config_from_dict
+from tclflex.sim.evaluate import evaluate_actions, policy_actions, protocol_period
 
 Report = Callable[[str], None]
 
@@ -66,12 +67,6 @@ class Job:
 
 def _data(zone: str) -> DistrictData:
     return load_zone(int(zone)) if zone.isdigit() else load_folder(zone)
-
-
-def write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def write_replay(folder: Path, district: Any, hours: slice, actions: Any, score: float) -> None:
@@ -195,7 +190,7 @@ def plain_config(config: Any) -> Any:
 def stored_config_matches(stored: Any, config: Any) -> bool:
     """Whether a configuration read back from ``config.json`` is ``config``, keys added since it was written
     taking their defaults (so a folder from an older tclflex resumes when nothing it ran has changed)."""
-    from tclflex.config import RunConfig
+    from tclflex.scheme.config import RunConfig
 
     if not isinstance(stored, dict):
         return False

@@ -23,23 +23,18 @@ unchanged (on the bundled zones, after the second).
 
 from __future__ import annotations
 
-import contextlib
-import os
-import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from tclflex import cost
-from tclflex.errors import TclflexError
-from tclflex.evaluate import Evaluation, evaluate_actions, rbc_raw_costs
-from tclflex.sim import District
-
-FloatArray = NDArray[np.float64]
+from tclflex.aggregator.lp import SparseRows, quiet_highs
+from tclflex.core import cost
+from tclflex.core.errors import TclflexError
+from tclflex.core.protocols import DistrictArrays
+from tclflex.core.types import FloatArray
 
 
 class OracleError(TclflexError):
@@ -47,39 +42,36 @@ class OracleError(TclflexError):
 
 
 @dataclass(frozen=True)
-class OraclePlan:
-    """The perfect-foresight plan and its true score.
+class OracleSolution:
+    """The perfect-foresight plan, the best of the linearised LP's solves by its true score.
 
     Attributes:
-        evaluation: the replayed actions' score (``tclflex evaluate``'s code).
         actions: (N, B, 2) the plan as actions (fractions of capacity; 0 where a tank does not exist).
         planned_net_kwh: (N,) the district load the LP planned.
         replayed_net_kwh: (N,) the district load the simulator computed for the actions.
+        score: the replayed load's 2020 score x 100 against the reference.
         iteration_scores: the true score after each solve of the linearised LP.
         lp_objectives: each solve's LP objective (x 100, the linearised score).
         seconds: wall-clock seconds, all solves.
     """
 
-    evaluation: Evaluation
     actions: FloatArray
     planned_net_kwh: FloatArray
     replayed_net_kwh: FloatArray
+    score: float
     iteration_scores: list[float]
     lp_objectives: list[float]
     seconds: float
 
-    @property
-    def replay_gap_kwh(self) -> float:
-        """The largest hourly difference between the planned and the replayed district load."""
-        return float(np.abs(self.planned_net_kwh - self.replayed_net_kwh).max())
 
-    def to_json(self) -> dict[str, Any]:
-        """The evaluation (``tclflex evaluate --json`` keys) with the solve's seconds, scores and replay gap."""
-        return self.evaluation.to_json() | {
-            "seconds": self.seconds,
-            "iteration_scores": self.iteration_scores,
-            "max_replay_gap_kwh": self.replay_gap_kwh,
-        }
+Replay = Callable[[FloatArray], FloatArray]
+"""(N, B, 2) actions -> (N,) the district net load the simulator computes for them over the planned hours."""
+
+
+def replayed_score(district_net_kwh: FloatArray, reference_raw: dict[str, float]) -> float:
+    """The 2020 score x 100 of a (N,) district load against the reference's raw metrics (as ``tclflex evaluate``)."""
+    raw = {m: float(v) for m, v in cost.raw_costs(district_net_kwh).items()}
+    return 100.0 * float(cost.score(cost.relative_costs(raw, reference_raw)))
 
 
 @dataclass(frozen=True)
@@ -120,10 +112,17 @@ class _Layout:
         return self.block0 + self.n_blocks
 
 
-def perfect_foresight(
-    district: District, hours: slice, *, protocol: str = "full-year", iterations: int = 4
-) -> OraclePlan:
-    """The perfect-foresight plan over ``hours`` of the district (see the module docstring)."""
+def plan_perfect_foresight(
+    district: DistrictArrays,
+    hours: slice,
+    reference_raw: dict[str, float],
+    replay: Replay,
+    *,
+    iterations: int = 4,
+) -> OracleSolution:
+    """The perfect-foresight plan over ``hours`` of the district (see the module docstring), scored by replaying
+    each solve's actions (``replay``, the simulator) against the RBC's raw metrics over the same hours
+    (``reference_raw``)."""
     if iterations < 1:
         raise TclflexError(f"iterations must be at least 1, got {iterations}")
     t0 = time.perf_counter()
@@ -186,7 +185,7 @@ def perfect_foresight(
     lower[lay.r0 : lay.day0] = 0.0  # ramping and positive-part variables
     solver = _Solver(lp_rows.highs_lp(np.zeros(lay.size), lower, upper))
 
-    reference = rbc_raw_costs(district, hours)
+    reference = reference_raw
     base = np.zeros(lay.size)
     base[lay.r0 : lay.pos0] = 1.0 / reference["ramping"]
     base[lay.pos0 : lay.day0] = 1.0 / reference["net_electricity_consumption"]
@@ -203,7 +202,7 @@ def perfect_foresight(
     if (max0 <= 0).any():
         raise OracleError(f"district {district.name}: a 730-hour block's peak load is not positive; the "
                           "1-load-factor linearisation needs positive peaks")  # fmt: skip
-    best: tuple[float, FloatArray, FloatArray, FloatArray, Evaluation] | None = None
+    best: tuple[float, FloatArray, FloatArray, FloatArray] | None = None
     scores: list[float] = []
     objectives: list[float] = []
     for _ in range(iterations):
@@ -219,92 +218,25 @@ def perfect_foresight(
         actions = np.zeros((n, district.n_buildings, 2))
         for k, (b, j) in enumerate(tanks):
             actions[:, b, j] = balance[k] / cap[k]
-        evaluation, trajectory = evaluate_actions(district, actions, hours, protocol=protocol)
-        scores.append(evaluation.score)
+        replayed = replay(actions)
+        score = replayed_score(replayed, reference)
+        scores.append(score)
         objectives.append(100.0 * objective)
-        if best is None or evaluation.score < best[0]:
-            best = (evaluation.score, actions, planned, trajectory.district_net_kwh[0], evaluation)
+        if best is None or score < best[0]:
+            best = (score, actions, planned, replayed)
         if len(scores) >= 2 and abs(scores[-1] - scores[-2]) < 1e-9:
             break  # the linearisation no longer moves the plan
         mean0, max0 = block_stats(planned)
     assert best is not None
-    return OraclePlan(
-        evaluation=best[4],
+    return OracleSolution(
         actions=best[1],
         planned_net_kwh=best[2],
         replayed_net_kwh=best[3],
+        score=best[0],
         iteration_scores=scores,
         lp_objectives=objectives,
         seconds=time.perf_counter() - t0,
     )
-
-
-@contextlib.contextmanager
-def _stdout_silenced() -> Iterator[None]:
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
-            yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-
-
-class SparseRows:
-    """The rows of a sparse LP, collected as (row, column, value) triplets, with their bounds."""
-
-    def __init__(self) -> None:
-        self.rows: list[NDArray[np.int64]] = []
-        self.cols: list[NDArray[np.int64]] = []
-        self.vals: list[FloatArray] = []
-        self.lower: list[FloatArray] = []
-        self.upper: list[FloatArray] = []
-        self.n_rows = 0
-
-    def add(self, r: NDArray[np.int64], c: NDArray[np.int64], v: FloatArray | float) -> None:
-        """Coefficients v of the columns c in the rows r (broadcast)."""
-        self.rows.append(np.asarray(r, dtype=np.int64))
-        self.cols.append(np.asarray(c, dtype=np.int64))
-        self.vals.append(np.broadcast_to(np.asarray(v, dtype=np.float64), np.shape(r)).copy())
-
-    def close(self, lower: FloatArray, upper: FloatArray) -> None:
-        """The bounds of the next len(lower) rows, whose coefficients have been added."""
-        self.lower.append(np.asarray(lower, dtype=np.float64))
-        self.upper.append(np.asarray(upper, dtype=np.float64))
-        self.n_rows += len(lower)
-
-    def highs_lp(self, costs: FloatArray, col_lower: FloatArray, col_upper: FloatArray) -> Any:
-        """A ``highspy.HighsLp`` of these rows (column-wise), the costs and the column bounds."""
-        import highspy
-
-        rows, cols, vals = np.concatenate(self.rows), np.concatenate(self.cols), np.concatenate(self.vals)
-        n_cols = len(costs)
-        order = np.lexsort((rows, cols))
-        inf = highspy.kHighsInf
-        lp = highspy.HighsLp()
-        lp.num_col_, lp.num_row_ = n_cols, self.n_rows
-        lp.col_cost_ = np.asarray(costs, dtype=np.float64)
-        lp.col_lower_, lp.col_upper_ = np.clip(col_lower, -inf, inf), np.clip(col_upper, -inf, inf)
-        lp.row_lower_ = np.clip(np.concatenate(self.lower), -inf, inf)
-        lp.row_upper_ = np.clip(np.concatenate(self.upper), -inf, inf)
-        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-        lp.a_matrix_.start_ = np.searchsorted(cols[order], np.arange(n_cols + 1)).astype(np.int32)
-        lp.a_matrix_.index_ = rows[order].astype(np.int32)
-        lp.a_matrix_.value_ = vals[order]
-        return lp
-
-
-def quiet_highs() -> Any:
-    """A single-threaded ``highspy.Highs`` that prints nothing."""
-    import highspy
-
-    with _stdout_silenced():  # HiGHS prints a banner on construction, before any option can stop it
-        h = highspy.Highs()  # type: ignore[no-untyped-call]
-    h.setOptionValue("output_flag", False)
-    h.setOptionValue("threads", 1)
-    return h
 
 
 class _Solver:

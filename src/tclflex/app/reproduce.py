@@ -1,10 +1,10 @@
 """``tclflex reproduce``: every method of the paper's Table III on the four zones, both protocols and five seeds,
-then a report (``tclflex.report``) with Tables II and III beside the paper's, Figure 4 and the plots a reader wants.
+then a report (``tclflex.app.report``) with Tables II and III beside the paper's, Figure 4 and the plots a reader wants.
 
 Output folder layout:
 
     OUT/runs/{method}/...           each learning method's passes, in the layout of ``tclflex run --out``
-                                    (``tclflex.experiment``): finished passes are reused on a rerun; a folder
+                                    (``tclflex.app.experiment``): finished passes are reused on a rerun; a folder
                                     made with another configuration or period is moved to ``{method}.stale``
     OUT/results.json                every number of the report (Table II, Table III per seed and summarised)
     OUT/passes.csv                  one row per pass: method, zone, protocol, seed, score, the five metrics
@@ -33,12 +33,14 @@ from typing import Any
 
 import numpy as np
 
-from tclflex import cost, experiment
-from tclflex.config import BuildingsConfig, RunConfig
+from tclflex.app import experiment
+from tclflex.core import cost
+from tclflex.core.errors import ConfigError
+from tclflex.core.io import write_atomic
 from tclflex.data import ZONES, load_zone
-from tclflex.errors import ConfigError
-from tclflex.evaluate import protocol_period
-from tclflex.protocol import PROTOCOLS
+from tclflex.data.protocol import PROTOCOLS
+from tclflex.scheme.config import BuildingsConfig, RunConfig
+from tclflex.sim.evaluate import protocol_period
 
 Say = Callable[[str], None]
 
@@ -74,8 +76,8 @@ MPC_WEEKLY = RunConfig(
 @dataclass(frozen=True)
 class Method:
     """A row of Table III: ``kind`` is ``scheme``, ``td3`` or ``ppo`` (learning, run through
-    ``tclflex.experiment``), ``none`` / ``rbc`` (deterministic baselines, simulated directly) or ``oracle`` (the
-    perfect-foresight LP, ``tclflex.oracle``, one solve per zone and protocol, kept on disk)."""
+    ``tclflex.app.experiment``), ``none`` / ``rbc`` (deterministic baselines, simulated directly) or ``oracle`` (the
+    perfect-foresight LP, ``tclflex.aggregator.oracle``, one solve per zone and protocol, kept on disk)."""
 
     name: str
     label: str
@@ -240,7 +242,7 @@ def _deterministic(method: Method, plan: Plan) -> list[dict[str, Any]]:
 
 
 def _oracle_job(zone: str, protocol: str, hours_option: str | None, folder: str) -> dict[str, Any]:
-    from tclflex.oracle import perfect_foresight
+    from tclflex.baselines.oracle import perfect_foresight
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     district, hours = protocol_period(load_zone(int(zone)), protocol, hours_option)
@@ -249,7 +251,7 @@ def _oracle_job(zone: str, protocol: str, hours_option: str | None, folder: str)
     path.mkdir(parents=True, exist_ok=True)
     experiment.write_replay(path, district, hours, plan.actions, plan.evaluation.score)
     result = plan.to_json() | {"seed": 0, "hours_option": hours_option}
-    experiment.write_atomic(path / "result.json", json.dumps(result, indent=2))
+    write_atomic(path / "result.json", json.dumps(result, indent=2))
     return result
 
 
@@ -306,7 +308,8 @@ def _table_ii(plan: Plan, out: Path, say: Say) -> dict[str, Any]:
 
     from tclflex.forecast.boosted import MODEL_FILE, shipped_boosted_dir
     from tclflex.forecast.evaluation import score, shipped_models, table_ii_predictors
-    from tclflex.forecast.train import all_series, weight_files
+    from tclflex.forecast.weights import weight_files
+    from tclflex.forecast.workflow import all_series
 
     models = shipped_models()
     boosted = shipped_boosted_dir() if (shipped_boosted_dir() / MODEL_FILE).is_file() else None
@@ -322,7 +325,7 @@ def _table_ii(plan: Plan, out: Path, say: Say) -> dict[str, Any]:
     t0 = time.perf_counter()
     predictors = table_ii_predictors(models, boosted)
     result = {"weights": digest, "zones": zones, "scores": score(all_series(tuple(zones)), predictors)}
-    experiment.write_atomic(path, json.dumps(result, indent=2))
+    write_atomic(path, json.dumps(result, indent=2))
     say(f"Table II: forecasters scored on zones {zones} ({time.perf_counter() - t0:.1f} s)")
     return result
 
@@ -336,7 +339,7 @@ def reproduce(
 ) -> dict[str, Any]:
     """Run (or finish) every method of the plan and write the report; returns the collected results.
     ``report_only``: run nothing, write the report from the passes on disk (rows with fewer seeds say so)."""
-    from tclflex.report import write_report
+    from tclflex.app.report import write_report
 
     _check_installed()
     tell = say or (lambda _m: None)
@@ -386,7 +389,7 @@ def reproduce(
 
 
 def _write_numbers(out: Path, results: dict[str, Any]) -> None:
-    experiment.write_atomic(out / "results.json", json.dumps(results, indent=2))
+    write_atomic(out / "results.json", json.dumps(results, indent=2))
     with (out / "passes.csv").open("w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(["method", "zone", "protocol", "seed", "hours", "score", *cost.SCORE_METRICS])
