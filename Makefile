@@ -1,7 +1,8 @@
 # The two set-up commands of the README:
 #   make demo   creates .venv, installs tclflex, runs the main job on the bundled data (no storage for all
 #               zones, then the paper's scheme on zone 1, one seed, written to results/demo)
-#   make test   creates .venv, installs the development extras, runs lint, type check and tests
+#   make test   creates .venv, installs the development extras, runs lint (with the import contracts of
+#               pyproject.toml), type check and tests
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
@@ -24,6 +25,7 @@ test: $(BIN)/python
 lint:
 	$(BIN)/ruff check src tests benchmarks scripts
 	$(BIN)/ruff format --check src tests benchmarks scripts
+	$(BIN)/lint-imports --no-logo --no-cache
 
 typecheck:
 	$(BIN)/mypy

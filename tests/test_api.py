@@ -1,0 +1,61 @@
+"""The public API and the package's layout: what ``import tclflex`` offers, ``python -m tclflex``, the layers."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import tclflex
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_every_public_name_resolves_with_a_docstring() -> None:
+    for name in tclflex.__all__:
+        value = getattr(tclflex, name)
+        if callable(value) and not isinstance(value, type(tclflex.FloatArray)):
+            assert (value.__doc__ or "").strip(), f"tclflex.{name} has no docstring"
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        _ = tclflex.nope  # type: ignore[attr-defined]
+
+
+def test_the_public_api_runs_a_policy_end_to_end() -> None:
+    """Load, build, score: the names a user reaches first, through ``tclflex`` alone."""
+    district, hours = tclflex.protocol_period(tclflex.load_zone(1), "full-year", "0:48")
+    evaluation, _ = tclflex.evaluate_actions(
+        district, tclflex.rbc_actions(district.data.hour[hours], district.n_buildings), hours, protocol="full-year"
+    )
+    assert evaluation.score == pytest.approx(100.0)  # the RBC against itself
+    with pytest.raises(tclflex.TclflexError):
+        tclflex.protocol_period(tclflex.load_zone(1), "full-year", "5:6")
+
+
+def test_python_dash_m_tclflex_is_the_command() -> None:
+    out = subprocess.run([sys.executable, "-m", "tclflex", "--help"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "usage: tclflex" in out.stdout
+
+
+def test_the_import_contracts_hold_and_catch_an_upward_import(tmp_path: Path) -> None:
+    """``lint-imports`` keeps the layers of pyproject.toml; an import from the simulator up into the closed loop,
+    even inside a function, breaks them (checked on a copy of the package)."""
+    lint = Path(sys.executable).with_name("lint-imports")
+    ok = subprocess.run([lint, "--no-logo", "--no-cache"], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert ok.returncode == 0, ok.stdout + ok.stderr
+    copy = tmp_path / "src"
+    shutil.copytree(ROOT / "src" / "tclflex", copy / "tclflex")
+    core = copy / "tclflex" / "sim" / "core.py"
+    core.write_text(
+        core.read_text() + "\n\ndef _upward() -> None:\n    from tclflex.scheme import online  # noqa: F401\n"
+    )
+    (tmp_path / "pyproject.toml").write_text((ROOT / "pyproject.toml").read_text())
+    env = {"PYTHONPATH": str(copy), "PATH": str(Path(sys.executable).parent)}
+    broken = subprocess.run(
+        [lint, "--no-logo", "--no-cache"], capture_output=True, text=True, cwd=tmp_path, env=env, timeout=300
+    )
+    assert broken.returncode != 0
+    assert "tclflex.sim.core -> tclflex.scheme.online" in broken.stdout
