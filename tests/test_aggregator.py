@@ -11,7 +11,7 @@ from tclflex.aggregator import es
 from tclflex.aggregator.policy import PolicyLayout, initial_theta, plan_requests
 from tclflex.core.errors import ConfigError
 from tclflex.forecast.base import OracleForecaster, no_storage_net_kwh
-from tclflex.scheme.config import RunConfig, config_from_dict, load_config
+from tclflex.scheme.config import RunConfig, config_from_dict, load_config, named_configs
 from tclflex.scheme.tracking import moving_average_requests
 from tclflex.sim import District
 
@@ -191,15 +191,45 @@ def test_shipped_configurations_load() -> None:
 
     from tclflex.forecast.registry import FORECASTER_NAMES
 
-    folder = Path(__file__).resolve().parents[1] / "configs"
+    folder = Path(__file__).resolve().parents[1] / "configs"  # the repository's link to the shipped ones
     configs = {p.stem: load_config(p) for p in sorted(folder.glob("*.toml"))}
-    assert len(configs) >= 8
+    assert len(configs) >= 9
+    assert set(configs) == set(named_configs())
+    assert all(load_config(name) == config for name, config in configs.items())  # by name, from any folder
     for config in configs.values():
         assert config.forecaster in FORECASTER_NAMES
     assert (configs["mpc"].mpc_horizon_h, configs["mpc"].forecaster) == (24, "oracle")
     weekly = configs["mpc_weekly"]
     assert (weekly.aggregator, weekly.mpc_horizon_h, weekly.forecaster) == ("mpc", 36, "seq2seq+weekly")
     assert not configs["mpc_weekly_true_parameters"].buildings.learn_parameters
-    from tclflex.app.reproduce import MPC_WEEKLY
+    from tclflex.app.reproduce import default_methods
 
-    assert weekly == MPC_WEEKLY  # the report's best row is the file's configuration
+    rows = {m.name: m.config for m in default_methods(quick=True)}
+    assert rows["mpc_seq2seq_weekly"] == weekly  # the report's best row is the file's configuration
+    assert rows["ours_seq2seq"] == configs["paper"] == RunConfig(forecaster="seq2seq")  # the paper's defaults
+    assert rows["ours_oracle"] == RunConfig()
+    assert rows["flex_no_es_seq2seq_yday"] == RunConfig(
+        forecaster="seq2seq+yesterday", apportion="flexibility", es_enabled=False
+    )
+
+
+def test_configuration_errors_name_the_file_key_value_and_choices(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)  # a named configuration is found from any folder
+    assert load_config("mpc_weekly").mpc_horizon_h == 36
+    with pytest.raises(ConfigError, match=r"no configuration named 'nope'; the named ones are .*mpc_weekly"):
+        load_config("nope")
+    bad = tmp_path / "bad.toml"
+    bad.write_text('aggregator = "lp"\n')
+    with pytest.raises(ConfigError, match=r"bad.toml: aggregator must be one of 'filter', 'mpc'; got 'lp'"):
+        load_config(bad)
+    bad.write_text('[buildings]\nqp_solver = "osqp"\n')
+    with pytest.raises(ConfigError, match=r"buildings.qp_solver must be one of 'active-set', 'cvxpy'; got 'osqp'"):
+        load_config(bad)
+    bad.write_text('forecaster = "prophet"\n')
+    with pytest.raises(ConfigError, match=r"bad.toml: forecaster must be one of oracle, .*seq2seq\+weekly.*'prophet'"):
+        load_config(bad)
+    bad.write_text("[es]\nsigmaa = 0.1\n")
+    with pytest.raises(ConfigError, match=r"unknown configuration key 'es.sigmaa' \(the keys of \[es\]: learning_rate"):
+        load_config(bad)

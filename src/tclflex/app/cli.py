@@ -22,6 +22,7 @@ from tclflex.data.protocol import PROTOCOLS
 from tclflex.forecast.boosted import BoostConfig
 from tclflex.forecast.registry import FORECASTER_NAMES
 from tclflex.forecast.targets import LOSSES
+from tclflex.scheme.config import named_configs
 from tclflex.sim import District, Trajectory
 from tclflex.sim.evaluate import POLICIES, Evaluation, evaluate_actions, policy_actions, protocol_period
 
@@ -400,7 +401,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_pass_options(run)
     run.add_argument("--forecaster", choices=list(FORECASTER_NAMES), help="overrides the configuration's (oracle)")
-    run.add_argument("--config", metavar="FILE", help="hyper-parameters, TOML or YAML (unknown keys are errors)")
+    run.add_argument(
+        "--config",
+        metavar="NAME|FILE",
+        help=f"a named configuration ({', '.join(named_configs())}) or a TOML / YAML file (unknown keys are "
+        "errors); default: the paper's scheme with oracle forecasts",
+    )
     run.set_defaults(func=_cmd_run)
 
     bl = sub.add_parser(

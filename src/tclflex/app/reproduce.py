@@ -27,7 +27,7 @@ import shutil
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +39,7 @@ from tclflex.core.errors import ConfigError
 from tclflex.core.io import write_atomic
 from tclflex.data import ZONES, load_zone
 from tclflex.data.protocol import PROTOCOLS
-from tclflex.scheme.config import BuildingsConfig, RunConfig
+from tclflex.scheme.config import load_config
 from tclflex.sim.evaluate import protocol_period
 
 Say = Callable[[str], None]
@@ -63,14 +63,6 @@ PAPER_FIGURE_4_MEAN = {
     "net_electricity_consumption": 101.25,
 }
 QUICK_HOURS = "4344:4680"  # two weeks from 1 July, full year
-#: Beyond the paper, the best online configuration: ``configs/mpc_weekly.toml`` (a test ties the two).
-MPC_WEEKLY = RunConfig(
-    aggregator="mpc",
-    mpc_horizon_h=36,
-    forecaster="seq2seq+weekly",
-    es_enabled=False,
-    buildings=BuildingsConfig(pem_learning_rate=0.05),
-)
 
 
 @dataclass(frozen=True)
@@ -101,53 +93,55 @@ def default_methods(quick: bool) -> tuple[Method, ...]:
     from tclflex.baselines.rl import PPOConfig, RLConfig
 
     rl = RLConfig(ppo=PPOConfig(n_steps=96, batch_size=32, n_epochs=2)) if quick else RLConfig()
+    paper, flexibility = load_config("paper"), load_config("flexibility")
+    flex_no_es, mpc_weekly = load_config("flexibility_no_es"), load_config("mpc_weekly")  # the best online one
     methods = [
         Method("perfect_foresight", "Perfect foresight (LP bound)", "oracle"),
         Method("no_storage", "No storage", "none"),
         Method("rbc", "RBC", "rbc"),
-        Method("ours_oracle", "Ours (oracle forecasts)", "scheme", RunConfig(forecaster="oracle")),
-        Method("ours_seq2seq", "Ours (learned forecasts)", "scheme", RunConfig(forecaster="seq2seq")),
+        Method("ours_oracle", "Ours (oracle forecasts)", "scheme", paper.replace(forecaster="oracle")),
+        Method("ours_seq2seq", "Ours (learned forecasts)", "scheme", paper.replace(forecaster="seq2seq")),
         Method(
             "ours_flex_oracle",
             "Ours + flexibility apportioning (oracle forecasts)",
             "scheme",
-            RunConfig(forecaster="oracle", apportion="flexibility"),
+            flexibility.replace(forecaster="oracle"),
         ),
         Method(
             "ours_flex_seq2seq",
             "Ours + flexibility apportioning (learned forecasts)",
             "scheme",
-            RunConfig(forecaster="seq2seq", apportion="flexibility"),
+            flexibility.replace(forecaster="seq2seq"),
         ),
         Method(
             "flex_no_es_oracle",
             "Ours + flexibility apportioning, ES off (oracle forecasts)",
             "scheme",
-            RunConfig(forecaster="oracle", apportion="flexibility", es_enabled=False),
+            flex_no_es.replace(forecaster="oracle"),
         ),
         Method(
             "flex_no_es_seq2seq",
             "Ours + flexibility apportioning, ES off (learned forecasts)",
             "scheme",
-            RunConfig(forecaster="seq2seq", apportion="flexibility", es_enabled=False),
+            flex_no_es.replace(forecaster="seq2seq"),
         ),
         Method(
             "flex_no_es_seq2seq_yday",
             "Ours + flexibility apportioning, ES off (learned forecasts, yesterday beyond 12 h)",
             "scheme",
-            RunConfig(forecaster="seq2seq+yesterday", apportion="flexibility", es_enabled=False),
+            flex_no_es.replace(forecaster="seq2seq+yesterday"),
         ),
         Method(
             "mpc_oracle",
             "Receding-horizon LP aggregator, 36 h (oracle forecasts)",
             "scheme",
-            replace(MPC_WEEKLY, forecaster="oracle"),
+            mpc_weekly.replace(forecaster="oracle"),
         ),
         Method(
             "mpc_seq2seq_weekly",
             "Receding-horizon LP aggregator, 36 h (learned forecasts, weekly beyond 12 h)",
             "scheme",
-            MPC_WEEKLY,
+            mpc_weekly,
         ),
         Method("ppo", "PPO", "ppo", rl),
     ]

@@ -1,8 +1,11 @@
 """Configuration of a closed-loop run: frozen dataclasses, one docstring per field, read from TOML or YAML.
 
 A configuration file has the top-level keys of :class:`RunConfig`, with the sections ``[es]`` and
-``[buildings]``; an unknown key anywhere is an error. Every run writes its resolved configuration next to its
-results (``to_dict``).
+``[buildings]``; an unknown key anywhere is an error, and so is a value of the wrong type or outside a key's
+choices (the message names the file, the key, the value and what is allowed). The named configurations ship
+inside the package (``tclflex/configs/NAME.toml``, :func:`named_configs`): ``load_config("mpc_weekly")`` works
+from any folder, and a path works too. Every run writes its resolved configuration next to its results
+(``to_dict``).
 """
 
 from __future__ import annotations
@@ -11,8 +14,9 @@ import dataclasses
 import json
 import tomllib
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args, get_origin, get_type_hints
 
 from tclflex.aggregator.es import ESConfig
 from tclflex.core.errors import ConfigError
@@ -33,7 +37,7 @@ class BuildingsConfig:
     learn_parameters: bool = True
     parameter_spread: float = 0.2
     pem_learning_rate: float = 0.01
-    qp_solver: str = "active-set"
+    qp_solver: Literal["active-set", "cvxpy"] = "active-set"
     qp_eps: float = 1e-6
 
 
@@ -66,8 +70,8 @@ class RunConfig:
     horizon_h: int = 12
     es_enabled: bool = True
     es_same_day_offline: bool = False
-    apportion: str = "fixed"
-    aggregator: str = "filter"
+    apportion: Literal["fixed", "flexibility"] = "fixed"
+    aggregator: Literal["filter", "mpc"] = "filter"
     mpc_horizon_h: int = 48
     mpc_warm_start: bool = True
     hourly_gain: bool = False
@@ -75,6 +79,10 @@ class RunConfig:
     buildings: BuildingsConfig = field(default_factory=BuildingsConfig)
 
     def __post_init__(self) -> None:
+        from tclflex.forecast.registry import FORECASTER_NAMES
+
+        if self.forecaster not in FORECASTER_NAMES:
+            raise ConfigError(f"forecaster must be one of {', '.join(FORECASTER_NAMES)}; got {self.forecaster!r}")
         if self.horizon_h < 1:
             raise ConfigError(f"horizon_h must be at least 1, got {self.horizon_h}")
         if self.apportion not in ("fixed", "flexibility"):
@@ -95,30 +103,42 @@ class RunConfig:
         return dataclasses.replace(self, **changes)
 
 
+def _choices(cls: type[Any], name: str) -> tuple[Any, ...] | None:
+    """The allowed values of a ``Literal`` field, or None."""
+    hint = get_type_hints(cls)[name]
+    return get_args(hint) if get_origin(hint) is Literal else None
+
+
 def _build(cls: type[Any], values: dict[str, Any], where: str) -> Any:
     if not isinstance(values, dict):
         raise ConfigError(f"{where or 'the configuration'} must be a table of keys")
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - set(fields))
     if unknown:
-        raise ConfigError(f"unknown configuration key {(where + '.' if where else '') + unknown[0]!r}")
+        key = (where + "." if where else "") + unknown[0]
+        raise ConfigError(f"unknown configuration key {key!r} (the keys{' of [' + where + ']' if where else ''}: "
+                          f"{', '.join(fields)})")  # fmt: skip
     kwargs: dict[str, Any] = {}
     for name, value in values.items():
+        key = f"{where + '.' if where else ''}{name}"
         nested = {"es": ESConfig, "buildings": BuildingsConfig}.get(name) if cls is RunConfig else None
         if nested is not None:
             kwargs[name] = _build(nested, value, name)
             continue
         default = getattr(cls(), name)
         if isinstance(default, bool) and not isinstance(value, bool):
-            raise ConfigError(f"{where + '.' if where else ''}{name} must be true or false, got {value!r}")
+            raise ConfigError(f"{key} must be true or false, got {value!r}")
         if isinstance(default, (int, float)) and not isinstance(default, bool):
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ConfigError(f"{where + '.' if where else ''}{name} must be a number, got {value!r}")
+                raise ConfigError(f"{key} must be a number, got {value!r}")
             if isinstance(default, int) and not isinstance(default, bool) and value != int(value):
-                raise ConfigError(f"{where + '.' if where else ''}{name} must be an integer, got {value!r}")
+                raise ConfigError(f"{key} must be an integer, got {value!r}")
             value = type(default)(value)
         if isinstance(default, str) and not isinstance(value, str):
-            raise ConfigError(f"{where + '.' if where else ''}{name} must be text, got {value!r}")
+            raise ConfigError(f"{key} must be text, got {value!r}")
+        choices = _choices(cls, name)
+        if choices is not None and value not in choices:
+            raise ConfigError(f"{key} must be one of {', '.join(map(repr, choices))}; got {value!r}")
         kwargs[name] = value
     return cls(**kwargs)
 
@@ -128,8 +148,32 @@ def config_from_dict(values: dict[str, Any]) -> RunConfig:
     return _build(RunConfig, values, "")  # type: ignore[no-any-return]
 
 
-def load_config(path: str | Path) -> RunConfig:
-    """Read a TOML (``.toml``) or YAML (``.yaml``/``.yml``) configuration file of the scheme."""
+def named_configs_dir() -> Path:
+    """The folder of the named configurations shipped in the package."""
+    return Path(str(resources.files("tclflex").joinpath("configs")))
+
+
+def named_configs() -> tuple[str, ...]:
+    """The names of the shipped configurations (``paper``, ``mpc_weekly``, ...)."""
+    return tuple(sorted(p.stem for p in named_configs_dir().glob("*.toml")))
+
+
+def config_path(name_or_path: str | Path) -> Path:
+    """The file of a named configuration (a bare name such as ``mpc_weekly``) or the path given."""
+    text = str(name_or_path)
+    if isinstance(name_or_path, str) and Path(text).suffix == "" and "/" not in text and "\\" not in text:
+        path = named_configs_dir() / f"{text}.toml"
+        if not path.is_file():
+            raise ConfigError(f"no configuration named {text!r}; the named ones are {', '.join(named_configs())}, "
+                              "or give a .toml / .yaml file")  # fmt: skip
+        return path
+    return Path(name_or_path)
+
+
+def load_config(name_or_path: str | Path) -> RunConfig:
+    """Read a configuration of the scheme: a named one (``load_config("mpc_weekly")``, :func:`named_configs`) or
+    a TOML (``.toml``) or YAML (``.yaml``/``.yml``) file."""
+    path = config_path(name_or_path)
     try:
         return config_from_dict(read_table(path))
     except ConfigError as exc:
