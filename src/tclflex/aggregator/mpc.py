@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from tclflex.aggregator.base import DayOutcome, HourObservation
+from tclflex.aggregator.filter import FilterAggregator
 from tclflex.aggregator.lp import SparseRows, quiet_highs
 from tclflex.control.problem import TrackingProblem
 from tclflex.core import cost
@@ -303,3 +305,40 @@ class RecedingHorizonPlanner:
         for k, (b, j) in enumerate(tanks):
             u[b, :, j] = x[k] - decay[k] * x_prev[k]
         return u
+
+
+class MpcAggregator:
+    """The receding-horizon LP as an aggregator (see the module docstring): each hour the buildings' virtual
+    batteries over ``horizon_h`` hours and the forecast district no-storage demand go into the LP; each building
+    is asked for the electricity its planned tank energy shifts over the QP's horizon. Where the LP fails, the
+    hour's requests are the ``fallback`` filter's (which keeps its own ES, if any)."""
+
+    needs_flexibility = True  # the fallback filter apportions by flexibility
+
+    def __init__(
+        self, planner: RecedingHorizonPlanner, fallback: FilterAggregator, horizon_h: int, forecaster_name: str = ""
+    ) -> None:
+        self.planner = planner
+        self.fallback = fallback
+        self.horizon_h = horizon_h
+        self.forecaster_name = forecaster_name
+
+    def plan(self, observation: HourObservation) -> FloatArray:
+        self.fallback.start_hour(observation)
+        h_mpc = self.horizon_h
+        batteries = observation.virtual_batteries(h_mpc)
+        idle_forecast = observation.net_forecast_kwh(h_mpc).sum(axis=0)
+        if not np.isfinite(idle_forecast).all():
+            raise ConfigError(f"the mpc aggregator needs {h_mpc} h of net-demand forecasts; {self.forecaster_name} "
+                              "has fewer (use seq2seq+yesterday or seq2seq+weekly)")  # fmt: skip
+        u_plan = self.planner.plan(observation.run_hour, batteries, idle_forecast)
+        if u_plan is None:  # the LP did not solve: the filter's requests
+            return self.fallback.requests(observation)
+        t_h = observation.past_net_kwh.shape[1]
+        return np.asarray((u_plan[:, :t_h] / batteries.efficiency[:, :t_h]).sum(axis=2))[None]
+
+    def record(self, district_net_kwh: FloatArray) -> None:
+        self.planner.record(float(district_net_kwh[0]))
+
+    def end_of_day(self, outcome: DayOutcome) -> None:
+        self.fallback.end_of_day(outcome)

@@ -63,6 +63,11 @@ class OracleSolution:
     lp_objectives: list[float]
     seconds: float
 
+    @property
+    def replay_gap_kwh(self) -> float:
+        """The largest hourly difference between the planned and the replayed district load."""
+        return float(np.abs(self.planned_net_kwh - self.replayed_net_kwh).max())
+
 
 Replay = Callable[[FloatArray], FloatArray]
 """(N, B, 2) actions -> (N,) the district net load the simulator computes for them over the planned hours."""

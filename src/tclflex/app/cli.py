@@ -22,7 +22,7 @@ from tclflex.data.protocol import PROTOCOLS
 from tclflex.forecast.boosted import BoostConfig
 from tclflex.forecast.registry import FORECASTER_NAMES
 from tclflex.forecast.targets import LOSSES
-from tclflex.scheme.config import named_configs
+from tclflex.scheme.config import AGGREGATORS, named_configs
 from tclflex.sim import District, Trajectory
 from tclflex.sim.evaluate import POLICIES, Evaluation, evaluate_actions, policy_actions, protocol_period
 
@@ -95,9 +95,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
     config = load_config(args.config) if args.config else RunConfig()
     if args.forecaster is not None:
         config = config.replace(forecaster=args.forecaster)
-    if config.forecaster not in FORECASTER_NAMES:
-        raise ConfigError(f"forecaster must be one of {FORECASTER_NAMES}, got {config.forecaster!r}")
-    return _run_jobs(args, config, "scheme", f"ours ({config.forecaster})")
+    if args.aggregator is not None:
+        config = config.replace(aggregator=args.aggregator)
+    label = (
+        f"ours ({config.forecaster})"
+        if config.aggregator in AGGREGATORS
+        else f"{config.aggregator} ({config.forecaster})"
+    )
+    return _run_jobs(args, config, "scheme", label)
 
 
 def _cmd_baseline(args: argparse.Namespace) -> int:
@@ -406,6 +411,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="NAME|FILE",
         help=f"a named configuration ({', '.join(named_configs())}) or a TOML / YAML file (unknown keys are "
         "errors); default: the paper's scheme with oracle forecasts",
+    )
+    run.add_argument(
+        "--aggregator",
+        metavar="NAME|module:Class",
+        help=f"overrides the configuration's (filter): one of {', '.join(AGGREGATORS)}, or an aggregator of your own "
+        "(a class implementing tclflex.aggregator.base.Aggregator, built from an AggregatorContext)",
     )
     run.set_defaults(func=_cmd_run)
 

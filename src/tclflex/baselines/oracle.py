@@ -3,45 +3,25 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
 
-from tclflex.aggregator.oracle import OracleError, plan_perfect_foresight
+from tclflex.aggregator.oracle import OracleError, OracleSolution, plan_perfect_foresight
 from tclflex.core.types import FloatArray
 from tclflex.sim import District, simulate
 from tclflex.sim.evaluate import Evaluation, rbc_raw_costs, score_district_net
 
-__all__ = ["OracleError", "OraclePlan", "perfect_foresight"]
+__all__ = ["OracleError", "OraclePlan", "OracleSolution", "perfect_foresight"]
 
 
 @dataclass(frozen=True)
-class OraclePlan:
-    """The perfect-foresight plan and its true score.
-
-    Attributes:
-        evaluation: the replayed actions' score (``tclflex evaluate``'s code).
-        actions: (N, B, 2) the plan as actions (fractions of capacity; 0 where a tank does not exist).
-        planned_net_kwh: (N,) the district load the LP planned.
-        replayed_net_kwh: (N,) the district load the simulator computed for the actions.
-        iteration_scores: the true score after each solve of the linearised LP.
-        lp_objectives: each solve's LP objective (x 100, the linearised score).
-        seconds: wall-clock seconds, all solves.
-    """
+class OraclePlan(OracleSolution):
+    """The perfect-foresight plan (``OracleSolution``: actions, planned and replayed loads, the solves' scores)
+    with its evaluation, the replayed actions' score as ``tclflex evaluate`` computes it."""
 
     evaluation: Evaluation
-    actions: FloatArray
-    planned_net_kwh: FloatArray
-    replayed_net_kwh: FloatArray
-    iteration_scores: list[float]
-    lp_objectives: list[float]
-    seconds: float
-
-    @property
-    def replay_gap_kwh(self) -> float:
-        """The largest hourly difference between the planned and the replayed district load."""
-        return float(np.abs(self.planned_net_kwh - self.replayed_net_kwh).max())
 
     def to_json(self) -> dict[str, Any]:
         """The evaluation (``tclflex evaluate --json`` keys) with the solve's seconds, scores and replay gap."""
@@ -63,12 +43,4 @@ def perfect_foresight(
 
     solution = plan_perfect_foresight(district, hours, reference, replay, iterations=iterations)
     evaluation = score_district_net(solution.replayed_net_kwh, reference, zone=district.name, protocol=protocol)
-    return OraclePlan(
-        evaluation=evaluation,
-        actions=solution.actions,
-        planned_net_kwh=solution.planned_net_kwh,
-        replayed_net_kwh=solution.replayed_net_kwh,
-        iteration_scores=solution.iteration_scores,
-        lp_objectives=solution.lp_objectives,
-        seconds=solution.seconds,
-    )
+    return OraclePlan(**{f.name: getattr(solution, f.name) for f in fields(solution)}, evaluation=evaluation)

@@ -21,6 +21,9 @@ from typing import Any, Literal, get_args, get_origin, get_type_hints
 from tclflex.aggregator.es import ESConfig
 from tclflex.core.errors import ConfigError
 
+#: The aggregators built in (``scheme.parts.make_aggregator``).
+AGGREGATORS: tuple[str, ...] = ("filter", "mpc")
+
 
 @dataclass(frozen=True)
 class BuildingsConfig:
@@ -55,7 +58,9 @@ class RunConfig:
         apportion: ``fixed`` (the paper's time-invariant Phi, Eq. (1c)) or ``flexibility`` (beyond the paper: Phi
             weighted each hour by what each building's tanks can still absorb or release, ``plan_requests``).
         aggregator: ``filter`` (the paper's Eqs. (1a)-(1c)) or ``mpc`` (beyond the paper: a receding-horizon LP
-            over the buildings' virtual batteries, ``aggregator/mpc.py``; the ES and ``apportion`` do not apply).
+            over the buildings' virtual batteries, ``aggregator/mpc.py``; the ES and ``apportion`` do not apply),
+            or ``module:Class``, a user's aggregator (``aggregator.base.Aggregator``) built from the run's
+            ``AggregatorContext``.
         mpc_horizon_h: the ``mpc`` aggregator's window H [h] (>= horizon_h).
         mpc_warm_start: start each hour's LP from the last hour's optimal basis (a pass 2.5x faster; the same optimum to
             the solver's tolerance, though a tie between optimal plans may break the other way); off: every LP
@@ -71,7 +76,7 @@ class RunConfig:
     es_enabled: bool = True
     es_same_day_offline: bool = False
     apportion: Literal["fixed", "flexibility"] = "fixed"
-    aggregator: Literal["filter", "mpc"] = "filter"
+    aggregator: str = "filter"
     mpc_horizon_h: int = 48
     mpc_warm_start: bool = True
     hourly_gain: bool = False
@@ -87,8 +92,10 @@ class RunConfig:
             raise ConfigError(f"horizon_h must be at least 1, got {self.horizon_h}")
         if self.apportion not in ("fixed", "flexibility"):
             raise ConfigError(f"apportion must be 'fixed' or 'flexibility', got {self.apportion!r}")
-        if self.aggregator not in ("filter", "mpc"):
-            raise ConfigError(f"aggregator must be 'filter' or 'mpc', got {self.aggregator!r}")
+        module, colon, attribute = self.aggregator.partition(":")
+        if self.aggregator not in AGGREGATORS and not (colon and module and attribute.isidentifier()):
+            raise ConfigError(f"aggregator must be one of {', '.join(map(repr, AGGREGATORS))} (or a module:Class of "
+                              f"your own); got {self.aggregator!r}")  # fmt: skip
         if self.mpc_horizon_h < self.horizon_h:
             raise ConfigError(f"mpc_horizon_h must be at least horizon_h ({self.horizon_h}), got {self.mpc_horizon_h}")
         if self.hourly_gain and self.es_same_day_offline:

@@ -15,15 +15,16 @@ from __future__ import annotations
 import numpy as np
 
 from tclflex.aggregator import es
-from tclflex.aggregator.policy import PolicyLayout, plan_requests
+from tclflex.aggregator.filter import ScenarioFilter
+from tclflex.aggregator.policy import PolicyLayout
 from tclflex.control.building import BuildingControllers, ControllerConfig
 from tclflex.control.parameters import ModelParameters
-from tclflex.core import cost
 from tclflex.core.types import FloatArray
 from tclflex.data import DistrictData
 from tclflex.forecast.base import no_storage_net_kwh
 from tclflex.forecast.registry import make_forecaster
-from tclflex.sim import District, build_district, simulate, step
+from tclflex.scheme.loop import run_closed_loop
+from tclflex.sim import District, build_district, simulate
 from tclflex.sim.policies import rbc_actions
 
 
@@ -81,7 +82,6 @@ class SameDayRollouts:
         cfg = self.es_config
         d = self.district
         n_b = d.n_buildings
-        t_h = self.layout.horizon_h
         thetas, noise = [state.theta], []
         probe = state
         for _ in range(cfg.population):
@@ -90,32 +90,26 @@ class SameDayRollouts:
             probe = es.ESState(probe.theta, (*probe.noise, eps), (*probe.returns, 0.0), probe.updates)
             thetas.append(theta)
         n_scen = len(thetas)
-        controllers = self._controllers(kappa, n_scen)
-        soc = np.tile(self.shadow_soc, (n_scen, 1, 1))
         start = 24 * self.day
-        net = np.zeros((n_scen, 24))
-        cap = d.capacity_kwh
-        for k in range(24):
-            t = start + k
-            past_idx = np.arange(t - t_h, t)
-            past = np.where((past_idx >= 0)[None, :], self.idle_net[np.clip(past_idx, 0, None)].T, np.nan)
-            forecast = self.forecaster.net_demand_kwh(t, 2 * t_h)
-            requests = np.concatenate([plan_requests(self.layout, th, past, forecast) for th in thetas])
-            loads = np.tile(self.forecaster.thermal_loads_kwh(t, t_h), (n_scen, 1, 1))
-            t_out = np.broadcast_to(self.forecaster.outdoor_temperature_c(t, t_h), (n_scen * n_b, t_h))
-            plan = controllers.plan((soc / cap).reshape(-1, 2), requests, loads, t_out)
-            result = step(d, soc, plan.actions.reshape(n_scen, n_b, 2), t)
-            soc = result.soc_kwh
-            net[:, k] = result.district_net_kwh
-        prev_rbc = float(self.rbc_net[start - 1]) if self.shadow_prev is not None else None
-        rbc_day = self.rbc_net[start : start + 24]
-        returns = np.array(
-            [-cost.day_relative_cost(net[j], rbc_day, self.shadow_prev, prev_rbc) for j in range(1, n_scen)]
+        before = (self.shadow_prev, float(self.rbc_net[start - 1])) if self.shadow_prev is not None else None
+        trace = run_closed_loop(
+            d,
+            slice(start, start + 24),
+            ScenarioFilter(self.layout, thetas),
+            self._controllers(kappa, n_scen),
+            self.forecaster,
+            n_scenarios=n_scen,
+            initial_soc_kwh=np.tile(self.shadow_soc, (n_scen, 1, 1)),
+            known_from_hour=0,  # the training days before this one are the aggregator's past
+            reference_net_kwh=self.rbc_net[start : start + 24],
+            before=before,
+            meter=False,
         )
+        returns = -trace.daily_relative_cost[1:, 0]
         for eps, value in zip(noise, returns, strict=True):
             state = es.tell(state, cfg, eps, float(value))
-        self.shadow_soc = soc[0]
-        self.shadow_prev = float(net[0, -1])
+        self.shadow_soc = trace.soc_kwh[0, -1]
+        self.shadow_prev = float(trace.district_net_kwh[0, -1])
         self.day += 1
         if self.day >= self.n_days:  # a new cycle through the training days starts from empty tanks
             self.day, self.shadow_soc, self.shadow_prev = 0, np.zeros((n_b, 2)), None

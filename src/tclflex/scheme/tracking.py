@@ -12,14 +12,15 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from tclflex.aggregator.base import DayOutcome, HourObservation
 from tclflex.control.building import BuildingControllers, ControllerConfig, LearningLogEntry
 from tclflex.control.parameters import ModelParameters
 from tclflex.control.problem import TrackingProblem, TrackingSolution
 from tclflex.control.qp import Solver, get_solver
 from tclflex.core.types import FloatArray
-from tclflex.data import schema
 from tclflex.forecast.base import Forecaster, OracleForecaster, window
-from tclflex.sim import District, step
+from tclflex.scheme.loop import run_closed_loop
+from tclflex.sim import District
 
 RequestSource = Callable[[int, int], FloatArray]
 """(hour, horizon) -> (B, T) the electricity shift asked of each building over the horizon."""
@@ -107,6 +108,25 @@ class TrackingRun:
         return float(np.abs(self.asked_kwh[hours] - self.delivered_kwh[hours]).sum() / asked) if asked > 0 else 0.0
 
 
+class RequestSourceAggregator:
+    """A fixed request source as an aggregator (it does not learn)."""
+
+    needs_flexibility = False
+
+    def __init__(self, requests: RequestSource, horizon_h: int) -> None:
+        self.requests = requests
+        self.horizon_h = horizon_h
+
+    def plan(self, observation: HourObservation) -> FloatArray:
+        return np.asarray(self.requests(observation.hour, self.horizon_h))[None]
+
+    def record(self, district_net_kwh: FloatArray) -> None:
+        pass
+
+    def end_of_day(self, outcome: DayOutcome) -> None:
+        pass
+
+
 def track_requests(
     district: District,
     controllers: BuildingControllers,
@@ -115,45 +135,21 @@ def track_requests(
     hours: slice,
 ) -> TrackingRun:
     """Run the building controllers over ``hours``, each following its request, re-planning every hour."""
-    n = hours.stop - hours.start
-    b = district.n_buildings
-    horizon = controllers.config.horizon_h
-    t_out = district.data.weather_series(schema.OUTDOOR_TEMPERATURE)
-    soc = np.zeros((1, b, 2))
-    cap = district.capacity_kwh
-    net = np.zeros(n)
-    requested = np.zeros((n, b))
-    shifted = np.zeros((n, b))
-    clipped = np.zeros((n, b, 2), dtype=np.bool_)
-    asked = np.zeros((n, b, 2))
-    delivered = np.zeros((n, b, 2))
-    keep = 1 - district.loss_per_h
-    status = np.zeros((n, b), dtype=np.int64)
-    soc_trace = np.zeros((n, b, 2))
-    idle = district.no_storage_electricity_kwh()
-    for i in range(n):
-        t = hours.start + i
-        soc_before = soc[0] / cap
-        request = requests(t, horizon)
-        plan = controllers.plan(
-            soc_before,
-            request,
-            forecaster.thermal_loads_kwh(t, horizon),
-            np.broadcast_to(forecaster.outdoor_temperature_c(t, horizon), (b, horizon)),
-        )
-        result = step(district, soc, plan.actions[None], t)
-        soc = result.soc_kwh
-        elec = result.device_electricity_kwh[0]
-        controllers.record(t, elec, district.thermal_load_kwh[t], np.full(b, t_out[t]), soc_before, soc[0] / cap)
-        net[i] = result.district_net_kwh[0]
-        requested[i] = request[:, 0]
-        shifted[i] = (elec - idle[t]).sum(axis=1)
-        clipped[i] = result.clipped[0] & district.has_tank
-        asked[i] = np.where(district.has_tank, plan.actions * cap, 0.0)
-        delivered[i] = np.where(district.has_tank, soc[0] - keep * soc_before * cap, 0.0)
-        status[i] = plan.status
-        soc_trace[i] = soc[0]
-    return TrackingRun(net, requested, shifted, clipped, asked, delivered, status, soc_trace, list(controllers.log))
+    source = RequestSourceAggregator(requests, controllers.config.horizon_h)
+    trace = run_closed_loop(district, hours, source, controllers, forecaster)
+    idle = district.no_storage_electricity_kwh()[hours]
+    asked = np.where(district.has_tank, trace.actions[0] * district.capacity_kwh, 0.0)
+    return TrackingRun(
+        district_net_kwh=trace.district_net_kwh[0],
+        requested_kwh=trace.requested_kwh[0],
+        shifted_kwh=(trace.device_electricity_kwh[0] - idle).sum(axis=-1),
+        clipped=trace.clipped[0] & district.has_tank,
+        asked_kwh=asked,
+        delivered_kwh=trace.delivered_kwh[0],
+        status=trace.qp_status[0],
+        soc_kwh=trace.soc_kwh[0],
+        learning_log=list(controllers.log),
+    )
 
 
 def moving_average_requests(district: District, taps: int = 25) -> RequestSource:

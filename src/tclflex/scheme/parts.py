@@ -1,0 +1,93 @@
+"""The parts of a closed-loop run, resolved from its configuration once: the buildings' controllers and the
+aggregator (the paper's filter with its ES, the receding-horizon LP, or a user's ``module:Class``). The parts get
+objects, never the whole configuration."""
+
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+
+from tclflex.aggregator.base import Aggregator, AggregatorContext
+from tclflex.aggregator.filter import FilterAggregator
+from tclflex.aggregator.mpc import CostReference, MpcAggregator, RecedingHorizonPlanner
+from tclflex.aggregator.policy import PolicyLayout, initial_theta
+from tclflex.control.building import BuildingControllers, ControllerConfig
+from tclflex.control.parameters import AdagradConfig, ModelParameters
+from tclflex.core.errors import ConfigError
+from tclflex.data import DistrictData
+from tclflex.scheme.config import BuildingsConfig, RunConfig
+from tclflex.scheme.offline_es import SameDayRollouts, training_district
+from tclflex.scheme.tracking import controllers_for
+from tclflex.sim import District, simulate
+from tclflex.sim.policies import rbc_actions
+
+
+def building_controllers(
+    district: District,
+    config: BuildingsConfig,
+    horizon_h: int,
+    truth: ModelParameters,
+    rng: np.random.Generator,
+) -> BuildingControllers:
+    """The buildings' controllers, their kappa started at the truth perturbed by ``parameter_spread``."""
+    spread = config.parameter_spread
+    initial = ModelParameters.perturbed(truth.values, rng, spread) if spread > 0 else truth
+    return controllers_for(
+        district,
+        initial,
+        horizon_h=horizon_h,
+        eps=config.qp_eps,
+        solver=config.qp_solver,
+        learn=config.learn_parameters,
+        adagrad=AdagradConfig(learning_rate=config.pem_learning_rate),
+    )
+
+
+def user_aggregator(spec: str, context: AggregatorContext) -> Aggregator:
+    """A user's aggregator from ``module:Class`` (or ``module:function``), built from the run's context."""
+    module_name, _, attribute = spec.partition(":")
+    try:
+        factory = getattr(importlib.import_module(module_name), attribute)
+    except (ImportError, AttributeError) as exc:
+        raise ConfigError(f"aggregator {spec!r}: cannot be imported ({exc})") from exc
+    aggregator = factory(context)
+    if not isinstance(aggregator, Aggregator):
+        raise ConfigError(f"aggregator {spec!r} is not an Aggregator (needs_flexibility, plan, record, end_of_day)")
+    return aggregator
+
+
+def make_aggregator(
+    config: RunConfig,
+    context: AggregatorContext,
+    rng: np.random.Generator,
+    controller_config: ControllerConfig,
+    training_data: DistrictData | None,
+) -> Aggregator:
+    """The aggregator ``config.aggregator`` names, with its ES (``rng``) and, for the ``mpc`` and the same-day
+    rollouts, the district of the training months (``training_data``, the zone's full data)."""
+    if ":" in config.aggregator:
+        return user_aggregator(config.aggregator, context)
+    layout = PolicyLayout(config.horizon_h, context.n_buildings, hourly_gain=config.hourly_gain)
+    theta = initial_theta(layout, context.training_net_kwh)
+    if config.es_same_day_offline and config.apportion != "fixed":
+        raise ConfigError("es_same_day_offline rollouts use the paper's fixed apportioning only")
+    evaluator = None
+    if config.es_enabled and config.es_same_day_offline:
+        if training_data is None:
+            raise ConfigError("es_same_day_offline needs the zone's full data (training_data)")
+        evaluator = SameDayRollouts(
+            training_district(training_data), config.forecaster, training_data, layout, controller_config, config.es
+        )
+    es_config = config.es if config.es_enabled else None
+    if config.aggregator == "filter":
+        return FilterAggregator(
+            layout, theta, es_config, rng, flexibility=config.apportion == "flexibility", day_evaluator=evaluator
+        )
+    if training_data is None:
+        raise ConfigError("the mpc aggregator needs the zone's full data (training_data) for its cost reference")
+    train = training_district(training_data)
+    rbc_train = simulate(train, rbc_actions(train.data.hour, context.n_buildings)).district_net_kwh[0]
+    planner = RecedingHorizonPlanner(context.n_hours, CostReference.from_rbc_load(rbc_train), config.mpc_warm_start)
+    fallback = FilterAggregator(layout, theta, es_config, rng, flexibility=True, day_evaluator=evaluator)
+    return MpcAggregator(planner, fallback, config.mpc_horizon_h, config.forecaster)

@@ -1,0 +1,117 @@
+"""The one closed loop: a new aggregator written in a few lines runs through ``run_closed_loop``, ``tclflex run``
+and the configuration; its result checked against an independent path (the simulator under no storage)."""
+
+from __future__ import annotations
+
+import json
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tclflex.aggregator.base import Aggregator, AggregatorContext, DayOutcome, HourObservation
+from tclflex.app import cli
+from tclflex.core.errors import ConfigError
+from tclflex.core.types import FloatArray
+from tclflex.data import load_zone
+from tclflex.forecast.base import OracleForecaster
+from tclflex.scheme.loop import run_closed_loop
+from tclflex.scheme.parts import user_aggregator
+from tclflex.scheme.tracking import controllers_for
+from tclflex.sim.evaluate import evaluate_actions, policy_actions, protocol_period
+
+HOURS = "0:168"
+NO_SHIFT = '''
+import numpy as np
+
+
+class NoShift:
+    """Always request the no-storage load: a shift of 0 for every building and hour."""
+
+    needs_flexibility = False
+
+    def __init__(self, context):
+        self.shape = (context.n_scenarios, context.n_buildings, context.horizon_h)
+        self.days = []
+
+    def plan(self, observation):
+        return np.zeros(self.shape)
+
+    def record(self, district_net_kwh):
+        pass
+
+    def end_of_day(self, outcome):
+        self.days.append(float(outcome.relative_cost[0]))
+'''
+
+
+class NoShift:
+    """The same aggregator, here, counting what the loop tells it."""
+
+    needs_flexibility = False
+
+    def __init__(self, context: AggregatorContext) -> None:
+        self.shape = (context.n_scenarios, context.n_buildings, context.horizon_h)
+        self.seen: list[HourObservation] = []
+        self.recorded: list[FloatArray] = []
+        self.days: list[DayOutcome] = []
+
+    def plan(self, observation: HourObservation) -> FloatArray:
+        self.seen.append(observation)
+        return np.zeros(self.shape)
+
+    def record(self, district_net_kwh: FloatArray) -> None:
+        self.recorded.append(district_net_kwh)
+
+    def end_of_day(self, outcome: DayOutcome) -> None:
+        self.days.append(outcome)
+
+
+def test_a_new_aggregator_runs_through_the_loop_as_no_storage() -> None:
+    """Requests of 0 make every QP's optimum u = 0 (the regulariser keeps it unique), so the loop's district load
+    is the simulator's under the no-storage policy, hour for hour."""
+    district, hours = protocol_period(load_zone(1), "full-year", HOURS)
+    n = hours.stop - hours.start
+    context = AggregatorContext(district.n_buildings, 12, n, 1, np.ones((10, district.n_buildings)))
+    aggregator = NoShift(context)
+    assert isinstance(aggregator, Aggregator)
+    controllers = controllers_for(district, learn=False)
+    trace = run_closed_loop(district, hours, aggregator, controllers, OracleForecaster(district.data))
+    _, idle = evaluate_actions(district, policy_actions(district, "none", hours), hours, protocol="full-year")
+    np.testing.assert_allclose(trace.district_net_kwh[0], idle.district_net_kwh[0], rtol=0, atol=1e-9)
+    assert np.abs(trace.actions).max() < 1e-9
+    assert [o.run_hour for o in aggregator.seen] == list(range(n))
+    assert [o.hour for o in aggregator.seen] == list(range(hours.start, hours.stop))
+    first = aggregator.seen[0]
+    assert np.isnan(first.past_net_kwh).all()  # nothing before the run is known to the aggregator
+    assert first.forecast_net_kwh.shape == (district.n_buildings, 24) and first.flexibility_kwh is None
+    later = aggregator.seen[30].past_net_kwh
+    assert np.isfinite(later).all()  # 12 hours of the run behind it
+    np.testing.assert_allclose(np.concatenate(aggregator.recorded), trace.district_net_kwh[0], rtol=0, atol=0)
+    assert [d.day for d in aggregator.days] == list(range(7))
+    assert np.isnan([d.relative_cost[0] for d in aggregator.days]).all()  # no reference given: no returns
+
+
+def test_tclflex_run_takes_a_users_aggregator(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``--aggregator module:Class`` (and the same key in a configuration) runs the user's class; with the
+    buildings' true parameters its score is ``tclflex evaluate --policy none``'s over the same hours."""
+    (tmp_path / "my_aggregators.py").write_text(textwrap.dedent(NO_SHIFT))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    truth = "[buildings]\nlearn_parameters = false\nparameter_spread = 0.0\n"
+    (tmp_path / "truth.toml").write_text(truth)
+    (tmp_path / "mine.toml").write_text('aggregator = "my_aggregators:NoShift"\n' + truth)
+    district, hours = protocol_period(load_zone(1), "full-year", HOURS)
+    evaluation, _ = evaluate_actions(district, policy_actions(district, "none", hours), hours, protocol="full-year")
+    argv = ["run", "--zone", "1", "--hours", HOURS, "--seeds", "1"]
+    for options in (["--config", str(tmp_path / "truth.toml"), "--aggregator", "my_aggregators:NoShift"],
+                    ["--config", str(tmp_path / "mine.toml")]):  # fmt: skip
+        out = tmp_path / f"run{len(options)}"
+        assert cli.main([*argv, *options, "--out", str(out)]) == 0
+        (result_file,) = out.rglob("result.json")
+        assert json.loads(result_file.read_text())["score"] == pytest.approx(evaluation.score, abs=1e-9)
+        assert json.loads((out / "config.json").read_text())["config"]["aggregator"] == "my_aggregators:NoShift"
+    assert cli.main([*argv, "--aggregator", "my_aggregators:Missing"]) == 2
+    assert cli.main([*argv, "--aggregator", "lp"]) == 2
+    with pytest.raises(ConfigError, match="aggregator 'my_aggregators:Missing': cannot be imported"):
+        user_aggregator("my_aggregators:Missing", AggregatorContext(9, 12, 168, 1, np.ones((10, 9))))
