@@ -115,3 +115,37 @@ def test_tclflex_run_takes_a_users_aggregator(tmp_path: Path, monkeypatch: pytes
     assert cli.main([*argv, "--aggregator", "lp"]) == 2
     with pytest.raises(ConfigError, match="aggregator 'my_aggregators:Missing': cannot be imported"):
         user_aggregator("my_aggregators:Missing", AggregatorContext(9, 12, 168, 1, np.ones((10, 9))))
+
+
+def test_forecasters_as_specs_and_a_users_model(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every forecaster name is a spec's name; a model registered by a user composes with a filler, by hand."""
+    from tclflex.forecast import registry
+    from tclflex.forecast.base import no_storage_net_kwh
+    from tclflex.forecast.registry import FORECASTER_NAMES, ForecasterSpec, make_forecaster, register_model
+    from tclflex.scheme.config import RunConfig
+
+    for name in FORECASTER_NAMES:
+        assert ForecasterSpec.parse(name).name == name
+    assert ForecasterSpec.parse("seq2seq-mape+gbm+weekly") == ForecasterSpec("seq2seq-mape", "gbm", "weekly")
+    for bad in ("seq2seq+weekly+gbm", "seq2seq+gbm+gbm", "seq2seq+", "oracle+weekly", "prophet", "seq2seq+daily"):
+        with pytest.raises(ConfigError, match="forecaster"):
+            ForecasterSpec.parse(bad)
+    monkeypatch.setattr(registry, "_MODELS", dict(registry._MODELS))  # the registration ends with the test
+
+    class ThreeHours(OracleForecaster):
+        """The truth for 3 hours, nothing after (NaN)."""
+
+        def net_demand_kwh(self, hour: int, horizon: int) -> FloatArray:
+            out = super().net_demand_kwh(hour, horizon)
+            out[:, 3:] = np.nan
+            return out
+
+    register_model("three-hours", lambda data, full, blend: ThreeHours(data), composable=True)
+    with pytest.raises(ConfigError, match="three-hours"):
+        RunConfig(forecaster="three-hours+monthly")
+    assert RunConfig(forecaster="three-hours+yesterday").forecaster == "three-hours+yesterday"
+    data = load_zone(2)
+    forecast = make_forecaster("three-hours+yesterday", data).net_demand_kwh(500, 10)
+    truth = no_storage_net_kwh(data)  # (H, B)
+    np.testing.assert_allclose(forecast[:, :3], truth[500:503].T, rtol=0, atol=0)
+    np.testing.assert_allclose(forecast[:, 3:], truth[503 - 24 : 510 - 24].T, rtol=0, atol=0)  # yesterday's hours

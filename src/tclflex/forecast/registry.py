@@ -1,51 +1,143 @@
-"""The forecasters of the closed loop by name: the ones computed from the data (``oracle``, ``persistence``,
-``yesterday``) and the shipped learned models with the options after their name (``+gbm``, ``+yesterday``,
-``+weekly``)."""
+"""The forecasters of the closed loop: a registry of named models, and a forecaster as data (:class:`ForecasterSpec`,
+a model, what its total load is blended with, what fills the leads past its horizon).
+
+The models registered here: ``oracle``, ``persistence`` and ``yesterday`` (computed from the data), and the
+shipped learned models ``seq2seq`` (the paper's loss) and ``seq2seq-mape`` (fine-tuned on the MAPE, beyond the
+paper). A learned model may be blended with the shipped boosted trees (``gbm``) and filled past its 12 hours
+(``yesterday``: the same hour the day before; ``weekly``: the mean of the same hour a day and a week before, looked
+up in the full data). A configuration names a forecaster by its spec's name, ``model[+gbm][+filler]``
+(``seq2seq+gbm+weekly``). ``register_model`` adds a user's model.
+"""
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal, get_args
 
 from tclflex.core.errors import ConfigError
 from tclflex.data import DistrictData
 from tclflex.forecast.base import FORECASTERS, WEEKLY_LAGS_H, Forecaster, LaggedBeyondHorizon, YesterdayBeyondHorizon
 from tclflex.forecast.weights import SEQ2SEQ_MODELS
 
-#: What a learned model's total-load forecast is averaged with: nothing, or the shipped boosted trees (``+gbm``,
-#: ``forecast.boosted``, beyond the paper).
-LEARNED_BLENDS: tuple[str, ...] = ("", "+gbm")
+Blend = Literal["", "gbm"]
+Filler = Literal["", "yesterday", "weekly"]
+BLENDS: tuple[str, ...] = get_args(Blend)
+FILLERS: tuple[str, ...] = get_args(Filler)
+
+ModelFactory = Callable[[DistrictData, DistrictData, str], Forecaster]
+"""(the district's data, the full data it was taken from, the blend) -> the model's forecaster."""
 
 
-#: What fills the learned models' leads past 12 hours.
-LEARNED_FILLERS: tuple[str, ...] = ("", "+yesterday", "+weekly")
+@dataclass(frozen=True)
+class _Model:
+    factory: ModelFactory
+    composable: bool  # takes a blend and a filler (the learned models, whose horizon is 12 hours)
 
 
-#: Every forecaster name the closed loop accepts.
-FORECASTER_NAMES: tuple[str, ...] = (
-    *FORECASTERS,
-    *(m + g + f for m in SEQ2SEQ_MODELS for g in LEARNED_BLENDS for f in LEARNED_FILLERS),
-)
+_MODELS: dict[str, _Model] = {}
 
 
-def make_forecaster(name: str, data: DistrictData, full_data: DistrictData | None = None) -> Forecaster:
-    """A forecaster by name over the district's data; ``seq2seq`` (the shipped learned models) also needs the
-    full data the district was taken from (the zone's year); ``seq2seq+yesterday`` is ``seq2seq`` with the net
-    demand beyond its 12 hours from the day before (``YesterdayBeyondHorizon``); ``seq2seq+weekly`` with the mean
-    of the same hour a day and a week before, looked up in the full data (beyond the paper). ``seq2seq-mape``
-    and its ``+yesterday`` and ``+weekly`` are the same with the models fine-tuned on the MAPE. ``+gbm`` after
-    the model's name (``seq2seq-mape+gbm+weekly``) averages its total-load forecast with the shipped boosted
-    trees' (beyond the paper)."""
-    if name not in FORECASTER_NAMES:
-        raise ConfigError(f"forecaster must be one of {FORECASTER_NAMES}, got {name!r}")
-    if name in FORECASTERS:
-        return FORECASTERS[name](data)
-    from tclflex.forecast.boosted import shipped_boosted_dir
-    from tclflex.forecast.learned import Seq2SeqForecaster
-    from tclflex.forecast.weights import shipped_weights_dir
+def register_model(name: str, factory: ModelFactory, *, composable: bool = False) -> None:
+    """Register a forecasting model by name (``composable``: it may be blended and filled past its horizon)."""
+    if not name or "+" in name:
+        raise ConfigError(f"a model's name is a non-empty word without '+', got {name!r}")
+    _MODELS[name] = _Model(factory, composable)
 
-    model, *options = name.split("+")
-    filler = next((o for o in options if o != "gbm"), "")
-    boosted = shipped_boosted_dir() if "gbm" in options else None
+
+@dataclass(frozen=True)
+class ForecasterSpec:
+    """A forecaster as data.
+
+    Attributes:
+        model: a registered model (``model_names()``).
+        blend: ``gbm``: the model's total-load forecast averaged with the shipped boosted trees' (beyond the paper).
+        filler: what fills the net demand and loads past the model's horizon: ``yesterday`` or ``weekly``.
+    """
+
+    model: str
+    blend: Blend = ""
+    filler: Filler = ""
+
+    def __post_init__(self) -> None:
+        if self.model not in _MODELS:
+            raise ConfigError(f"forecasting model must be one of {', '.join(model_names())}; got {self.model!r}")
+        if self.blend not in BLENDS or self.filler not in FILLERS:
+            raise ConfigError(f"forecaster {self.name!r}: blend must be one of {BLENDS}, filler one of {FILLERS}")
+        if (self.blend or self.filler) and not _MODELS[self.model].composable:
+            raise ConfigError(f"forecaster {self.name!r}: {self.model} takes no blend or filler")
+
+    @property
+    def name(self) -> str:
+        """``model[+gbm][+filler]``, as a configuration names it."""
+        return "+".join(p for p in (self.model, self.blend, self.filler) if p)
+
+    @classmethod
+    def parse(cls, name: str) -> ForecasterSpec:
+        """The spec a name stands for (``seq2seq-mape+gbm+weekly``)."""
+        model, *options = name.split("+")
+        blend = "gbm" if "gbm" in options else ""
+        filler = next((o for o in options if o != "gbm"), "")
+        if model not in _MODELS or blend not in BLENDS or filler not in FILLERS:
+            raise ConfigError(f"forecaster must be one of {', '.join(forecaster_names())}; got {name!r}")
+        spec = cls(model, blend, filler)  # type: ignore[arg-type]
+        if spec.name != name:  # options repeated, misordered or unknown
+            raise ConfigError(f"forecaster must be one of {', '.join(forecaster_names())}; got {name!r}")
+        return spec
+
+
+def model_names() -> tuple[str, ...]:
+    """The registered models."""
+    return tuple(_MODELS)
+
+
+def forecaster_names() -> tuple[str, ...]:
+    """Every forecaster name the closed loop accepts (each model with each blend and filler it takes)."""
+    names: list[str] = []
+    for model, entry in _MODELS.items():
+        options = [(b, f) for b in BLENDS for f in FILLERS] if entry.composable else [("", "")]
+        names += [ForecasterSpec(model, b, f).name for b, f in options]  # type: ignore[arg-type]
+    return tuple(names)
+
+
+def make_forecaster(
+    spec: ForecasterSpec | str, data: DistrictData, full_data: DistrictData | None = None
+) -> Forecaster:
+    """The forecaster a spec (or its name) describes over the district's data; ``full_data`` is the data the
+    district was taken from (the zone's year): the learned models' features and the ``weekly`` filler read it."""
+    spec = ForecasterSpec.parse(spec) if isinstance(spec, str) else spec
     full = full_data if full_data is not None else data
-    learned = Seq2SeqForecaster(data, full, shipped_weights_dir(model), boosted_dir=boosted)
-    if filler == "weekly":
-        return LaggedBeyondHorizon(learned, data, full, WEEKLY_LAGS_H)
-    return YesterdayBeyondHorizon(learned, data) if filler == "yesterday" else learned
+    forecaster = _MODELS[spec.model].factory(data, full, spec.blend)
+    if spec.filler == "weekly":
+        return LaggedBeyondHorizon(forecaster, data, full, WEEKLY_LAGS_H)
+    if spec.filler == "yesterday":
+        return YesterdayBeyondHorizon(forecaster, data)
+    return forecaster
+
+
+def _data_model(name: str) -> ModelFactory:
+    def factory(data: DistrictData, full: DistrictData, blend: str) -> Forecaster:
+        return FORECASTERS[name](data)
+
+    return factory
+
+
+def _learned_model(name: str) -> ModelFactory:
+    def factory(data: DistrictData, full: DistrictData, blend: str) -> Forecaster:
+        from tclflex.forecast.boosted import shipped_boosted_dir
+        from tclflex.forecast.learned import Seq2SeqForecaster
+        from tclflex.forecast.weights import shipped_weights_dir
+
+        boosted = shipped_boosted_dir() if blend == "gbm" else None
+        return Seq2SeqForecaster(data, full, shipped_weights_dir(name), boosted_dir=boosted)
+
+    return factory
+
+
+for _name in FORECASTERS:
+    register_model(_name, _data_model(_name))
+for _name in SEQ2SEQ_MODELS:
+    register_model(_name, _learned_model(_name), composable=True)
+
+#: The built-in forecaster names (``forecaster_names()`` adds those of models registered later).
+FORECASTER_NAMES: tuple[str, ...] = forecaster_names()

@@ -84,10 +84,9 @@ class RunConfig:
     buildings: BuildingsConfig = field(default_factory=BuildingsConfig)
 
     def __post_init__(self) -> None:
-        from tclflex.forecast.registry import FORECASTER_NAMES
+        from tclflex.forecast.registry import ForecasterSpec
 
-        if self.forecaster not in FORECASTER_NAMES:
-            raise ConfigError(f"forecaster must be one of {', '.join(FORECASTER_NAMES)}; got {self.forecaster!r}")
+        ForecasterSpec.parse(self.forecaster)  # a registered model with the options it takes
         if self.horizon_h < 1:
             raise ConfigError(f"horizon_h must be at least 1, got {self.horizon_h}")
         if self.apportion not in ("fixed", "flexibility"):
