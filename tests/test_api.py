@@ -59,3 +59,21 @@ def test_the_import_contracts_hold_and_catch_an_upward_import(tmp_path: Path) ->
     )
     assert broken.returncode != 0
     assert "tclflex.sim.core -> tclflex.scheme.online" in broken.stdout
+
+
+def test_messages_go_through_logging_and_quiet_silences_them(capsys: pytest.CaptureFixture[str]) -> None:
+    """Progress lines go to standard error through ``logging``; ``-q`` leaves warnings and errors only, and the
+    results on standard output are the same either way."""
+    from tclflex.app import cli
+
+    argv = ["run", "--zone", "1", "--hours", "0:48", "--seeds", "1"]
+    assert cli.main(argv) == 0
+    loud = capsys.readouterr()
+    assert "zone1_full-year/seed0: score" in loud.err
+    assert cli.main([*argv, "-q"]) == 0
+    quiet = capsys.readouterr()
+    assert quiet.err == "" and quiet.out == loud.out
+    assert cli.main([*argv, "-v"]) == 0
+    assert "score" in capsys.readouterr().err
+    assert cli.main([*argv, "--hours", "5:6", "-q"]) == 2
+    assert capsys.readouterr().err.startswith("tclflex: error: --hours")

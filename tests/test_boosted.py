@@ -35,7 +35,7 @@ def zone1() -> object:
 
 @pytest.fixture(scope="module")
 def tiny(zone1: object) -> BoostedTotalLoad:
-    return train_boosted([zone1], TINY, lambda m: None)  # type: ignore[list-item]
+    return train_boosted([zone1], TINY)  # type: ignore[list-item]
 
 
 def test_features_by_hand(zone1: object) -> None:
@@ -89,16 +89,16 @@ def test_tiny_training_learns_round_trips_and_is_deterministic(
     tiny.save(tmp_path / "m")
     loaded = BoostedTotalLoad.load(tmp_path / "m")
     np.testing.assert_array_equal(loaded.predict(zone1, t, b), pred)  # type: ignore[arg-type]
-    again = train_boosted([zone1], TINY, lambda m: None)  # type: ignore[list-item]
+    again = train_boosted([zone1], TINY)  # type: ignore[list-item]
     np.testing.assert_array_equal(again.predict(zone1, t, b), pred)  # type: ignore[arg-type]
-    other = train_boosted([zone1], replace(TINY, seed=1), lambda m: None)  # type: ignore[list-item]
+    other = train_boosted([zone1], replace(TINY, seed=1))  # type: ignore[list-item]
     assert not np.array_equal(other.predict(zone1, t, b), pred)  # type: ignore[arg-type]
 
 
 def test_reported_validation_mape_is_the_mape_by_hand(tiny: BoostedTotalLoad, zone1: object) -> None:
     """The MAPE training reports (LightGBM's weighted L1 times the mean weight) equals |error| / actual averaged
     by hand over the validation rows, with the trees kept."""
-    rows = boosted._training_rows([zone1], TINY, lambda m: None)  # type: ignore[list-item]
+    rows = boosted._training_rows([zone1], TINY)  # type: ignore[list-item]
     val = rows["val"]
     p = tiny.booster.predict(rows["x"][val], num_iteration=tiny.about["best_iteration"])
     by_hand = float(np.mean(np.abs(p - rows["y"][val]) / rows["y"][val]))
@@ -143,7 +143,7 @@ def test_forecast_boost_options_reach_the_training(tmp_path: Path, monkeypatch: 
 
     seen: list[BoostConfig] = []
 
-    def fake_train(series: object, config: BoostConfig, report: object) -> object:
+    def fake_train(series: object, config: BoostConfig) -> object:
         seen.append(config)
         raise ConfigError("stop here")
 
@@ -200,7 +200,7 @@ def test_closed_loop_gbm_forecaster_averages_the_total_load(
 
 def test_the_time_budget_stops_the_fit_and_keeps_the_best_trees(zone1: object) -> None:
     config = replace(TINY, max_minutes=1e-9)
-    model = train_boosted([zone1], config, lambda m: None)  # type: ignore[list-item]
+    model = train_boosted([zone1], config)  # type: ignore[list-item]
     assert model.about["stopped_by"] == "max_minutes"
     assert model.about["best_iteration"] == 1 and len(model.about["validation_history"]) == 1
     assert model.booster.current_iteration() == 1

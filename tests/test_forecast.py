@@ -94,7 +94,7 @@ def tiny_weights(tmp_path_factory: pytest.TempPathFactory) -> Path:
     norm = Normaliser.fit(series)
     config = TrainConfig(zones=(1,), max_train_windows=400, seed=0)
     for kind in ("load", "solar"):
-        model, info = fit_model(kind, series, norm, TINY, config, lambda _m: None)
+        model, info = fit_model(kind, series, norm, TINY, config)
         save_weights(out / f"{kind}.pt", kind, model, TINY, norm, info)
     return out
 
@@ -117,8 +117,8 @@ def test_training_is_deterministic_under_a_seed() -> None:
     norm = Normaliser.fit(series)
     config = TrainConfig(zones=(1,), max_train_windows=150, seed=3)
     tiny = replace(TINY, max_epochs=1)
-    a, _ = fit_model("solar", series, norm, tiny, config, lambda _m: None)
-    b, _ = fit_model("solar", series, norm, tiny, config, lambda _m: None)
+    a, _ = fit_model("solar", series, norm, tiny, config)
+    b, _ = fit_model("solar", series, norm, tiny, config)
     for (ka, va), (kb, vb) in zip(a.state_dict().items(), b.state_dict().items(), strict=True):
         assert ka == kb and torch.equal(va, vb)
 
@@ -274,7 +274,7 @@ def test_target_weights_train_and_stop_on_the_chosen_targets(tiny_weights: Path,
     start, *_ = load_weights(tiny_weights / "load.pt")
     config = TrainConfig(zones=(1,), max_train_windows=300, seed=0)
     total_only = replace(TINY, loss="mape", target_weights=(1, 0, 0), max_epochs=2)
-    model, info = fit_model("load", series, norm, total_only, config, lambda _m: None, start.state_dict())
+    model, info = fit_model("load", series, norm, total_only, config, start.state_dict())
     val = _windows(series, "load", "val", 24, 12, norm)
     actual = val["targets"] * val["target_std"][:, None, :] + val["target_mean"][:, None, :]
     b = np.arange(len(actual)) % series[0].data.n_buildings
@@ -295,7 +295,7 @@ def test_target_weights_train_and_stop_on_the_chosen_targets(tiny_weights: Path,
             ModelConfig(target_weights=bad)
     wrong = TrainConfig(zones=(1,), load={"target_weights": (1, 0)})
     with pytest.raises(ConfigError, match="2 entries, the model 3"):
-        train_forecasters(tmp_path / "out", wrong, lambda _m: None)
+        train_forecasters(tmp_path / "out", wrong)
     assert not (tmp_path / "out" / "solar.pt").exists()
 
 
@@ -310,24 +310,24 @@ def test_mape_training_from_shipped_start(tiny_weights: Path, tmp_path: Path) ->
     start, *_ = load_weights(tiny_weights / "solar.pt")
     config = TrainConfig(zones=(1,), max_train_windows=300, seed=0)
     frozen, info = fit_model("solar", series, norm, replace(TINY, loss="mape", learning_rate=0.0, max_epochs=1),
-                             config, lambda _m: None, start.state_dict())  # fmt: skip
+                             config, start.state_dict())  # fmt: skip
     assert "train_mape" in info["history"][0] and "best_val_mape" in info
     for (ka, va), (kb, vb) in zip(start.state_dict().items(), frozen.state_dict().items(), strict=True):
         assert ka == kb and torch.equal(va, vb)
     _, info = fit_model("solar", series, norm, replace(TINY, loss="mape", max_epochs=4, patience=10),
-                            config, lambda _m: None, start.state_dict())  # fmt: skip
+                            config, start.state_dict())  # fmt: skip
     history = info["history"]
     assert history[-1]["train_mape"] < history[0]["train_mape"]
     wide = TrainConfig(zones=(1,), init_from=str(tiny_weights), load={"hidden": 16}, solar={"hidden": 8})
     with pytest.raises(ConfigError, match="architecture"):
-        train_forecasters(tmp_path / "out", wide, lambda _m: None)
+        train_forecasters(tmp_path / "out", wide)
     ensemble = tmp_path / "ensemble"
     for member in ("member-0", "member-1"):
         shutil.copytree(tiny_weights, ensemble / member)
     with pytest.raises(ConfigError, match=r"is an ensemble \(member-0, member-1\).*pass one of them"):
-        train_forecasters(tmp_path / "out", TrainConfig(zones=(1,), init_from=str(ensemble)), lambda _m: None)
+        train_forecasters(tmp_path / "out", TrainConfig(zones=(1,), init_from=str(ensemble)))
     with pytest.raises(ConfigError, match="run `tclflex forecast train`"):
-        train_forecasters(tmp_path / "out", TrainConfig(zones=(1,), init_from=str(tmp_path / "none")), lambda _m: None)
+        train_forecasters(tmp_path / "out", TrainConfig(zones=(1,), init_from=str(tmp_path / "none")))
     assert not (tmp_path / "out" / "solar.pt").exists()
 
 
@@ -351,7 +351,7 @@ def test_forecast_train_options_reach_the_training(tmp_path: Path, monkeypatch: 
 
     seen: list[TrainConfig] = []
 
-    def fake_train(out: Path, config: TrainConfig, report: object) -> dict[str, object]:
+    def fake_train(out: Path, config: TrainConfig) -> dict[str, object]:
         seen.append(config)
         out.mkdir(parents=True, exist_ok=True)
         (out / "table_ii.txt").write_text("table\n")

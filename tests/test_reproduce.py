@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import re
 import subprocess
 import sys
@@ -116,13 +117,14 @@ def test_stored_configuration_of_an_older_version_matches() -> None:
     assert stored_config_matches(rl, RLConfig()) and not stored_config_matches(rl, RLConfig(passes=2))
 
 
-def test_changed_configuration_moves_the_folder_aside(tmp_path: Path) -> None:
+def test_changed_configuration_moves_the_folder_aside(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     folder = tmp_path / "ours"
     (folder / "zone1_full-year" / "seed0").mkdir(parents=True)
     meta = {"config": RunConfig().to_dict(), "options": {"hours": None}}
     (folder / "config.json").write_text(json.dumps(meta))
-    _prepare_method_folder(folder, RunConfig(), None, lambda _m: None)
+    _prepare_method_folder(folder, RunConfig(), None)
     assert folder.is_dir()  # same configuration and period: kept
-    said: list[str] = []
-    _prepare_method_folder(folder, RunConfig(horizon_h=6), None, said.append)
-    assert not folder.exists() and (tmp_path / "ours.stale" / "zone1_full-year").is_dir() and said
+    with caplog.at_level(logging.INFO, logger="tclflex"):
+        _prepare_method_folder(folder, RunConfig(horizon_h=6), None)
+    assert not folder.exists() and (tmp_path / "ours.stale" / "zone1_full-year").is_dir()
+    assert "moved to" in caplog.text

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import sys
 from collections.abc import Sequence
@@ -25,6 +26,8 @@ from tclflex.forecast.targets import LOSSES
 from tclflex.scheme.config import AGGREGATORS, named_configs
 from tclflex.sim import District, Trajectory
 from tclflex.sim.evaluate import POLICIES, Evaluation, evaluate_actions, policy_actions, protocol_period
+
+log = logging.getLogger("tclflex.app.cli")  # also when run as python -m tclflex.app.cli
 
 _SHORT = {
     "ramping": "ramping",
@@ -76,7 +79,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         )
         runs.append((evaluation, district, trajectory))
     for note in dict.fromkeys(warnings):
-        print(f"tclflex: warning: {note}", file=sys.stderr)
+        log.warning(note)
     if args.trace_out is not None:
         for evaluation, district, trajectory in runs:
             write_trace_csv(_trace_path(Path(args.trace_out), evaluation.zone, len(runs) > 1), district, trajectory)
@@ -129,13 +132,10 @@ def _run_jobs(args: argparse.Namespace, config: Any, method: str, label: str) ->
     out = Path(args.out) if args.out else None
     todo = experiment.prepare_out(out, config, jobs, args.resume) if out is not None else jobs
 
-    def report(message: str) -> None:
-        print(message, file=sys.stderr, flush=True)
-
     if out is not None and len(todo) < len(jobs):
-        report(f"resuming: {len(jobs) - len(todo)} of {len(jobs)} passes already done in {out}")
+        log.info(f"resuming: {len(jobs) - len(todo)} of {len(jobs)} passes already done in {out}")
     workers = args.jobs if args.jobs is not None else min(len(todo), os.cpu_count() or 1)
-    results = list(experiment.run_all(todo, config, out, n_workers=workers, report=report))
+    results = list(experiment.run_all(todo, config, out, n_workers=workers))
     if out is not None:
         results = experiment.load_results(out, jobs)
     order = {j: k for k, j in enumerate(jobs)}
@@ -183,9 +183,9 @@ def _cmd_forecast_train(args: argparse.Namespace) -> int:
         load={**quick, "loss": args.loss, **load_only},
         solar={"hidden": 32, "recurrent_dropout": 0.5, **quick, "loss": args.loss},
     )
-    metrics = train_forecasters(out, config, lambda m: print(m, file=sys.stderr, flush=True))
+    metrics = train_forecasters(out, config)
     print((out / "table_ii.txt").read_text().rstrip())
-    print(f"weights, configuration and metrics written to {out}", file=sys.stderr)
+    log.info(f"weights, configuration and metrics written to {out}")
     return 0 if metrics else 1
 
 
@@ -195,10 +195,10 @@ def _cmd_forecast_ensemble(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     name = assemble_ensemble([Path(m) for m in args.members], out)
-    print(f"scoring the ensemble ({name}) on the even months", file=sys.stderr, flush=True)
+    log.info(f"scoring the ensemble ({name}) on the even months")
     write_table_ii(out, name, all_series(ZONES), {"members": args.members})
     print((out / "table_ii.txt").read_text().rstrip())
-    print(f"ensemble of {len(args.members)} weight folders written to {out}", file=sys.stderr)
+    log.info(f"ensemble of {len(args.members)} weight folders written to {out}")
     return 0
 
 
@@ -212,11 +212,11 @@ def _cmd_forecast_boost(args: argparse.Namespace) -> int:
         max_minutes=args.max_minutes, origin_stride=args.origin_stride, threads=args.threads, seed=args.seed,
     )  # fmt: skip
     series = all_series(config.zones)
-    model = train_boosted(series, config, lambda m: print(m, file=sys.stderr, flush=True))
+    model = train_boosted(series, config)
     model.save(out)
-    print(f"scoring on the even months beside {out}", file=sys.stderr, flush=True)
+    log.info(f"scoring on the even months beside {out}")
     print(score_boosted(out, series))
-    print(f"trees, configuration and Table II written to {out}", file=sys.stderr)
+    log.info(f"trees, configuration and Table II written to {out}")
     return 0
 
 
@@ -249,9 +249,9 @@ def _cmd_oracle(args: argparse.Namespace) -> int:
     plans = []
     for district, hours in runs:
         plan = perfect_foresight(district, hours, protocol=args.protocol)
-        print(f"zone {district.name}: LP solved in {plan.seconds:.1f} s, score after each solve "
+        log.info(f"zone {district.name}: LP solved in {plan.seconds:.1f} s, score after each solve "
               f"{', '.join(f'{v:.3f}' for v in plan.iteration_scores)}; replay matches the plan to "
-              f"{plan.replay_gap_kwh:.1e} kWh", file=sys.stderr, flush=True)  # fmt: skip
+              f"{plan.replay_gap_kwh:.1e} kWh")  # fmt: skip
         if args.out is not None:
             folder = Path(args.out) / f"zone{district.name}_{args.protocol}"
             folder.mkdir(parents=True, exist_ok=True)
@@ -267,11 +267,11 @@ def _cmd_oracle(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from tclflex.app.reproduce import main_progress, reproduce
+    from tclflex.app.reproduce import reproduce
 
     default = "results/reproduce-quick" if args.quick else "results/reproduce"
     out = Path(args.out) if args.out else Path(default)
-    results = reproduce(out, quick=args.quick, workers=args.jobs, say=main_progress, report_only=args.report_only)
+    results = reproduce(out, quick=args.quick, workers=args.jobs, report_only=args.report_only)
     from tclflex.app.report import table_iii_rows
 
     for protocol in results["meta"]["protocols"]:
@@ -297,7 +297,7 @@ def _cmd_data_synth(args: argparse.Namespace) -> int:
 
     def progress(done: int, total: int) -> None:
         if done == total or done % (24 * 30 * 3) < 24 * 7:
-            print(f"sizing devices: hour {done}/{total}", file=sys.stderr, flush=True)
+            log.info(f"sizing devices: hour {done}/{total}")
 
     district = synth.generate(args.buildings, args.seed, zones, progress=progress)
     out = synth.save(district, args.out)
@@ -331,7 +331,7 @@ def _cmd_scale(args: argparse.Namespace) -> int:
     )  # fmt: skip
     if args.es_generations < 0 or args.es_days < 1:
         raise ConfigError("--es-generations must be >= 0 and --es-days >= 1")
-    result = run_job(district, config, job, Path(args.out) if args.out else None, say=_say)
+    result = run_job(district, config, job, Path(args.out) if args.out else None)
     if args.json:
         print(json.dumps(result))
     else:
@@ -341,10 +341,6 @@ def _cmd_scale(args: argparse.Namespace) -> int:
               + ", ".join(f"{m} {v:.2f}" for m, v in result["metrics"].items()))  # fmt: skip
         print("seconds per hourly step: " + ", ".join(f"{k} {v:.4f}" for k, v in sec.items()))
     return 0
-
-
-def _say(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)
 
 
 def _add_district_options(parser: argparse.ArgumentParser, default_zone: str) -> None:
@@ -366,6 +362,19 @@ def _add_pass_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", action="store_true", help="finish the passes missing in --out")
     parser.add_argument("--jobs", type=int, help="worker processes (default: one per core, at most one per pass)")
     parser.add_argument("--json", action="store_true", help="machine-readable output (one object per seed)")
+
+
+def _add_verbosity(parser: argparse.ArgumentParser) -> None:
+    """-v / -q on every command that does work (given after the command's name)."""
+    actions = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not actions:
+        group = parser.add_mutually_exclusive_group()
+        group.add_argument("-v", "--verbose", action="count", default=0, help="more messages (debug)")
+        group.add_argument("-q", "--quiet", action="store_true", help="warnings and errors only")
+        return
+    for sub in actions:
+        for child in sub.choices.values():
+            _add_verbosity(child)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -567,12 +576,33 @@ def build_parser() -> argparse.ArgumentParser:
     sc.add_argument("--out", metavar="DIR", help="write result.json, net.csv (and es.csv) here")
     sc.add_argument("--json", action="store_true", help="print result.json's object")
     sc.set_defaults(func=_cmd_scale)
+    _add_verbosity(parser)
     return parser
+
+
+class _Formatter(logging.Formatter):
+    """Progress and notes as plain lines; warnings and errors say so."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        text = record.getMessage()
+        return text if record.levelno <= logging.INFO else f"tclflex: {record.levelname.lower()}: {text}"
+
+
+def configure_logging(verbosity: int) -> None:
+    """tclflex's messages to standard error: -1 (``-q``) warnings only, 0 progress, 1 (``-v``) and more debug."""
+    logger = logging.getLogger("tclflex")
+    for handler in list(logger.handlers):
+        logger.removeHandler(handler)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_Formatter())
+    logger.addHandler(handler)
+    logger.setLevel(logging.WARNING if verbosity < 0 else logging.INFO if verbosity == 0 else logging.DEBUG)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    configure_logging(-1 if getattr(args, "quiet", False) else getattr(args, "verbose", 0))
     try:
         code: int = args.func(args)
     except TclflexError as exc:

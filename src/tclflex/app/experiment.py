@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import os
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -45,7 +46,7 @@ from tclflex.scheme import SchemeRun, run_scheme, training_net_demand
 from tclflex.scheme.config import config_from_dict
 from tclflex.sim.evaluate import evaluate_actions, policy_actions, protocol_period
 
-Report = Callable[[str], None]
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -218,10 +219,11 @@ def prepare_out(out: Path, config: Any, jobs: Sequence[Job], resume: bool) -> li
 
 
 def run_all(
-    jobs: Sequence[Job], config: Any, out: Path | None, *, n_workers: int = 1, report: Report | None = None
+    jobs: Sequence[Job], config: Any, out: Path | None, *, n_workers: int = 1
 ) -> Iterator[tuple[Job, dict[str, Any]]]:
-    """Run the jobs (in worker processes when n_workers > 1), yielding each result as it finishes."""
-    say = report or (lambda _msg: None)
+    """Run the jobs (in worker processes when n_workers > 1), yielding each result as it finishes; progress is
+    logged (``tclflex.app.experiment``)."""
+    say = log.info
     if n_workers <= 1 or len(jobs) <= 1:
         for k, job in enumerate(jobs):
             last = [0.0]

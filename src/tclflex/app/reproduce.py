@@ -21,12 +21,12 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import os
 import platform
 import shutil
-import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -42,7 +42,8 @@ from tclflex.data.protocol import PROTOCOLS
 from tclflex.scheme.config import load_config
 from tclflex.sim.evaluate import protocol_period
 
-Say = Callable[[str], None]
+log = logging.getLogger(__name__)
+
 
 #: The paper's Table III (test split, one pass; mean and std over 5 seeds where it gives them).
 PAPER_TABLE_III: dict[str, list[tuple[float, float | None]]] = {
@@ -172,7 +173,7 @@ def _check_installed() -> None:
         raise ConfigError("tclflex reproduce needs " + ", ".join(missing))
 
 
-def _prepare_method_folder(folder: Path, config: Any, hours: str | None, say: Say, *, move: bool = True) -> bool:
+def _prepare_method_folder(folder: Path, config: Any, hours: str | None, *, move: bool = True) -> bool:
     """Whether a method's folder holds passes of this configuration and period (or nothing yet); one made
     otherwise is moved aside (``move``) or left alone and reported."""
     meta = folder / "config.json"
@@ -185,46 +186,46 @@ def _prepare_method_folder(folder: Path, config: Any, hours: str | None, say: Sa
     ):
         return True
     if not move:
-        say(f"{folder}: made with another configuration or period; left out of the report")
+        log.info(f"{folder}: made with another configuration or period; left out of the report")
         return False
     stale = folder.with_name(folder.name + ".stale")
     if stale.exists():
         shutil.rmtree(stale)
     folder.rename(stale)
-    say(f"{folder}: made with another configuration or period; moved to {stale}, its passes are rerun")
+    log.info(f"{folder}: made with another configuration or period; moved to {stale}, its passes are rerun")
     return True
 
 
 def _run_learning(
-    method: Method, plan: Plan, out: Path, workers: int, say: Say, report_only: bool = False
+    method: Method, plan: Plan, out: Path, workers: int, report_only: bool = False
 ) -> list[tuple[Any, dict[str, Any]]]:
     folder = out / "runs" / method.name
-    if not _prepare_method_folder(folder, method.config, plan.hours, say, move=not report_only):
+    if not _prepare_method_folder(folder, method.config, plan.hours, move=not report_only):
         return []
     jobs = experiment.jobs_for(plan.zones, plan.protocols, plan.seeds, plan.hours, method.kind)
     if report_only:
         found = experiment.load_results(folder, jobs)
-        say(f"{method.label}: {len(found)} of {len(jobs)} passes on disk")
+        log.info(f"{method.label}: {len(found)} of {len(jobs)} passes on disk")
         return found
     todo = experiment.prepare_out(folder, method.config, jobs, resume=True)
-    say(f"{method.label}: {len(jobs) - len(todo)} of {len(jobs)} passes already done")
+    log.info(f"{method.label}: {len(jobs) - len(todo)} of {len(jobs)} passes already done")
     if todo:
         if method.kind == "scheme" and method.config.forecaster.startswith("seq2seq"):
-            _warm_forecast_cache(plan.zones, say)
+            _warm_forecast_cache(plan.zones)
         n = max(1, min(workers, len(todo)))
-        for _ in experiment.run_all(todo, method.config, folder, n_workers=n, report=say):
+        for _ in experiment.run_all(todo, method.config, folder, n_workers=n):
             pass
     return experiment.load_results(folder, jobs)
 
 
-def _warm_forecast_cache(zones: Sequence[str], say: Say) -> None:
+def _warm_forecast_cache(zones: Sequence[str]) -> None:
     """Compute the learned forecasts of each zone once, here, before worker processes read them from the cache."""
     from tclflex.forecast.learned import predict_all_hours
 
     for zone in zones:
         t0 = time.perf_counter()
         predict_all_hours(load_zone(int(zone)))
-        say(f"learned forecasts of zone {zone} ready ({time.perf_counter() - t0:.1f} s)")
+        log.info(f"learned forecasts of zone {zone} ready ({time.perf_counter() - t0:.1f} s)")
 
 
 def _deterministic(method: Method, plan: Plan) -> list[dict[str, Any]]:
@@ -249,9 +250,7 @@ def _oracle_job(zone: str, protocol: str, hours_option: str | None, folder: str)
     return result
 
 
-def _oracle(
-    method: Method, plan: Plan, out: Path, workers: int, say: Say, report_only: bool = False
-) -> list[dict[str, Any]]:
+def _oracle(method: Method, plan: Plan, out: Path, workers: int, report_only: bool = False) -> list[dict[str, Any]]:
     """The perfect-foresight plan of every zone and protocol: solved once, then read from OUT/runs."""
     from concurrent.futures import ProcessPoolExecutor
 
@@ -266,13 +265,13 @@ def _oracle(
             if stored.get("hours_option") == plan.hours:
                 found[folder] = stored
     todo = [] if report_only else [c for c in cases if c[2] not in found]
-    say(f"{method.label}: {len(found)} of {len(cases)} LPs already solved")
+    log.info(f"{method.label}: {len(found)} of {len(cases)} LPs already solved")
     if todo:
         with ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo)))) as pool:
             futures = {pool.submit(_oracle_job, z, p, plan.hours, folder): (z, p, folder) for z, p, folder in todo}
             for future, (z, p, folder) in futures.items():
                 found[folder] = future.result()
-                say(f"  perfect foresight, zone {z}, {p}: {found[folder]['score']:.2f} "
+                log.info(f"  perfect foresight, zone {z}, {p}: {found[folder]['score']:.2f} "
                     f"({found[folder]['seconds']:.0f} s)")  # fmt: skip
     return [found[folder] | {"protocol": p} for _, p, folder in cases if folder in found]
 
@@ -296,7 +295,7 @@ def summarise(method: Method, passes: Sequence[dict[str, Any]]) -> list[dict[str
     ]
 
 
-def _table_ii(plan: Plan, out: Path, say: Say) -> dict[str, Any]:
+def _table_ii(plan: Plan, out: Path) -> dict[str, Any]:
     """Table II over the plan's zones, cached in OUT/table_ii.json by the shipped weights' digest."""
     import hashlib
 
@@ -320,7 +319,7 @@ def _table_ii(plan: Plan, out: Path, say: Say) -> dict[str, Any]:
     predictors = table_ii_predictors(models, boosted)
     result = {"weights": digest, "zones": zones, "scores": score(all_series(tuple(zones)), predictors)}
     write_atomic(path, json.dumps(result, indent=2))
-    say(f"Table II: forecasters scored on zones {zones} ({time.perf_counter() - t0:.1f} s)")
+    log.info(f"Table II: forecasters scored on zones {zones} ({time.perf_counter() - t0:.1f} s)")
     return result
 
 
@@ -329,14 +328,13 @@ def _machine() -> str:
 
 
 def reproduce(
-    out: Path, *, quick: bool = False, workers: int | None = None, say: Say | None = None, report_only: bool = False
+    out: Path, *, quick: bool = False, workers: int | None = None, report_only: bool = False
 ) -> dict[str, Any]:
     """Run (or finish) every method of the plan and write the report; returns the collected results.
     ``report_only``: run nothing, write the report from the passes on disk (rows with fewer seeds say so)."""
     from tclflex.app.report import write_report
 
     _check_installed()
-    tell = say or (lambda _m: None)
     plan = make_plan(quick)
     n_workers = workers if workers is not None else (os.cpu_count() or 1)
     if n_workers < 1:
@@ -348,11 +346,11 @@ def reproduce(
         if method.kind in ("none", "rbc"):
             passes[method.name] = _deterministic(method, plan)
         elif method.kind == "oracle":
-            passes[method.name] = _oracle(method, plan, out, n_workers, tell, report_only)
+            passes[method.name] = _oracle(method, plan, out, n_workers, report_only)
         else:
-            found = _run_learning(method, plan, out, n_workers, tell, report_only)
+            found = _run_learning(method, plan, out, n_workers, report_only)
             passes[method.name] = [r | {"seed": job.seed, "protocol": job.protocol} for job, r in found]
-    table_ii = _table_ii(plan, out, tell)
+    table_ii = _table_ii(plan, out)
     rows = [row for m in plan.methods for row in summarise(m, passes[m.name])]
     results = {
         "meta": {
@@ -378,7 +376,7 @@ def reproduce(
     }  # fmt: skip
     _write_numbers(out, results)
     write_report(out, results)
-    tell(f"report written to {out / 'report.md'} and {out / 'report.html'} ({time.perf_counter() - t0:.1f} s)")
+    log.info(f"report written to {out / 'report.md'} and {out / 'report.html'} ({time.perf_counter() - t0:.1f} s)")
     return results
 
 
@@ -408,7 +406,3 @@ def _write_numbers(out: Path, results: dict[str, Any]) -> None:
                 writer.writerow([target, method, f"{v['rmse']['mean']:.6f}", f"{v['rmse']['std']:.6f}",
                                  f"{100 * v['mape']['mean']:.6f}", f"{100 * v['mape']['std']:.6f}",
                                  v["rmse"]["n"]])  # fmt: skip
-
-
-def main_progress(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)

@@ -25,8 +25,8 @@ from __future__ import annotations
 
 import gzip
 import json
+import logging
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from importlib import resources
 from pathlib import Path
@@ -39,7 +39,8 @@ from tclflex.core.errors import ConfigError
 from tclflex.core.types import FloatArray, IntArray
 from tclflex.forecast.features import ZoneSeries, origins, weather_forecast
 
-Report = Callable[[str], None]
+log = logging.getLogger(__name__)
+
 
 HORIZON_H = 12
 BOOSTED_FORMAT = 1
@@ -164,7 +165,7 @@ def design(series: ZoneSeries, t: IntArray, b: IntArray, lead: int) -> NDArray[n
     return np.column_stack(columns).astype(np.float32)
 
 
-def _training_rows(series: list[ZoneSeries], config: BoostConfig, report: Report) -> dict[str, Any]:
+def _training_rows(series: list[ZoneSeries], config: BoostConfig) -> dict[str, Any]:
     """Features, targets, weights and the validation mask of every scored (origin, building, lead) row."""
     from tclflex.forecast.targets import MAPE_FLOOR, day_of_month
 
@@ -183,7 +184,7 @@ def _training_rows(series: list[ZoneSeries], config: BoostConfig, report: Report
             parts["y"].append(y[scored])
             parts["w"].append(1.0 / y[scored])
             parts["val"].append(np.repeat(validation, n_b)[scored])
-        report(f"zone {s.zone + 1}: {sum(len(y) for y in parts['y'])} rows so far")
+        log.info(f"zone {s.zone + 1}: {sum(len(y) for y in parts['y'])} rows so far")
     return {k: np.concatenate(v) for k, v in parts.items()}
 
 
@@ -235,17 +236,17 @@ def shipped_boosted_dir() -> Path:
     return Path(str(resources.files("tclflex.forecast").joinpath("weights"))) / "boosted"
 
 
-def train_boosted(series: list[ZoneSeries], config: BoostConfig, report: Report) -> BoostedTotalLoad:
-    """Fit the total-load trees on the odd months of ``series`` (progress every 100 trees through ``report``),
+def train_boosted(series: list[ZoneSeries], config: BoostConfig) -> BoostedTotalLoad:
+    """Fit the total-load trees on the odd months of ``series`` (progress every 100 trees, logged),
     early-stopped on the validation days' MAPE, within ``config.max_minutes``."""
     lgb = _lightgbm()
 
     start = time.perf_counter()
-    rows = _training_rows(series, config, report)
+    rows = _training_rows(series, config)
     val = rows["val"]
     if not val.any() or val.all():
         raise ConfigError("boosted training needs both training and validation origins; use more data")
-    report(f"{len(val) - int(val.sum())} training rows, {int(val.sum())} validation rows, {len(FEATURES)} features")
+    log.info(f"{len(val) - int(val.sum())} training rows, {int(val.sum())} validation rows, {len(FEATURES)} features")
     categorical = list(CATEGORICAL)
     train_set = lgb.Dataset(rows["x"][~val], rows["y"][~val], weight=rows["w"][~val],
                             categorical_feature=categorical, free_raw_data=True)  # fmt: skip
@@ -261,7 +262,7 @@ def train_boosted(series: list[ZoneSeries], config: BoostConfig, report: Report)
         mape = float(env.evaluation_result_list[0][2]) * mean_weight
         history.append((env.iteration + 1, mape))
         if (env.iteration + 1) % 100 == 0:
-            report(f"tree {env.iteration + 1}: validation MAPE {mape:.4f} ({time.perf_counter() - start:.0f} s)")
+            log.info(f"tree {env.iteration + 1}: validation MAPE {mape:.4f} ({time.perf_counter() - start:.0f} s)")
         if time.perf_counter() - start > budget_s:
             stopped_by[0] = "max_minutes"
             best = min(history, key=lambda h: h[1])
@@ -279,7 +280,7 @@ def train_boosted(series: list[ZoneSeries], config: BoostConfig, report: Report)
         stopped_by[0] = "early_stopping"
     validation_mape = dict(history)[best_iteration]
     seconds = time.perf_counter() - start
-    report(f"best tree count {best_iteration}, validation MAPE {validation_mape:.4f} ({seconds:.0f} s, "
+    log.info(f"best tree count {best_iteration}, validation MAPE {validation_mape:.4f} ({seconds:.0f} s, "
            f"stopped by {stopped_by[0]})")  # fmt: skip
     about = {
         "format": BOOSTED_FORMAT,

@@ -19,9 +19,9 @@ Baselines: persistence (every lead = the value at the origin) and same-hour-yest
 
 from __future__ import annotations
 
+import logging
 import math
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,7 +41,8 @@ from tclflex.forecast.features import (
 from tclflex.forecast.targets import MAPE_FLOOR, day_of_month, model_name
 from tclflex.forecast.weights import MEMBER_PREFIX, weight_sets
 
-Report = Callable[[str], None]
+log = logging.getLogger(__name__)
+
 # 3: the weather features read the latest published prediction of each lead (features.weather_forecast); weights
 # trained on format 2's interpolated features are refused rather than fed features they never saw
 WEIGHTS_FORMAT = 3
@@ -208,7 +209,6 @@ def fit_model(
     norm: Normaliser,
     model_config: Any,
     config: TrainConfig,
-    report: Report,
     init_state: dict[str, Any] | None = None,
 ) -> tuple[Any, dict[str, Any]]:
     """Train one model (``load`` or ``solar``) with Adam on ``model_config.loss``, early-stopped on the validation
@@ -263,7 +263,7 @@ def fit_model(
         minutes = (time.perf_counter() - t0) / 60
         history.append({"epoch": epoch + 1, f"train_{loss_name}": total / n_train, f"val_{loss_name}": val_loss,
                         "minutes": minutes})  # fmt: skip
-        report(f"  {kind} epoch {epoch + 1}: train {loss_name.upper()} {total / n_train:.4f}, validation "
+        log.info(f"  {kind} epoch {epoch + 1}: train {loss_name.upper()} {total / n_train:.4f}, validation "
                f"{loss_name.upper()} {val_loss:.4f} ({minutes:.1f} min)")  # fmt: skip
         if val_loss < best:
             best, stale = val_loss, 0

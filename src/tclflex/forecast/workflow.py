@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -15,7 +16,6 @@ from tclflex.forecast.features import LOAD_TARGETS, ZoneSeries, zone_series
 from tclflex.forecast.targets import model_name
 from tclflex.forecast.train import (
     Normaliser,
-    Report,
     TrainConfig,
     fit_model,
     load_weights,
@@ -23,6 +23,8 @@ from tclflex.forecast.train import (
     target_weights,
 )
 from tclflex.forecast.weights import one_weight_set
+
+log = logging.getLogger(__name__)
 
 
 def write_table_ii(out_dir: Path, name: str, series: list[ZoneSeries], about: dict[str, Any]) -> dict[str, Any]:
@@ -39,7 +41,7 @@ def all_series(zones: tuple[int, ...]) -> list[ZoneSeries]:
     return [zone_series(load_zone(z), z - 1) for z in zones]
 
 
-def train_forecasters(out_dir: Path, config: TrainConfig, report: Report) -> dict[str, Any]:
+def train_forecasters(out_dir: Path, config: TrainConfig) -> dict[str, Any]:
     """Train the load and solar models on the odd months, score them (Table II), write weights and metrics."""
     import torch
 
@@ -65,11 +67,11 @@ def train_forecasters(out_dir: Path, config: TrainConfig, report: Report) -> dic
     infos = {}
     for kind, model_config in plan:
         start = f"from {config.init_from}" if config.init_from else "from scratch"
-        report(f"training the {kind} model ({model_config.hidden} hidden units, {model_config.loss} loss, {start})")
-        model, info = fit_model(kind, series, norm, model_config, config, report, init_states.get(kind))
+        log.info(f"training the {kind} model ({model_config.hidden} hidden units, {model_config.loss} loss, {start})")
+        model, info = fit_model(kind, series, norm, model_config, config, init_states.get(kind))
         save_weights(out_dir / f"{kind}.pt", kind, model, model_config, norm, info)
         infos[kind] = info
-    report("scoring on the even months")
+    log.info("scoring on the even months")
     about = {"config": asdict(config), "training": infos}
     return write_table_ii(out_dir, model_name(load_config.loss), series, about)
 

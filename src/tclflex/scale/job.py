@@ -11,8 +11,8 @@ from __future__ import annotations
 import csv
 import io
 import json
+import logging
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,7 +27,7 @@ from tclflex.scale.run import ClassPolicyLayout, es_generation, run_district, tr
 from tclflex.scale.shard import ScaleConfig
 from tclflex.scale.synth import SyntheticDistrict
 
-Say = Callable[[str], None]
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -55,9 +55,7 @@ class ScaleJob:
     seed: int = 0
 
 
-def run_job(
-    district: SyntheticDistrict, config: ScaleConfig, job: ScaleJob, out: Path | None, say: Say
-) -> dict[str, Any]:
+def run_job(district: SyntheticDistrict, config: ScaleConfig, job: ScaleJob, out: Path | None) -> dict[str, Any]:
     """Run the job (see the module docstring); returns what ``result.json`` holds."""
     n_classes = len(district.base.names)
     layout = ClassPolicyLayout(config.horizon_h, n_classes)
@@ -67,7 +65,9 @@ def run_job(
         ray_address=job.ray_address,
     )  # fmt: skip
     started_s = time.perf_counter() - c0
-    say(f"{district.n_buildings} buildings in {job.shards} shard(s) on {job.backend} (started in {started_s:.1f} s)")
+    log.info(
+        f"{district.n_buildings} buildings in {job.shards} shard(s) on {job.backend} (started in {started_s:.1f} s)"
+    )
     es_rows = []
     try:
         state = es.init(layout.initial_theta())
@@ -81,14 +81,14 @@ def run_job(
                 state = gen.state
                 scores = -100 * gen.returns
                 es_rows.append((g, hours.start, hours.stop, float(scores.mean()), float(scores.min())))
-                say(f"ES generation {g + 1}/{job.es_generations}: hours {hours.start}:{hours.stop}, "
+                log.info(f"ES generation {g + 1}/{job.es_generations}: hours {hours.start}:{hours.stop}, "
                     f"population mean {scores.mean():.2f}, best {scores.min():.2f}")  # fmt: skip
         c1 = time.perf_counter()
 
         def progress(done: int, total: int) -> None:
             if done == total or done % (24 * 7) == 0:
                 rate = (time.perf_counter() - c1) / done
-                say(f"hour {done}/{total} ({rate:.3f} s per step)")
+                log.info(f"hour {done}/{total} ({rate:.3f} s per step)")
 
         run = run_district(backend, config, state.theta, job.hours, n_classes, progress=progress)
     finally:
