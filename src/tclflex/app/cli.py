@@ -110,7 +110,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def _cmd_baseline(args: argparse.Namespace) -> int:
     from tclflex.baselines.rl import RLConfig, rl_config_from_dict
-    from tclflex.scheme.config import read_table
+    from tclflex.core.config import read_table
 
     config = rl_config_from_dict(read_table(args.config)) if args.config else RLConfig()
     if args.passes is not None:

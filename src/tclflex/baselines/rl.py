@@ -26,6 +26,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
+from tclflex.core.config import from_dict
 from tclflex.core.errors import ConfigError
 from tclflex.core.types import FloatArray
 from tclflex.sim import District
@@ -98,26 +99,8 @@ class RLConfig:
 
 
 def rl_config_from_dict(values: dict[str, Any]) -> RLConfig:
-    """An RLConfig from nested plain values (unknown keys are errors)."""
-
-    def build(cls: type[Any], raw: Any, where: str) -> Any:
-        if not isinstance(raw, dict):
-            raise ConfigError(f"{where or 'the configuration'} must be a table of keys")
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(raw) - names)
-        if unknown:
-            raise ConfigError(f"unknown configuration key {(where + '.' if where else '') + unknown[0]!r}")
-        kwargs = {}
-        for key, value in raw.items():
-            if cls is RLConfig and key in ("td3", "ppo"):
-                kwargs[key] = build(TD3Config if key == "td3" else PPOConfig, value, key)
-            elif key == "net_arch":
-                kwargs[key] = tuple(int(v) for v in value)
-            else:
-                kwargs[key] = value
-        return cls(**kwargs)
-
-    config: RLConfig = build(RLConfig, values, "")
+    """An RLConfig from nested plain values (unknown keys and wrong types are errors; ``core.config``)."""
+    config = from_dict(RLConfig, values)
     if config.passes < 1:
         raise ConfigError(f"passes must be at least 1, got {config.passes}")
     return config

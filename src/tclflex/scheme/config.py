@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal, get_args, get_origin, get_type_hints
+from typing import Any, Literal
 
 from tclflex.aggregator.es import ESConfig
+from tclflex.core.config import from_dict, read_table
 from tclflex.core.errors import ConfigError
 
 #: The aggregators built in (``scheme.parts.make_aggregator``).
@@ -109,49 +109,9 @@ class RunConfig:
         return dataclasses.replace(self, **changes)
 
 
-def _choices(cls: type[Any], name: str) -> tuple[Any, ...] | None:
-    """The allowed values of a ``Literal`` field, or None."""
-    hint = get_type_hints(cls)[name]
-    return get_args(hint) if get_origin(hint) is Literal else None
-
-
-def _build(cls: type[Any], values: dict[str, Any], where: str) -> Any:
-    if not isinstance(values, dict):
-        raise ConfigError(f"{where or 'the configuration'} must be a table of keys")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(values) - set(fields))
-    if unknown:
-        key = (where + "." if where else "") + unknown[0]
-        raise ConfigError(f"unknown configuration key {key!r} (the keys{' of [' + where + ']' if where else ''}: "
-                          f"{', '.join(fields)})")  # fmt: skip
-    kwargs: dict[str, Any] = {}
-    for name, value in values.items():
-        key = f"{where + '.' if where else ''}{name}"
-        nested = {"es": ESConfig, "buildings": BuildingsConfig}.get(name) if cls is RunConfig else None
-        if nested is not None:
-            kwargs[name] = _build(nested, value, name)
-            continue
-        default = getattr(cls(), name)
-        if isinstance(default, bool) and not isinstance(value, bool):
-            raise ConfigError(f"{key} must be true or false, got {value!r}")
-        if isinstance(default, (int, float)) and not isinstance(default, bool):
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ConfigError(f"{key} must be a number, got {value!r}")
-            if isinstance(default, int) and not isinstance(default, bool) and value != int(value):
-                raise ConfigError(f"{key} must be an integer, got {value!r}")
-            value = type(default)(value)
-        if isinstance(default, str) and not isinstance(value, str):
-            raise ConfigError(f"{key} must be text, got {value!r}")
-        choices = _choices(cls, name)
-        if choices is not None and value not in choices:
-            raise ConfigError(f"{key} must be one of {', '.join(map(repr, choices))}; got {value!r}")
-        kwargs[name] = value
-    return cls(**kwargs)
-
-
 def config_from_dict(values: dict[str, Any]) -> RunConfig:
-    """A RunConfig from nested plain values (unknown keys and wrong types are errors)."""
-    return _build(RunConfig, values, "")  # type: ignore[no-any-return]
+    """A RunConfig from nested plain values (unknown keys and wrong types are errors; ``core.config``)."""
+    return from_dict(RunConfig, values)
 
 
 def named_configs_dir() -> Path:
@@ -184,34 +144,6 @@ def load_config(name_or_path: str | Path) -> RunConfig:
         return config_from_dict(read_table(path))
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from exc
-
-
-def read_table(path: str | Path) -> dict[str, Any]:
-    """The nested keys of a TOML (``.toml``) or YAML (``.yaml``/``.yml``) file."""
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot be read ({exc})") from exc
-    if p.suffix == ".toml":
-        try:
-            values = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{p}: not valid TOML ({exc})") from exc
-    elif p.suffix in (".yaml", ".yml"):
-        try:
-            import yaml
-        except ImportError as exc:
-            raise ConfigError("YAML configurations need PyYAML: pip install pyyaml") from exc
-        try:
-            values = yaml.safe_load(text) or {}
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{p}: not valid YAML ({exc})") from exc
-    else:
-        raise ConfigError(f"{p}: a configuration is a .toml, .yaml or .yml file")
-    if not isinstance(values, dict):
-        raise ConfigError(f"{p}: the configuration must be a table of keys")
-    return values
 
 
 def config_json(config: RunConfig) -> str:
