@@ -77,3 +77,26 @@ def test_messages_go_through_logging_and_quiet_silences_them(capsys: pytest.Capt
     assert "score" in capsys.readouterr().err
     assert cli.main([*argv, "--hours", "5:6", "-q"]) == 2
     assert capsys.readouterr().err.startswith("tclflex: error: --hours")
+
+
+def test_every_option_default_is_in_the_help() -> None:
+    """Every subcommand's ``--help`` shows each option's default (options without one say nothing)."""
+    import argparse
+
+    from tclflex.app import cli
+
+    def leaves(parser: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
+        subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        return [leaf for sub in subs for child in sub.choices.values() for leaf in leaves(child)] if subs else [parser]
+
+    parsers = leaves(cli.build_parser())
+    assert len(parsers) >= 10
+    for parser in parsers:
+        text = " ".join(parser.format_help().split())
+        for action in parser._actions:
+            nothing = any(action.default is x for x in (None, False, argparse.SUPPRESS))
+            if action.option_strings and not nothing:
+                assert action.help, f"{parser.prog} {action.option_strings[-1]}: no help"
+                flag = action.option_strings[-1]
+                after = text.split(flag, 2)[-1][:400]  # the option's line in the options list
+                assert "default" in after, f"{parser.prog} {flag}: no default in its help"

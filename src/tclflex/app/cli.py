@@ -364,8 +364,20 @@ def _add_pass_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="machine-readable output (one object per seed)")
 
 
+class _HelpFormatter(argparse.HelpFormatter):
+    """Every option's default in its help, unless the help says it already (or there is none to show)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        nothing = any(action.default is x for x in (None, False, argparse.SUPPRESS))
+        shown = "default" in text or not action.option_strings or nothing
+        return text if shown else f"{text} (default: %(default)s)"
+
+
 def _add_verbosity(parser: argparse.ArgumentParser) -> None:
-    """-v / -q on every command that does work (given after the command's name)."""
+    """-v / -q on every command that does work (given after the command's name); every parser's help shows the
+    options' defaults."""
+    parser.formatter_class = _HelpFormatter
     actions = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
     if not actions:
         group = parser.add_mutually_exclusive_group()
@@ -448,7 +460,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--max-minutes", type=float, default=25.0, help="wall-clock budget per model (default 25)")
     tr.add_argument("--max-epochs", type=int, help="at most this many epochs (default: the paper's 50)")
     tr.add_argument("--max-windows", type=int, default=0, help="train on a random subset of windows (0: all)")
-    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument(
+        "--seed", type=int, default=0, help="seeds torch (the initial weights, dropout) and the batch order"
+    )
     tr.add_argument(
         "--loss",
         choices=list(LOSSES),
@@ -504,7 +518,7 @@ def build_parser() -> argparse.ArgumentParser:
     bo.add_argument("--origin-stride", type=int, default=boost.origin_stride,
                     help=f"train on every n-th origin (default {boost.origin_stride}: all)")  # fmt: skip
     bo.add_argument("--threads", type=int, default=boost.threads, help=f"LightGBM's threads (default {boost.threads})")
-    bo.add_argument("--seed", type=int, default=boost.seed)
+    bo.add_argument("--seed", type=int, default=boost.seed, help="LightGBM's random seed (bagging, feature fraction)")
     bo.set_defaults(func=_cmd_forecast_boost)
 
     orc = sub.add_parser(
