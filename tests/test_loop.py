@@ -149,3 +149,19 @@ def test_forecasters_as_specs_and_a_users_model(monkeypatch: pytest.MonkeyPatch)
     truth = no_storage_net_kwh(data)  # (H, B)
     np.testing.assert_allclose(forecast[:, :3], truth[500:503].T, rtol=0, atol=0)
     np.testing.assert_allclose(forecast[:, 3:], truth[503 - 24 : 510 - 24].T, rtol=0, atol=0)  # yesterday's hours
+
+
+def test_worker_processes_report_their_progress_to_the_parent(caplog: pytest.LogCaptureFixture) -> None:
+    """Passes run in worker processes send their days up a queue; the parent logs them with the passes done."""
+    import logging
+
+    from tclflex.app.experiment import jobs_for, run_all
+    from tclflex.scheme.config import RunConfig
+
+    jobs = jobs_for(["1"], ["full-year"], 2, "0:48")
+    with caplog.at_level(logging.INFO, logger="tclflex"):
+        results = list(run_all(jobs, RunConfig(es_enabled=False), None, n_workers=2))
+    assert sorted(job.seed for job, _ in results) == [0, 1]
+    for seed in (0, 1):
+        assert f"zone1_full-year/seed{seed}: day 2/2, score so far" in caplog.text  # from the worker
+    assert "[2/2] zone1_full-year/seed" in caplog.text

@@ -22,13 +22,17 @@ interrupted run leaves every finished seed on disk and ``resume`` finishes the r
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import functools
 import json
 import logging
+import multiprocessing
 import os
+import queue as queue_module
 import time
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -163,11 +167,6 @@ def _config_from_dict(method: str, values: dict[str, Any]) -> Any:
     return rl_config_from_dict(values)
 
 
-def _run_job_in_worker(job: Job, config_dict: dict[str, Any], out: str | None) -> dict[str, Any]:
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    return run_job(job, _config_from_dict(job.method, config_dict), Path(out) if out else None, None)
-
-
 def jobs_for(
     zones: Sequence[str], protocols: Sequence[str], seeds: int, hours: str | None, method: str = "scheme"
 ) -> list[Job]:
@@ -218,43 +217,107 @@ def prepare_out(out: Path, config: Any, jobs: Sequence[Job], resume: bool) -> li
     return [j for j in jobs if j not in done] if resume else list(jobs)
 
 
+class _DayProgress:
+    """A pass's progress (days done, score so far) as log lines, at most one every ``every_s`` seconds a pass."""
+
+    def __init__(self, every_s: float = 2.0) -> None:
+        self.every_s = every_s
+        self._last: dict[str, float] = {}
+
+    def __call__(self, key: str, day: int, days: int, score: float) -> None:
+        now = time.perf_counter()
+        if now - self._last.get(key, -np.inf) > self.every_s or day == days:
+            self._last[key] = now
+            if np.isnan(score):
+                log.info(f"  {key}: step {day}/{days}")
+            else:
+                log.info(f"  {key}: day {day}/{days}, score so far {score:.2f}")
+
+
+_WORKER_PROGRESS: Any = None  # a worker process's queue to the parent (``run_all``)
+
+
+def _init_worker(queue: Any) -> None:
+    global _WORKER_PROGRESS
+    _WORKER_PROGRESS = queue
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def _run_job_in_worker(job: Job, config_dict: dict[str, Any], out: str | None) -> dict[str, Any]:
+    """One pass in a worker process; its progress goes up the queue ``_init_worker`` was given, every 2 s."""
+    last = [-np.inf]
+
+    def progress(day: int, days: int, score: float) -> None:
+        now = time.perf_counter()
+        if _WORKER_PROGRESS is not None and (now - last[0] > 2.0 or day == days):
+            last[0] = now
+            _WORKER_PROGRESS.put((job.key, day, days, score))
+
+    return run_job(job, _config_from_dict(job.method, config_dict), Path(out) if out else None, progress)
+
+
 def run_all(
     jobs: Sequence[Job], config: Any, out: Path | None, *, n_workers: int = 1
 ) -> Iterator[tuple[Job, dict[str, Any]]]:
-    """Run the jobs (in worker processes when n_workers > 1), yielding each result as it finishes; progress is
-    logged (``tclflex.app.experiment``)."""
-    say = log.info
-    if n_workers <= 1 or len(jobs) <= 1:
-        for k, job in enumerate(jobs):
-            last = [0.0]
+    """Run the jobs (in worker processes when n_workers > 1), yielding each result as it finishes. Progress (each
+    pass's days, from the workers too, and the passes done) is logged (``tclflex.app.experiment``), with a bar
+    over the passes on a terminal."""
+    days = _DayProgress()
+    with _passes_bar(len(jobs)) as bar:
 
-            def progress(day: int, days: int, score: float, job: Job = job, last: list[float] = last) -> None:
-                now = time.perf_counter()
-                if now - last[0] > 2.0 or day == days:
-                    last[0] = now
-                    if np.isnan(score):
-                        say(f"  {job.key}: step {day}/{days}")
-                    else:
-                        say(f"  {job.key}: day {day}/{days}, score so far {score:.2f}")
+        def finished(k: int, job: Job, result: dict[str, Any]) -> None:
+            log.info(f"[{k + 1}/{len(jobs)}] {job.key}: score {result['score']:.2f} ({result['seconds']:.1f} s)")
+            bar.update(1)
 
-            result = run_job(job, config, out, progress)
-            say(f"[{k + 1}/{len(jobs)}] {job.key}: score {result['score']:.2f} ({result['seconds']:.1f} s)")
-            yield job, result
-        return
-    with ProcessPoolExecutor(max_workers=n_workers) as pool:
-        futures = {
-            pool.submit(_run_job_in_worker, job, config.to_dict(), str(out) if out else None): job for job in jobs
-        }
-        try:
-            for k, future in enumerate(as_completed(futures)):
-                job = futures[future]
-                result = future.result()
-                say(f"[{k + 1}/{len(jobs)}] {job.key}: score {result['score']:.2f} ({result['seconds']:.1f} s)")
+        if n_workers <= 1 or len(jobs) <= 1:
+            for k, job in enumerate(jobs):
+                result = run_job(job, config, out, functools.partial(days, job.key))
+                finished(k, job, result)
                 yield job, result
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
+            return
+        context = multiprocessing.get_context()
+        queue = context.Queue()
+        with ProcessPoolExecutor(max_workers=n_workers, mp_context=context, initializer=_init_worker,
+                                 initargs=(queue,)) as pool:  # fmt: skip
+            futures = {
+                pool.submit(_run_job_in_worker, job, config.to_dict(), str(out) if out else None): job for job in jobs
+            }
+            pending = set(futures)
+            k = 0
+            try:
+                while pending:
+                    done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                    while not queue.empty():
+                        days(*queue.get_nowait())
+                    for future in done:
+                        job = futures[future]
+                        result = future.result()
+                        finished(k, job, result)
+                        k += 1
+                        yield job, result
+                with contextlib.suppress(queue_module.Empty):  # the last messages, still on their way up
+                    while True:
+                        days(*queue.get(timeout=0.2))
+            except BaseException:
+                for f in futures:
+                    f.cancel()
+                raise
+
+
+@contextlib.contextmanager
+def _passes_bar(total: int) -> Iterator[Any]:
+    """A tqdm bar over the passes on standard error (on a terminal only, and not under ``-q``), with the log lines
+    printed above it rather than through it."""
+    from tqdm import tqdm
+    from tqdm.contrib.logging import logging_redirect_tqdm
+
+    quiet = not logging.getLogger("tclflex").isEnabledFor(logging.INFO)  # -q: no bar either
+    with tqdm(total=total, unit="pass", desc="passes", disable=True if quiet else None, leave=False) as bar:
+        if bar.disable:
+            yield bar
+        else:
+            with logging_redirect_tqdm(loggers=[logging.getLogger("tclflex")]):
+                yield bar
 
 
 def baseline_row(zone: str, protocol: str, hours: str | None, policy: str) -> dict[str, Any]:
