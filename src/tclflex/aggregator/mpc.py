@@ -33,7 +33,7 @@ import numpy as np
 
 from tclflex.aggregator.base import DayOutcome, HourObservation
 from tclflex.aggregator.filter import FilterAggregator
-from tclflex.aggregator.lp import SparseRows, quiet_highs
+from tclflex.aggregator.lp import bounds, district_cost_rows, quiet_highs
 from tclflex.control.problem import TrackingProblem
 from tclflex.core import cost
 from tclflex.core.errors import ConfigError
@@ -169,15 +169,7 @@ class RecedingHorizonPlanner:
         block = run_hour // cost.LOAD_FACTOR_BLOCK_HOURS
         days = np.unique(day)
         blocks = np.unique(block)
-        # columns: x[k, h] | e[h] | r[h] | pos[h] | d[day] | P | M[block]
-        c_e = n_k * h_len  # the x columns come first
-        c_r, c_pos = c_e + h_len, c_e + 2 * h_len
-        c_d = c_e + 3 * h_len
-        c_p = c_d + days.size
-        c_m = c_p + 1
-        n_cols = c_m + blocks.size
-        lp_rows = SparseRows()
-        add = lp_rows.add
+        prev = self._realised[-1] if self._realised else None
         tank_of = np.repeat(np.arange(n_k), h_len)
         run_kh = np.tile(run_hour, n_k)
         row_keys = [_keys(0, tank_of, run_kh), _keys(1, 0, run_hour)]  # what each row and column stands for
@@ -196,58 +188,19 @@ class RecedingHorizonPlanner:
         # discharge, perhaps more than it holds), the LP may leave the tank idle: it is always feasible (u = 0
         # keeps 0 <= x <= capacity), and the simulator meets the load anyway.
         u_hi = np.maximum(u_hi, 0.0)
+        lp_rows, cols = district_cost_rows(
+            eff, u_lo, u_hi, decay, idle_forecast_kwh, np.searchsorted(days, day), np.searchsorted(blocks, block),
+            x0_kwh=x0, previous_net_kwh=prev,
+        )  # fmt: skip
+        c_e, c_r, c_pos, c_d, c_p, c_m, n_cols = cols.e, cols.r, cols.pos, cols.d, cols.p, cols.m, cols.size
         x_col = (np.arange(n_k)[:, None] * h_len + hrs[None, :]).ravel()
-        has_prev = np.tile(hrs > 0, n_k)
-        decay_kh = np.repeat(decay, h_len)
-        inv = (1.0 / eff).ravel()
-        # u rows: u_low <= x[k,h] - a x[k,h-1] <= u_high (x[k,-1] = x0 moves to the bounds)
-        offset = np.where(hrs[None, :] == 0, decay[:, None] * x0[:, None], 0.0).ravel()
-        r = lp_rows.n_rows + np.arange(n_k * h_len)
-        add(r, x_col, 1.0)
-        add(r[has_prev], x_col[has_prev] - 1, -decay_kh[has_prev])
-        lp_rows.close(u_lo.ravel() + offset, u_hi.ravel() + offset)
-        # e rows: e[h] - sum_k (x[k,h] - a x[k,h-1]) / eta = idle[h] - sum_k a x0 / eta (h = 0)
-        r_e = lp_rows.n_rows + hrs
-        add(r_e, c_e + hrs, 1.0)
-        r_kh = np.tile(r_e, n_k)
-        add(r_kh, x_col, -inv)
-        add(r_kh[has_prev], x_col[has_prev] - 1, (decay_kh * inv)[has_prev])
-        rhs = idle_forecast_kwh - np.bincount(np.tile(hrs, n_k), weights=offset * inv, minlength=h_len)
-        lp_rows.close(rhs, rhs)
-        # ramping: r[h] >= +-(e[h] - e[h-1]), e[-1] the last metered hour (none at the run's start)
-        prev = self._realised[-1] if self._realised else None
-        for sign in (1.0, -1.0):
-            first = 0 if prev is not None else 1
-            hh = hrs[first:]
-            rr = lp_rows.n_rows + np.arange(hh.size)
-            add(rr, c_r + hh, 1.0)
-            add(rr, c_e + hh, -sign)
-            inner = hh > 0
-            add(rr[inner], c_e + hh[inner] - 1, sign)
-            bound = np.zeros(hh.size)
-            if prev is not None:
-                bound[0] = -sign * prev
-            lp_rows.close(bound, np.full(hh.size, np.inf))
-            row_keys.append(_keys(2 if sign > 0 else 3, 0, run_hour[hh]))
-        # epigraphs: pos, the day's peak, the annual peak, the block's max, each >= e[h]
-        targets = (
-            c_pos + hrs,
-            c_d + np.searchsorted(days, day),
-            np.full(h_len, c_p),
-            c_m + np.searchsorted(blocks, block),
-        )
-        for group, target in enumerate(targets, start=4):
-            rr = lp_rows.n_rows + hrs
-            add(rr, target, 1.0)
-            add(rr, c_e + hrs, -1.0)
-            lp_rows.close(np.zeros(h_len), np.full(h_len, np.inf))
+        hh = hrs[0 if prev is not None else 1 :]
+        for group in (2, 3):  # the ramp rows, up and down
+            row_keys.append(_keys(group, 0, run_hour[hh]))
+        for group in range(4, 8):  # the epigraphs: pos, the day's peak, the peak, the block's peak
             row_keys.append(_keys(group, 0, run_hour))
         realised = np.asarray(self._realised)
-        col_lo = np.full(n_cols, -np.inf)
-        col_hi = np.full(n_cols, np.inf)
-        col_lo[:c_e] = 0.0
-        col_hi[:c_e] = np.repeat(cap, h_len)
-        col_lo[c_r:c_d] = 0.0
+        col_lo, col_hi = bounds(cols, cap)
         for j, d in enumerate(days):  # today's peak so far
             seen = realised[d * cost.DAY_HOURS : i]
             if seen.size:

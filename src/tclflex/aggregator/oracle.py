@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from tclflex.aggregator.lp import SparseRows, quiet_highs
+from tclflex.aggregator.lp import bounds, district_cost_rows, quiet_highs
 from tclflex.core import cost
 from tclflex.core.errors import TclflexError
 from tclflex.core.protocols import DistrictArrays
@@ -79,44 +79,6 @@ def replayed_score(district_net_kwh: FloatArray, reference_raw: dict[str, float]
     return 100.0 * float(cost.score(cost.relative_costs(raw, reference_raw)))
 
 
-@dataclass(frozen=True)
-class _Layout:
-    """Column offsets of the LP's variables."""
-
-    n_tanks: int
-    n: int
-    n_days: int
-    n_blocks: int
-
-    @property
-    def e0(self) -> int:
-        return self.n_tanks * self.n
-
-    @property
-    def r0(self) -> int:
-        return self.e0 + self.n
-
-    @property
-    def pos0(self) -> int:
-        return self.r0 + self.n - 1
-
-    @property
-    def day0(self) -> int:
-        return self.pos0 + self.n
-
-    @property
-    def peak(self) -> int:
-        return self.day0 + self.n_days
-
-    @property
-    def block0(self) -> int:
-        return self.peak + 1
-
-    @property
-    def size(self) -> int:
-        return self.block0 + self.n_blocks
-
-
 def plan_perfect_foresight(
     district: DistrictArrays,
     hours: slice,
@@ -136,7 +98,6 @@ def plan_perfect_foresight(
     n_tanks = len(tanks)
     days = np.arange(n) // cost.DAY_HOURS
     blocks = np.arange(n) // cost.LOAD_FACTOR_BLOCK_HOURS
-    lay = _Layout(n_tanks, n, int(days[-1]) + 1, int(blocks[-1]) + 1)
     sl = slice(start, start + n)
     load = np.stack([district.thermal_load_kwh[sl, b, k] for b, k in tanks])  # (K, N)
     eff = np.stack([district.efficiency[sl, b, k] for b, k in tanks])
@@ -149,53 +110,17 @@ def plan_perfect_foresight(
         + (district.thermal_load_kwh[sl] / district.efficiency[sl]).sum(axis=(1, 2))
     )  # (N,) the district load with the tanks idle
 
-    lp_rows = SparseRows()
-    add = lp_rows.add
-
+    lp_rows, lay = district_cost_rows(eff, -load, headroom, keep, idle_kwh, days, blocks, ramp_from=1)
+    lower, upper = bounds(lay, cap)
     t = np.arange(n)
-    soc_col = (np.arange(n_tanks)[:, None] * n + t[None, :]).ravel()  # (K*N,) soc[k, t]
-    prev_col = soc_col - 1  # soc[k, t-1], invalid where t == 0
-    has_prev = np.tile(t > 0, n_tanks)
-    keep_kt = np.repeat(keep, n)
-    # balance rows: -Load <= soc[k,t] - keep soc[k,t-1] <= headroom
-    r = lp_rows.n_rows + np.arange(n_tanks * n)
-    add(r, soc_col, np.ones(n_tanks * n))
-    add(r[has_prev], prev_col[has_prev], -keep_kt[has_prev])
-    lp_rows.close(-load.ravel(), headroom.ravel())
-    # e rows: e[t] - sum_k (soc[k,t] - keep soc[k,t-1]) / eff[k,t] = idle[t]
-    r_e = lp_rows.n_rows + t
-    add(r_e, lay.e0 + t, np.ones(n))
-    inv = (1.0 / eff).ravel()
-    r_kt = np.tile(r_e, n_tanks)
-    add(r_kt, soc_col, -inv)
-    add(r_kt[has_prev], prev_col[has_prev], (keep_kt * inv)[has_prev])
-    lp_rows.close(idle_kwh, idle_kwh)
-    # ramping: r[t] >= +-(e[t] - e[t-1]), t >= 1
-    for sign in (1.0, -1.0):
-        rr = lp_rows.n_rows + np.arange(n - 1)
-        add(rr, lay.r0 + np.arange(n - 1), np.ones(n - 1))
-        add(rr, lay.e0 + t[1:], -sign * np.ones(n - 1))
-        add(rr, lay.e0 + t[:-1], sign * np.ones(n - 1))
-        lp_rows.close(np.zeros(n - 1), np.full(n - 1, np.inf))
-    # epigraphs: pos[t], day max, annual peak, block max, each >= e[t]
-    for target in (lay.pos0 + t, lay.day0 + days, np.full(n, lay.peak), lay.block0 + blocks):
-        rr = lp_rows.n_rows + t
-        add(rr, target, np.ones(n))
-        add(rr, lay.e0 + t, -np.ones(n))
-        lp_rows.close(np.zeros(n), np.full(n, np.inf))
-    lower = np.full(lay.size, -np.inf)
-    upper = np.full(lay.size, np.inf)
-    lower[: lay.e0] = 0.0
-    upper[: lay.e0] = np.repeat(cap, n)
-    lower[lay.r0 : lay.day0] = 0.0  # ramping and positive-part variables
     solver = _Solver(lp_rows.highs_lp(np.zeros(lay.size), lower, upper))
 
     reference = reference_raw
     base = np.zeros(lay.size)
-    base[lay.r0 : lay.pos0] = 1.0 / reference["ramping"]
-    base[lay.pos0 : lay.day0] = 1.0 / reference["net_electricity_consumption"]
-    base[lay.day0 : lay.peak] = 1.0 / (lay.n_days * reference["average_daily_peak"])
-    base[lay.peak] = 1.0 / reference["peak_demand"]
+    base[lay.r : lay.pos] = 1.0 / reference["ramping"]
+    base[lay.pos : lay.d] = 1.0 / reference["net_electricity_consumption"]
+    base[lay.d : lay.p] = 1.0 / (lay.n_days * reference["average_daily_peak"])
+    base[lay.p] = 1.0 / reference["peak_demand"]
     block_len = np.bincount(blocks).astype(np.float64)
 
     def block_stats(e: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -213,10 +138,10 @@ def plan_perfect_foresight(
     for _ in range(iterations):
         c = base.copy()
         scale = 1.0 / (lay.n_blocks * reference["1-load_factor"])
-        c[lay.e0 + t] -= scale / (max0[blocks] * block_len[blocks])  # - mean_j / M0_j
-        c[lay.block0 : lay.size] += scale * mean0 / max0**2  # + mean0_j max_j / M0_j^2
+        c[lay.e + t] -= scale / (max0[blocks] * block_len[blocks])  # - mean_j / M0_j
+        c[lay.m : lay.size] += scale * mean0 / max0**2  # + mean0_j max_j / M0_j^2
         x, objective = solver.solve(c / 5.0, district.name)
-        soc = np.clip(x[: lay.e0].reshape(n_tanks, n), 0.0, cap[:, None])
+        soc = np.clip(x[: lay.e].reshape(n_tanks, n), 0.0, cap[:, None])
         balance = soc - keep[:, None] * np.concatenate([np.zeros((n_tanks, 1)), soc[:, :-1]], axis=1)
         balance = np.clip(balance, -load, headroom)
         planned = idle_kwh + (balance / eff).sum(axis=0)
