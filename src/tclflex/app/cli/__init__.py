@@ -1,0 +1,94 @@
+"""The command line: ``tclflex evaluate``, ``run``, ``baseline``, ``forecast``, ``oracle``, ``reproduce``, ``data``,
+``scale``.
+
+Every error on bad input is one line on stderr and exit code 2; nothing is written when one occurs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Sequence
+
+from tclflex.app.cli import evaluate, forecast, paper, run, scale
+from tclflex.core.errors import TclflexError
+
+__all__ = ["build_parser", "configure_logging", "console_main", "main"]
+
+
+class _HelpFormatter(argparse.HelpFormatter):
+    """Every option's default in its help, unless the help says it already (or there is none to show)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        nothing = any(action.default is x for x in (None, False, argparse.SUPPRESS))
+        shown = "default" in text or not action.option_strings or nothing
+        return text if shown else f"{text} (default: %(default)s)"
+
+
+def _add_verbosity(parser: argparse.ArgumentParser) -> None:
+    """-v / -q on every command that does work (given after the command's name); every parser's help shows the
+    options' defaults."""
+    parser.formatter_class = _HelpFormatter
+    actions = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not actions:
+        group = parser.add_mutually_exclusive_group()
+        group.add_argument("-v", "--verbose", action="count", default=0, help="more messages (debug)")
+        group.add_argument("-q", "--quiet", action="store_true", help="warnings and errors only")
+        return
+    for sub in actions:
+        for child in sub.choices.values():
+            _add_verbosity(child)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="tclflex", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    for commands in (evaluate, run, forecast, paper, scale):
+        commands.add_parsers(sub)
+    _add_verbosity(parser)
+    return parser
+
+
+class _Formatter(logging.Formatter):
+    """Progress and notes as plain lines; warnings and errors say so."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        text = record.getMessage()
+        return text if record.levelno <= logging.INFO else f"tclflex: {record.levelname.lower()}: {text}"
+
+
+def configure_logging(verbosity: int) -> None:
+    """tclflex's messages to standard error: -1 (``-q``) warnings only, 0 progress, 1 (``-v``) and more debug."""
+    logger = logging.getLogger("tclflex")
+    for handler in list(logger.handlers):
+        logger.removeHandler(handler)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_Formatter())
+    logger.addHandler(handler)
+    logger.setLevel(logging.WARNING if verbosity < 0 else logging.INFO if verbosity == 0 else logging.DEBUG)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    configure_logging(-1 if getattr(args, "quiet", False) else getattr(args, "verbose", 0))
+    try:
+        code: int = args.func(args)
+    except TclflexError as exc:
+        print(f"tclflex: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("tclflex: interrupted; finished passes are on disk (--resume finishes the rest)", file=sys.stderr)
+        return 130
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
+
+def console_main() -> None:
+    """Entry point of the ``tclflex`` console script."""
+    sys.exit(main())

@@ -1,0 +1,76 @@
+"""``tclflex run`` and ``tclflex baseline``: online passes of the scheme or the model-free baselines."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from tclflex.app.cli.common import (
+    _add_pass_options,
+    _run_jobs,
+)
+from tclflex.forecast.registry import FORECASTER_NAMES
+from tclflex.scheme.config import AGGREGATORS, named_configs
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from tclflex.scheme.config import RunConfig, load_config
+
+    config = load_config(args.config) if args.config else RunConfig()
+    if args.forecaster is not None:
+        config = config.replace(forecaster=args.forecaster)
+    if args.aggregator is not None:
+        config = config.replace(aggregator=args.aggregator)
+    label = (
+        f"ours ({config.forecaster})"
+        if config.aggregator in AGGREGATORS
+        else f"{config.aggregator} ({config.forecaster})"
+    )
+    return _run_jobs(args, config, "scheme", label)
+
+
+def _cmd_baseline(args: argparse.Namespace) -> int:
+    from tclflex.baselines.rl import RLConfig, rl_config_from_dict
+    from tclflex.core.config import read_table
+
+    config = rl_config_from_dict(read_table(args.config)) if args.config else RLConfig()
+    if args.passes is not None:
+        config = rl_config_from_dict(config.to_dict() | {"passes": args.passes})
+    return _run_jobs(args, config, args.method, args.method.upper())
+
+
+def add_parsers(sub: Any) -> None:
+    """The parsers of this module\'s subcommands."""
+    run = sub.add_parser(
+        "run",
+        help="run the paper's distributed control scheme online over one pass",
+        description="Run the aggregator (filter + apportioning, trained by the evolution strategy) and the "
+        "building controllers (tracking QP, parameter learning) online over one pass, for each seed.",
+    )
+    _add_pass_options(run)
+    run.add_argument("--forecaster", choices=list(FORECASTER_NAMES), help="overrides the configuration's (oracle)")
+    run.add_argument(
+        "--config",
+        metavar="NAME|FILE",
+        help=f"a named configuration ({', '.join(named_configs())}) or a TOML / YAML file (unknown keys are "
+        "errors); default: the paper's scheme with oracle forecasts",
+    )
+    run.add_argument(
+        "--aggregator",
+        metavar="NAME|module:Class",
+        help=f"overrides the configuration's (filter): one of {', '.join(AGGREGATORS)}, or an aggregator of your own "
+        "(a class implementing tclflex.aggregator.base.Aggregator, built from an AggregatorContext)",
+    )
+    run.set_defaults(func=_cmd_run)
+
+    bl = sub.add_parser(
+        "baseline",
+        help="the model-free baselines: TD3 (one agent per building) or central PPO, learning online",
+        description="Train TD3 (nine agents in lockstep) or PPO (one central agent) online over the evaluated "
+        "pass(es) with the 2020 reward, and score the (last) pass.",
+    )
+    bl.add_argument("method", choices=["td3", "ppo"])
+    _add_pass_options(bl)
+    bl.add_argument("--passes", type=int, help="passes over the period (default 1, the paper's); the last is scored")
+    bl.add_argument("--config", metavar="FILE", help="hyper-parameters, TOML or YAML ([td3], [ppo], passes)")
+    bl.set_defaults(func=_cmd_baseline)
