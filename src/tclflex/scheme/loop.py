@@ -142,6 +142,7 @@ def run_closed_loop(
         t_out_fc = forecaster.outdoor_temperature_c(t, t_h)
         c2 = time.perf_counter()
         soc_before = soc / cap  # (S, B, 2)
+        soc_flat = soc_before.reshape(-1, 2)  # (S x B, 2), the controllers' batch
         flexibility = None
         if aggregator.needs_flexibility:
             stored = soc * keep  # what each tank holds after this hour's loss, kWh_th
@@ -153,9 +154,9 @@ def run_closed_loop(
                 0.0,
             ).sum(axis=-2)  # (S, B, 2): electricity it can add now by charging, shed now by discharging
 
-        def batteries(h: int, t: int = t, soc_before: FloatArray = soc_before) -> TrackingProblem:
+        def batteries(h: int, t: int = t, soc_flat: FloatArray = soc_flat) -> TrackingProblem:
             return controllers.problem(
-                soc_before.reshape(-1, 2),
+                soc_flat,
                 np.zeros((controllers.n_buildings, h)),
                 np.tile(forecaster.thermal_loads_kwh(t, h), (s_count, 1, 1)),
                 np.broadcast_to(forecaster.outdoor_temperature_c(t, h), (controllers.n_buildings, h)),
@@ -178,9 +179,9 @@ def run_closed_loop(
         requests = np.asarray(aggregator.plan(observation)).reshape(s_count * n_build, t_h)
         c3 = time.perf_counter()
         plan = controllers.plan(
-            soc_before.reshape(-1, 2),
+            soc_flat,
             requests,
-            np.tile(loads, (s_count, 1, 1)),
+            loads if s_count == 1 else np.tile(loads, (s_count, 1, 1)),
             np.broadcast_to(t_out_fc, (s_count * n_build, t_h)),
         )
         c4 = time.perf_counter()
@@ -201,9 +202,9 @@ def run_closed_loop(
             controllers.record(
                 t,
                 result.device_electricity_kwh.reshape(-1, 2),
-                np.tile(district.thermal_load_kwh[t], (s_count, 1)),
+                district.thermal_load_kwh[t] if s_count == 1 else np.tile(district.thermal_load_kwh[t], (s_count, 1)),
                 np.full(s_count * n_build, t_out[t]),
-                soc_before.reshape(-1, 2),
+                soc_flat,
                 (soc / cap).reshape(-1, 2),
             )
         c6 = time.perf_counter()
