@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, runtime_checkable
 
 from tclflex.control.parameters import ModelParameters
 from tclflex.control.problem import TrackingProblem
@@ -41,8 +41,7 @@ class AggregatorContext:
     training_net_kwh: FloatArray
 
 
-@dataclass(frozen=True)
-class HourObservation:
+class HourObservation(NamedTuple):
     """What the aggregator is told at the start of a run hour.
 
     Attributes:

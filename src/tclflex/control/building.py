@@ -110,6 +110,7 @@ class BuildingControllers:
             raise ConfigError(f"initial parameters for {initial_parameters.values.shape[0]} buildings, expected {n}")
         self.initial = initial_parameters
         self.theta = np.ones((n, N_PARAMETERS))
+        self._kappa: tuple[FloatArray, ModelParameters] | None = None  # theta and the kappa it gives
         self._accumulated = np.zeros((n, N_PARAMETERS))
         self._solve = solve if solve is not None else get_solver(self.config.solver)
         self._buffer: list[tuple[FloatArray, ...]] = []
@@ -122,8 +123,10 @@ class BuildingControllers:
 
     @property
     def parameters(self) -> ModelParameters:
-        """The current kappa."""
-        return ModelParameters(self.initial.values * self.theta)
+        """The current kappa (computed again only after ``theta`` is replaced by an update)."""
+        if self._kappa is None or self._kappa[0] is not self.theta:
+            self._kappa = (self.theta, ModelParameters(self.initial.values * self.theta))
+        return self._kappa[1]
 
     def problem(
         self,
