@@ -158,7 +158,9 @@ def run_closed_loop(
             return controllers.problem(
                 soc_flat,
                 np.zeros((controllers.n_buildings, h)),
-                np.tile(forecaster.thermal_loads_kwh(t, h), (s_count, 1, 1)),
+                forecaster.thermal_loads_kwh(t, h)
+                if s_count == 1
+                else np.tile(forecaster.thermal_loads_kwh(t, h), (s_count, 1, 1)),
                 np.broadcast_to(forecaster.outdoor_temperature_c(t, h), (controllers.n_buildings, h)),
             )
 
