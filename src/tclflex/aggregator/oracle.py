@@ -73,12 +73,6 @@ Replay = Callable[[FloatArray], FloatArray]
 """(N, B, 2) actions -> (N,) the district net load the simulator computes for them over the planned hours."""
 
 
-def replayed_score(district_net_kwh: FloatArray, reference_raw: dict[str, float]) -> float:
-    """The 2020 score x 100 of a (N,) district load against the reference's raw metrics (as ``tclflex evaluate``)."""
-    raw = {m: float(v) for m, v in cost.raw_costs(district_net_kwh).items()}
-    return 100.0 * float(cost.score(cost.relative_costs(raw, reference_raw)))
-
-
 def plan_perfect_foresight(
     district: DistrictArrays,
     hours: slice,
@@ -149,7 +143,7 @@ def plan_perfect_foresight(
         for k, (b, j) in enumerate(tanks):
             actions[:, b, j] = balance[k] / cap[k]
         replayed = replay(actions)
-        score = replayed_score(replayed, reference)
+        score = cost.score_against(replayed, reference)
         scores.append(score)
         objectives.append(100.0 * objective)
         if best is None or score < best[0]:

@@ -244,13 +244,10 @@ def _init_worker(queue: Any) -> None:
 
 
 def _run_job_in_worker(job: Job, config_dict: dict[str, Any], out: str | None) -> dict[str, Any]:
-    """One pass in a worker process; its progress goes up the queue ``_init_worker`` was given, every 2 s."""
-    last = [-np.inf]
+    """One pass in a worker process; its days go up the queue ``_init_worker`` was given (the parent thins them)."""
 
     def progress(day: int, days: int, score: float) -> None:
-        now = time.perf_counter()
-        if _WORKER_PROGRESS is not None and (now - last[0] > 2.0 or day == days):
-            last[0] = now
+        if _WORKER_PROGRESS is not None:
             _WORKER_PROGRESS.put((job.key, day, days, score))
 
     return run_job(job, _config_from_dict(job.method, config_dict), Path(out) if out else None, progress)

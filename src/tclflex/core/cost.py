@@ -81,6 +81,12 @@ def score(relative: Mapping[str, FloatArray | float]) -> FloatArray:
     return np.asarray(stacked.mean(axis=0), dtype=np.float64)
 
 
+def score_against(district_net_kwh: FloatArray, reference_raw: Mapping[str, float]) -> float:
+    """The 2020 score x 100 of a (N,) district load against the reference's (the RBC's) raw metrics."""
+    raw = {m: float(v) for m, v in raw_costs(district_net_kwh).items()}
+    return 100.0 * float(score(relative_costs(raw, reference_raw)))
+
+
 def day_relative_cost(
     day_kwh: FloatArray, reference_day_kwh: FloatArray, previous_kwh: float | None, reference_previous_kwh: float | None
 ) -> float:

@@ -78,10 +78,9 @@ class ForecasterSpec:
         model, *options = name.split("+")
         blend = "gbm" if "gbm" in options else ""
         filler = next((o for o in options if o != "gbm"), "")
-        if model not in _MODELS or blend not in BLENDS or filler not in FILLERS:
-            raise ConfigError(f"forecaster must be one of {', '.join(forecaster_names())}; got {name!r}")
-        spec = cls(model, blend, filler)  # type: ignore[arg-type]
-        if spec.name != name:  # options repeated, misordered or unknown
+        known = model in _MODELS and blend in BLENDS and filler in FILLERS
+        spec = cls(model, blend, filler) if known else None  # type: ignore[arg-type]
+        if spec is None or spec.name != name:  # unknown, or options repeated or misordered
             raise ConfigError(f"forecaster must be one of {', '.join(forecaster_names())}; got {name!r}")
         return spec
 

@@ -20,6 +20,7 @@ from typing import Any, Literal
 from tclflex.aggregator.es import ESConfig
 from tclflex.core.config import from_dict, read_table
 from tclflex.core.errors import ConfigError
+from tclflex.forecast.registry import ForecasterSpec
 
 #: The aggregators built in (``scheme.parts.make_aggregator``).
 AGGREGATORS: tuple[str, ...] = ("filter", "mpc")
@@ -84,8 +85,6 @@ class RunConfig:
     buildings: BuildingsConfig = field(default_factory=BuildingsConfig)
 
     def __post_init__(self) -> None:
-        from tclflex.forecast.registry import ForecasterSpec
-
         ForecasterSpec.parse(self.forecaster)  # a registered model with the options it takes
         if self.horizon_h < 1:
             raise ConfigError(f"horizon_h must be at least 1, got {self.horizon_h}")

@@ -76,6 +76,13 @@ class Trace:
     time_split: dict[str, float] = field(default_factory=dict)
 
 
+def _per_scenario(per_building: FloatArray, n_scenarios: int) -> FloatArray:
+    """(B, ...) -> (S x B, ...): the buildings' array repeated for each scenario (itself for one scenario)."""
+    if n_scenarios == 1:
+        return per_building
+    return np.tile(per_building, (n_scenarios,) + (1,) * (per_building.ndim - 1))
+
+
 def run_closed_loop(
     district: District,
     hours: slice,
@@ -158,9 +165,7 @@ def run_closed_loop(
             return controllers.problem(
                 soc_flat,
                 np.zeros((controllers.n_buildings, h)),
-                forecaster.thermal_loads_kwh(t, h)
-                if s_count == 1
-                else np.tile(forecaster.thermal_loads_kwh(t, h), (s_count, 1, 1)),
+                _per_scenario(forecaster.thermal_loads_kwh(t, h), s_count),
                 np.broadcast_to(forecaster.outdoor_temperature_c(t, h), (controllers.n_buildings, h)),
             )
 
@@ -183,7 +188,7 @@ def run_closed_loop(
         plan = controllers.plan(
             soc_flat,
             requests,
-            loads if s_count == 1 else np.tile(loads, (s_count, 1, 1)),
+            _per_scenario(loads, s_count),
             np.broadcast_to(t_out_fc, (s_count * n_build, t_h)),
         )
         c4 = time.perf_counter()
@@ -204,7 +209,7 @@ def run_closed_loop(
             controllers.record(
                 t,
                 result.device_electricity_kwh.reshape(-1, 2),
-                district.thermal_load_kwh[t] if s_count == 1 else np.tile(district.thermal_load_kwh[t], (s_count, 1)),
+                _per_scenario(district.thermal_load_kwh[t], s_count),
                 np.full(s_count * n_build, t_out[t]),
                 soc_flat,
                 (soc / cap).reshape(-1, 2),
