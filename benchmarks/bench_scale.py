@@ -32,9 +32,10 @@ def child(n: int, backend: str, folder: str, steps: int, start: int, population:
     import numpy as np
 
     from tclflex.aggregator import es
+    from tclflex.aggregator.policy import ClassPolicyLayout
     from tclflex.scale import synth
     from tclflex.scale.backends import make_backend
-    from tclflex.scale.run import ClassPolicyLayout, es_generation, run_district, training_day_starts
+    from tclflex.scale.run import es_generation, run_district, training_day_starts
     from tclflex.scale.shard import ScaleConfig
 
     district = synth.load(folder)
@@ -45,11 +46,11 @@ def child(n: int, backend: str, folder: str, steps: int, start: int, population:
     b = make_backend(backend, district, shards, config, threads_per_worker=1, ray_num_cpus=cores)
     started = time.perf_counter() - c0
     n_classes = len(district.base.names)
-    theta = ClassPolicyLayout(config.horizon_h, n_classes).initial_theta()
+    theta = ClassPolicyLayout(config.horizon_h, district.base_index, district.share_weight, n_classes).initial_theta()
     try:
-        run_district(b, config, theta, slice(start - 3, start), n_classes)  # warm-up (compilation, caches)
+        run_district(b, config, slice(start - 3, start), n_classes)  # warm-up (compilation, caches)
         c1 = time.perf_counter()
-        run = run_district(b, config, theta, slice(start, start + steps), n_classes)
+        run = run_district(b, config, slice(start, start + steps), n_classes)
         wall = time.perf_counter() - c1
         es_s = None
         if population:
@@ -88,14 +89,13 @@ def child(n: int, backend: str, folder: str, steps: int, start: int, population:
 def year(n: int, folder: str) -> None:
     from tclflex.scale import synth
     from tclflex.scale.backends import make_backend
-    from tclflex.scale.run import ClassPolicyLayout, run_district
+    from tclflex.scale.run import run_district
     from tclflex.scale.shard import ScaleConfig
 
     district = synth.load(folder)
     config = ScaleConfig()
     n_classes = len(district.base.names)
     b = make_backend("local", district, 1, config)
-    theta = ClassPolicyLayout(config.horizon_h, n_classes).initial_theta()
     c0 = time.perf_counter()
 
     def progress(done: int, total: int) -> None:
@@ -103,7 +103,7 @@ def year(n: int, folder: str) -> None:
             print(f"  hour {done}/{total}: {time.perf_counter() - c0:.0f} s", file=sys.stderr, flush=True)
 
     try:
-        run = run_district(b, config, theta, slice(0, district.n_hours - 1), n_classes, progress=progress)
+        run = run_district(b, config, slice(0, district.n_hours - 1), n_classes, progress=progress)
     finally:
         b.close()
     wall = time.perf_counter() - c0

@@ -16,7 +16,7 @@ from tclflex.core.errors import ConfigError
 from tclflex.core.types import FloatArray
 from tclflex.data import load_zone
 from tclflex.forecast.base import OracleForecaster
-from tclflex.scheme.loop import run_closed_loop
+from tclflex.scheme.loop import LocalBuildings, run_closed_loop
 from tclflex.scheme.parts import user_aggregator
 from tclflex.scheme.tracking import controllers_for
 from tclflex.sim.evaluate import evaluate_actions, policy_actions, protocol_period
@@ -77,7 +77,8 @@ def test_a_new_aggregator_runs_through_the_loop_as_no_storage() -> None:
     aggregator = NoShift(context)
     assert isinstance(aggregator, Aggregator)
     controllers = controllers_for(district, learn=False)
-    trace = run_closed_loop(district, hours, aggregator, controllers, OracleForecaster(district.data))
+    buildings = LocalBuildings(district, controllers, OracleForecaster(district.data), hours)
+    trace = run_closed_loop(buildings, hours, aggregator)
     _, idle = evaluate_actions(district, policy_actions(district, "none", hours), hours, protocol="full-year")
     np.testing.assert_allclose(trace.district_net_kwh[0], idle.district_net_kwh[0], rtol=0, atol=1e-9)
     assert np.abs(trace.actions).max() < 1e-9

@@ -11,13 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tclflex.aggregator.policy import ClassPolicyLayout
 from tclflex.app.cli import main
 from tclflex.core.errors import BackendError, ConfigError, DataError
 from tclflex.data import load_folder
 from tclflex.forecast.base import no_storage_net_kwh
 from tclflex.scale import synth
 from tclflex.scale.backends import make_backend
-from tclflex.scale.run import ClassPolicyLayout, es_generation, run_district, training_day_starts
+from tclflex.scale.run import es_generation, run_district, training_day_starts
 from tclflex.scale.shard import SUM_BITS, ScaleConfig, fixed_sum, from_fixed
 from tclflex.scheme import run_scheme, training_net_demand
 from tclflex.scheme.config import BuildingsConfig, RunConfig
@@ -126,10 +127,11 @@ def test_fixed_point_sums_are_exact_and_order_free() -> None:
         fixed_sum(np.array([np.nan]))
 
 
-@pytest.mark.parametrize("apportion", ["fixed", "flexibility"])
-def test_sharded_scheme_equals_the_single_district_scheme(tmp_path: Path, apportion: str) -> None:
+@pytest.mark.parametrize(("apportion", "learn"), [("fixed", False), ("flexibility", False), ("fixed", True)])
+def test_sharded_scheme_equals_the_single_district_scheme(tmp_path: Path, apportion: str, learn: bool) -> None:
     """Nine synthetic copies of zone 1 (no transformation), run by the sharded coordinator, follow the same
-    trajectory as the closed loop of run_scheme on the exported data (oracle, no ES, true parameters)."""
+    trajectory as the closed loop of run_scheme on the exported data (oracle, no ES, parameters known or
+    learned from the truth by prediction error)."""
     district = synth.generate(9, 0, zones=(1,), options=IDENTITY)
     district = synth.size_devices(replace(district, base_index=np.arange(9), attributes=district.base.attributes))
     (folder,) = synth.export_csv(district, tmp_path)
@@ -137,19 +139,34 @@ def test_sharded_scheme_equals_the_single_district_scheme(tmp_path: Path, apport
     hours = slice(4344, 4392)
     config = RunConfig(
         forecaster="oracle", es_enabled=False, apportion=apportion,
-        buildings=BuildingsConfig(learn_parameters=False, parameter_spread=0.0),
+        buildings=BuildingsConfig(learn_parameters=learn, parameter_spread=0.2 if learn else 0.0),
     )  # fmt: skip
     ref = run_scheme(build_district(data), hours, config, 0, training_net_demand(no_storage_net_kwh(data), data.month))
-    scale_config = ScaleConfig(apportion=apportion)
+    scale_config = ScaleConfig(apportion=apportion, learn_parameters=learn, parameter_spread=0.2 if learn else 0.0)
+    initial = None
+    if learn:  # run_scheme's initial kappa: the truth perturbed from the seed's first stream
+        from tclflex.control.parameters import ModelParameters
+        from tclflex.scale.shard import true_parameters
+
+        rng = np.random.default_rng(np.random.SeedSequence(0).spawn(2)[0])
+        initial = ModelParameters.perturbed(true_parameters(district).values, rng, 0.2).values
     backend = make_backend("local", district, 3, scale_config)
     try:
-        run = run_district(backend, scale_config, ClassPolicyLayout(12, 9).initial_theta(), hours, 9)
+        run = run_district(backend, scale_config, hours, 9, initial_kappa=initial)
     finally:
         backend.close()
     # the only difference: the aggregates are sums of multiples of 2^-24 kWh
     np.testing.assert_allclose(run.district_net_kwh[0], ref.district_net_kwh, rtol=1e-7, atol=1e-5)
     assert abs(run.scores[0] - ref.evaluation.score) < 1e-5
     assert run.qp_not_optimal == 0
+    if learn:  # the learning moved the trajectory: the same start without it differs after the first update
+        backend = make_backend("local", district, 1, ScaleConfig())
+        try:
+            fixed = run_district(backend, ScaleConfig(), hours, 9, initial_kappa=initial).district_net_kwh[0]
+        finally:
+            backend.close()
+        np.testing.assert_array_equal(fixed[:24], run.district_net_kwh[0, :24])
+        assert np.abs(fixed[24:] - run.district_net_kwh[0, 24:]).max() > 1e-3
 
 
 def _run(
@@ -157,7 +174,7 @@ def _run(
 ) -> np.ndarray:
     backend = make_backend(backend_name, district, shards, config, ray_num_cpus=2)
     try:
-        return run_district(backend, config, thetas, DAY, len(district.base.names)).district_net_kwh
+        return run_district(backend, config, DAY, len(district.base.names), thetas=thetas).district_net_kwh
     finally:
         backend.close()
 
@@ -167,7 +184,7 @@ def test_every_backend_gives_the_single_process_result(small: synth.SyntheticDis
     one shard, local with three, two worker processes and two Ray actors (Ray started here with 2 CPUs) give
     bit-identical district loads."""
     config = ScaleConfig(apportion="flexibility")
-    layout = ClassPolicyLayout(12, len(small.base.names))
+    layout = ClassPolicyLayout(12, small.base_index, small.share_weight, len(small.base.names))
     rng = np.random.default_rng(1)
     thetas = layout.initial_theta()[None] + 0.05 * rng.standard_normal((2, layout.size))
     reference = _run("local", small, 1, thetas, config)
@@ -184,7 +201,7 @@ def test_messages_do_not_grow_with_the_shard(small: synth.SyntheticDistrict) -> 
     for n in (5, 40):
         backend = make_backend("local", small.subset(np.arange(n)), 1, config)
         try:
-            run = run_district(backend, config, ClassPolicyLayout(12, 36).initial_theta(), slice(100, 102), 36)
+            run = run_district(backend, config, slice(100, 102), 36)
         finally:
             backend.close()
         sizes.append(run.message_bytes)
@@ -204,7 +221,7 @@ def test_a_killed_worker_fails_the_run_with_a_clear_message(small: synth.Synthet
 
     try:
         with pytest.raises(BackendError, match=r"shard (worker|actor) 1 .*died"):
-            run_district(backend, config, ClassPolicyLayout(12, 36).initial_theta(), DAY, 36, on_hour=kill_at_hour_5)
+            run_district(backend, config, DAY, 36, on_hour=kill_at_hour_5)
     finally:
         backend.close()
 
@@ -215,7 +232,7 @@ def test_es_generation_is_the_same_on_every_backend(small: synth.SyntheticDistri
     from tclflex.aggregator import es
 
     config = ScaleConfig()
-    layout = ClassPolicyLayout(12, 36)
+    layout = ClassPolicyLayout(12, small.base_index, small.share_weight, 36)
     es_config = es.ESConfig(learning_rate=0.01, sigma=0.01, population=4, antithetic=True)
     starts = training_day_starts(small.base.month, 1)
     assert (small.base.month[starts] % 2 == 1).all()
@@ -229,7 +246,7 @@ def test_es_generation_is_the_same_on_every_backend(small: synth.SyntheticDistri
             )
             eps = np.random.default_rng(5).standard_normal((4, layout.size))
             eps[1::2] = -eps[0::2]
-            run = run_district(backend, config, layout.initial_theta()[None] + 0.01 * eps, hours, 36)
+            run = run_district(backend, config, hours, 36, thetas=layout.initial_theta()[None] + 0.01 * eps)
         finally:
             backend.close()
         np.testing.assert_array_equal(gen.returns, -run.scores / 100)
@@ -261,3 +278,101 @@ def test_cli_synth_and_scale(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert main(["data", "synth", "--buildings", "3", "--zones", "1,x", "--out", str(tmp_path / "x")]) == 2
     assert main(["scale", "--district", str(folder), "--shards", "31", "--hours", "0:24"]) == 2
     assert "shards must be in 1..30" in capsys.readouterr().err
+
+
+MEAN_SHIFT = """
+import numpy as np
+
+
+class EveryoneHalf:
+    \"\"\"Ask each building for half its own past hour's no-storage demand minus its current forecast, read
+    building by building (the per-building fields of the observation).\"\"\"
+
+    needs_flexibility = False
+
+    def __init__(self, context):
+        self.n, self.t = context.n_buildings, context.horizon_h
+        self.checked = 0
+
+    def plan(self, observation):
+        past, forecast = observation.past_net_kwh, observation.forecast_net_kwh
+        assert past.shape == (self.n, self.t) and forecast.shape == (self.n, 2 * self.t)
+        sums = np.nansum(past, axis=0), observation.district_past_net_kwh
+        assert np.allclose(sums[0][np.isfinite(sums[1])], sums[1][np.isfinite(sums[1])], rtol=1e-6, atol=1e-4)
+        last = np.nan_to_num(past[:, -1:])
+        return (0.5 * (last - forecast[:, : self.t]))[None]
+
+    def record(self, district_net_kwh):
+        pass
+
+    def end_of_day(self, outcome):
+        pass
+
+
+class NoShift(EveryoneHalf):
+    def plan(self, observation):
+        return np.zeros((1, self.n, self.t))
+"""
+
+
+def test_a_users_aggregator_runs_through_tclflex_scale(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``tclflex scale --aggregator module:Class``: requests of 0 give the synthetic district's no-storage load hour
+    for hour (computed here from its physics); an aggregator that reads every building's past and forecast runs
+    on two worker processes and gives the local backend's result bit for bit."""
+    (tmp_path / "scale_aggregators.py").write_text(MEAN_SHIFT)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    folder = tmp_path / "district"
+    district = synth.generate(12, 4)
+    synth.save(district, folder)
+    hours = "4344:4380"
+    argv = ["scale", "--district", str(folder), "--hours", hours, "--json"]
+    out = tmp_path / "none"
+    assert main([*argv, "--aggregator", "scale_aggregators:NoShift", "--out", str(out)]) == 0
+    net = np.loadtxt(out / "net.csv", delimiter=",", skiprows=1)
+    idle = district.physics(np.arange(4344, 4380)).idle_net_kwh.sum(axis=1)
+    np.testing.assert_allclose(net[:, 1], idle, rtol=0, atol=1e-5)
+    scores = []
+    for backend in ("local", "processes"):
+        assert main([*argv, "--aggregator", "scale_aggregators:EveryoneHalf", "--backend", backend,
+                     "--shards", "2"]) == 0  # fmt: skip
+        scores.append(json.loads(capsys.readouterr().out.strip().splitlines()[-1])["score"])
+    assert scores[0] == scores[1]
+    assert main([*argv, "--aggregator", "scale_aggregators:Missing"]) == 2
+    assert "cannot be imported" in capsys.readouterr().err
+
+
+def test_online_es_and_parameter_learning_at_scale_are_the_same_on_every_backend(
+    small: synth.SyntheticDistrict,
+) -> None:
+    """The paper's online ES (a perturbation a day) and the buildings' parameter learning from a perturbed start,
+    over three days: one local shard and two worker processes give the same loads, the same final theta and the
+    same learned kappa; the ES moved theta and the learning moved kappa."""
+    from tclflex.aggregator import es
+    from tclflex.control.parameters import ModelParameters
+    from tclflex.scale.run import online_filter
+    from tclflex.scale.shard import true_parameters
+
+    config = ScaleConfig(learn_parameters=True, parameter_spread=0.2)
+    es_config = es.ESConfig(learning_rate=0.01, sigma=0.01, population=2, antithetic=True)
+    hours = slice(4344, 4344 + 72)
+    truth = true_parameters(small).values
+    initial = ModelParameters.perturbed(truth, np.random.default_rng(3), 0.2).values
+    results = []
+    for name, shards in (("local", 1), ("processes", 2)):
+        backend = make_backend(name, small, shards, config)
+        try:
+            builder = online_filter(None, es_config, np.random.default_rng(9), False)
+            run = run_district(backend, config, hours, 36, aggregator=builder, initial_kappa=initial)
+            kappa = np.concatenate(backend.call("parameters", [()] * backend.n_shards))
+        finally:
+            backend.close()
+        assert run.aggregator is not None
+        results.append((run.district_net_kwh, run.aggregator.theta, kappa))  # type: ignore[attr-defined]
+    for a, b in zip(results[0], results[1], strict=True):
+        np.testing.assert_array_equal(a, b)
+    theta, kappa = results[0][1], results[0][2]
+    layout = ClassPolicyLayout(12, small.base_index, small.share_weight, 36)
+    assert not np.array_equal(theta, layout.initial_theta())  # one ES update after two days
+    assert np.abs(kappa - initial).max() > 0  # kappa learned

@@ -14,8 +14,8 @@ from typing import Protocol
 import numpy as np
 
 from tclflex.aggregator import es
-from tclflex.aggregator.base import DayOutcome, HourObservation
-from tclflex.aggregator.policy import PolicyLayout, plan_requests
+from tclflex.aggregator.base import Apportioned, DayOutcome, HourObservation
+from tclflex.aggregator.policy import Layout, plan_shift
 from tclflex.control.parameters import ModelParameters
 from tclflex.core.types import FloatArray
 
@@ -42,7 +42,7 @@ class FilterAggregator:
 
     def __init__(
         self,
-        layout: PolicyLayout,
+        layout: Layout,
         theta: FloatArray,
         es_config: es.ESConfig | None,
         rng: np.random.Generator,
@@ -71,19 +71,18 @@ class FilterAggregator:
             else:
                 self._theta_day = self.state.theta
 
-    def requests(self, observation: HourObservation) -> FloatArray:
-        """(1, B, T) Eqs. (1a)-(1c) with the day's theta."""
-        flexibility = observation.flexibility_kwh[0] if observation.flexibility_kwh is not None else None
-        return plan_requests(
+    def requests(self, observation: HourObservation) -> Apportioned:
+        """Eqs. (1a)-(1c) with the day's theta, for one scenario: the district's shift and Phi."""
+        shift = plan_shift(
             self.layout,
             self._theta_day,
-            observation.past_net_kwh,
-            observation.forecast_net_kwh,
-            flexibility,
+            observation.district_past_net_kwh,
+            observation.district_forecast_net_kwh,
             hour_of_day=observation.clock_hour,
-        )[None]
+        )
+        return Apportioned(shift[None], self.layout.phi(self._theta_day)[None], self.needs_flexibility)
 
-    def plan(self, observation: HourObservation) -> FloatArray:
+    def plan(self, observation: HourObservation) -> Apportioned:
         self.start_hour(observation)
         return self.requests(observation)
 
@@ -100,15 +99,16 @@ class FilterAggregator:
 class ScenarioFilter:
     """Eqs. (1a)-(1c) with one fixed theta per scenario (the ES's perturbations evaluated side by side)."""
 
-    needs_flexibility = False
-
-    def __init__(self, layout: PolicyLayout, thetas: list[FloatArray]) -> None:
+    def __init__(self, layout: Layout, thetas: list[FloatArray] | FloatArray, *, flexibility: bool = False) -> None:
         self.layout = layout
-        self.thetas = thetas
+        self.thetas = list(thetas)
+        self.needs_flexibility = flexibility
+        self._shares = np.stack([layout.phi(theta) for theta in self.thetas])  # fixed: computed once
 
-    def plan(self, observation: HourObservation) -> FloatArray:
-        past, forecast = observation.past_net_kwh, observation.forecast_net_kwh
-        return np.stack([plan_requests(self.layout, theta, past, forecast) for theta in self.thetas])
+    def plan(self, observation: HourObservation) -> Apportioned:
+        past, forecast = observation.district_past_net_kwh, observation.district_forecast_net_kwh
+        shifts = [plan_shift(self.layout, theta, past, forecast, observation.clock_hour) for theta in self.thetas]
+        return Apportioned(np.stack(shifts), self._shares, self.needs_flexibility)
 
     def record(self, district_net_kwh: FloatArray) -> None:
         pass

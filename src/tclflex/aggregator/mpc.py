@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from tclflex.aggregator.base import DayOutcome, HourObservation
+from tclflex.aggregator.base import DayOutcome, HourObservation, Requests
 from tclflex.aggregator.filter import FilterAggregator
 from tclflex.aggregator.lp import bounds, district_cost_rows, quiet_highs
 from tclflex.control.problem import TrackingProblem
@@ -276,7 +276,7 @@ class MpcAggregator:
         self.horizon_h = horizon_h
         self.forecaster_name = forecaster_name
 
-    def plan(self, observation: HourObservation) -> FloatArray:
+    def plan(self, observation: HourObservation) -> Requests:
         self.fallback.start_hour(observation)
         h_mpc = self.horizon_h
         batteries = observation.virtual_batteries(h_mpc)
@@ -287,7 +287,7 @@ class MpcAggregator:
         u_plan = self.planner.plan(observation.run_hour, batteries, idle_forecast)
         if u_plan is None:  # the LP did not solve: the filter's requests
             return self.fallback.requests(observation)
-        t_h = observation.past_net_kwh.shape[1]
+        t_h = observation.district_past_net_kwh.shape[0]
         return np.asarray((u_plan[:, :t_h] / batteries.efficiency[:, :t_h]).sum(axis=2))[None]
 
     def record(self, district_net_kwh: FloatArray) -> None:

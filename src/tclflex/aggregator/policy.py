@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tclflex.core.errors import ConfigError
-from tclflex.core.types import FloatArray
+from tclflex.core.types import FloatArray, IntArray
 
 HOURS_PER_DAY = 24
 
@@ -67,13 +67,89 @@ class PolicyLayout:
         return np.asarray(1.0 + theta[self.n_taps + self.n_buildings :])
 
 
+@dataclass(frozen=True, eq=False)
+class ClassPolicyLayout:
+    """theta = [omega (2T+1 taps), phi (C class log-weights) (, 24 hourly gains)] for a district of many buildings:
+    Phi is parametrised per class of building, so the ES searches 2T+1 + C numbers whatever the buildings' count:
+
+        Phi_i = w_c(i) s_i / sum_j w_c(j) s_j,   w_c = exp(phi_c)
+
+    with s_i the building's positive no-storage net demand over the training months (phi = 0 gives the paper's
+    initial Phi back).
+
+    Attributes:
+        horizon_h: T.
+        classes: (B,) each building's class in 0..C-1.
+        share_kwh: (B,) s_i.
+        n_classes: C.
+    """
+
+    horizon_h: int
+    classes: IntArray
+    share_kwh: FloatArray
+    n_classes: int
+    hourly_gain: bool = False
+
+    def __post_init__(self) -> None:
+        if self.classes.shape != self.share_kwh.shape or self.classes.ndim != 1:
+            raise ConfigError("classes and share_kwh must be (B,) arrays of the same length")
+        if self.classes.size and (self.classes.min() < 0 or self.classes.max() >= self.n_classes):
+            raise ConfigError(f"a building's class is out of 0..{self.n_classes - 1}")
+        if not (self.share_kwh > 0).any():
+            raise ConfigError("the district has no positive no-storage demand in the training months to apportion by")
+
+    @property
+    def n_buildings(self) -> int:
+        return int(self.classes.shape[0])
+
+    @property
+    def n_taps(self) -> int:
+        return 2 * self.horizon_h + 1
+
+    @property
+    def size(self) -> int:
+        return self.n_taps + self.n_classes + (HOURS_PER_DAY if self.hourly_gain else 0)
+
+    def initial_theta(self) -> FloatArray:
+        """omega the moving average, phi = 0 (Phi proportional to the training shares), no gains."""
+        gains = np.zeros(HOURS_PER_DAY if self.hourly_gain else 0)
+        return np.concatenate([np.full(self.n_taps, 1.0 / self.n_taps), np.zeros(self.n_classes), gains])
+
+    def omega(self, theta: FloatArray) -> FloatArray:
+        return np.asarray(theta[: self.n_taps])
+
+    def class_weight(self, theta: FloatArray) -> FloatArray:
+        """(C,) w_c = exp(phi_c), scaled by exp(-max phi) (Phi does not change)."""
+        z = theta[self.n_taps : self.n_taps + self.n_classes]
+        return np.asarray(np.exp(z - z.max()))
+
+    def phi(self, theta: FloatArray) -> FloatArray:
+        """(B,) Phi_i = w_c(i) s_i / sum_j w_c(j) s_j."""
+        weighted = self.class_weight(theta)[self.classes] * self.share_kwh
+        return np.asarray(weighted / weighted.sum())
+
+    def gain(self, theta: FloatArray) -> FloatArray:
+        if not self.hourly_gain:
+            return np.ones(HOURS_PER_DAY)
+        return np.asarray(1.0 + theta[self.n_taps + self.n_classes :])
+
+
+Layout = PolicyLayout | ClassPolicyLayout
+"""Where the policy's numbers sit in theta: one free phi per building, or one per class of building."""
+
+
 def initial_theta(layout: PolicyLayout, training_net_kwh: FloatArray) -> FloatArray:
     """omega a moving average; Phi proportional to each building's positive no-storage net demand.
 
     Args:
         training_net_kwh: (H, B) the buildings' no-storage net demand over the training (odd) months.
     """
-    share = np.clip(np.asarray(training_net_kwh), 0, None).sum(axis=0)
+    return initial_theta_from_share(layout, np.clip(np.asarray(training_net_kwh), 0, None).sum(axis=0))
+
+
+def initial_theta_from_share(layout: PolicyLayout, share_kwh: FloatArray) -> FloatArray:
+    """``initial_theta`` from (B,) each building's positive no-storage net demand summed over the training months."""
+    share = np.asarray(share_kwh, dtype=np.float64)
     if share.shape != (layout.n_buildings,) or not (share > 0).all():
         raise ConfigError("every building needs some positive no-storage demand in the training months")
     omega = np.full(layout.n_taps, 1.0 / layout.n_taps)
@@ -82,8 +158,33 @@ def initial_theta(layout: PolicyLayout, training_net_kwh: FloatArray) -> FloatAr
     return np.concatenate([omega, phi - phi.mean(), gains])
 
 
+def plan_shift(
+    layout: Layout,
+    theta: FloatArray,
+    past_aggregate_kwh: FloatArray,
+    forecast_aggregate_kwh: FloatArray,
+    hour_of_day: int | None = None,
+) -> FloatArray:
+    """Eqs. (1a)-(1b): (T,) the district's shift over the horizon, with the layout's hourly gains if any.
+
+    Args:
+        past_aggregate_kwh: (T,) the district's no-storage net demand of hours t-T .. t-1 (NaN where not available).
+        forecast_aggregate_kwh: (F,) its forecast for hours t .. t+F-1 (F >= T; NaN allowed).
+        hour_of_day: the hour of the day of hour t (0..23), for the layout's ``hourly_gain``.
+    """
+    t_h = layout.horizon_h
+    if forecast_aggregate_kwh.shape[0] < t_h or past_aggregate_kwh.shape[0] != t_h:
+        raise ConfigError(f"need {t_h} past hours and at least {t_h} forecast hours")
+    delta = district_shift(layout.omega(theta), past_aggregate_kwh, forecast_aggregate_kwh)
+    if layout.hourly_gain:
+        if hour_of_day is None:
+            raise ConfigError("a policy with hourly gains needs the hour of the day")
+        delta = delta * layout.gain(theta)[(hour_of_day + np.arange(t_h)) % HOURS_PER_DAY]
+    return delta
+
+
 def plan_requests(
-    layout: PolicyLayout,
+    layout: Layout,
     theta: FloatArray,
     past_net_kwh: FloatArray,
     forecast_net_kwh: FloatArray,
@@ -101,14 +202,9 @@ def plan_requests(
             a sum is 0). None: the paper's (1c).
         hour_of_day: the hour of the day of hour t (0..23), for the layout's ``hourly_gain``.
     """
-    t_h = layout.horizon_h
-    if forecast_net_kwh.shape[1] < t_h or past_net_kwh.shape[1] != t_h:
-        raise ConfigError(f"need {t_h} past hours and at least {t_h} forecast hours")
-    delta = district_shift(layout.omega(theta), past_net_kwh.sum(axis=0), forecast_net_kwh.sum(axis=0))
-    if layout.hourly_gain:
-        if hour_of_day is None:
-            raise ConfigError("a policy with hourly gains needs the hour of the day")
-        delta = delta * layout.gain(theta)[(hour_of_day + np.arange(t_h)) % HOURS_PER_DAY]
+    if past_net_kwh.ndim != 2 or forecast_net_kwh.ndim != 2:
+        raise ConfigError("past and forecast net demand must be (B, hours) arrays")
+    delta = plan_shift(layout, theta, past_net_kwh.sum(axis=0), forecast_net_kwh.sum(axis=0), hour_of_day)
     return apportion(layout.phi(theta), delta, flexibility_kwh)
 
 

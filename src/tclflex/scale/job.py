@@ -1,9 +1,11 @@
 """``tclflex scale``: a synthetic district's closed loop on a backend, optional ES generations first, files out.
 
-Writes into ``--out``: ``result.json`` (the score and the five metrics relative to the RBC, seconds per hourly
-step by part, message sizes, peak memory, the final theta, the configuration), ``net.csv`` (hour, district
-net electricity, the RBC's) and, with ES generations, ``es.csv`` (one row per generation: its hours, the
-population's mean and best score).
+The pass is the one closed loop (``scheme.loop.run_closed_loop``) over the shards' building layer
+(``scale.run.ShardedBuildings``), with the paper's filter (fixed theta, or learning online), or a user's
+aggregator. Writes into ``--out``: ``result.json`` (the score and the five metrics relative to the RBC,
+seconds per hourly step by part, message sizes, peak memory, the final theta, the configuration), ``net.csv``
+(hour, district net electricity, the RBC's) and, with ES generations, ``es.csv`` (one row per generation: its
+hours, the population's mean and best score).
 """
 
 from __future__ import annotations
@@ -20,12 +22,18 @@ from typing import Any
 import numpy as np
 
 from tclflex.aggregator import es
+from tclflex.aggregator.base import Aggregator, AggregatorContext
+from tclflex.aggregator.filter import FilterAggregator
+from tclflex.aggregator.policy import ClassPolicyLayout
+from tclflex.control.parameters import ModelParameters
 from tclflex.core import cost
+from tclflex.core.errors import ConfigError
 from tclflex.core.io import write_atomic
 from tclflex.scale.backends import make_backend
-from tclflex.scale.run import ClassPolicyLayout, es_generation, run_district, training_day_starts
+from tclflex.scale.run import AggregatorBuilder, es_generation, online_filter, run_district, training_day_starts
 from tclflex.scale.shard import ScaleConfig
 from tclflex.scale.synth import SyntheticDistrict
+from tclflex.scheme.parts import user_aggregator
 
 log = logging.getLogger(__name__)
 
@@ -39,7 +47,10 @@ class ScaleJob:
         hours: the online pass.
         es_generations: offline ES generations before the pass (0: the paper's initial policy), each on
             ``es_days`` days of an odd (training) month, ``es.population`` perturbations as scenarios.
-        seed: the ES's randomness.
+        es_online: the paper's online ES during the pass (a perturbation a day, an update every
+            ``es.population`` days).
+        aggregator: ``filter`` (the paper's, with a per-class Phi) or a user's ``module:Class``.
+        seed: the ES's randomness and the buildings' initial kappa (``ScaleConfig.parameter_spread``).
     """
 
     backend: str = "local"
@@ -48,6 +59,8 @@ class ScaleJob:
     ray_address: str | None = None
     hours: slice = field(default_factory=lambda: slice(0, 8759))
     es_generations: int = 0
+    es_online: bool = False
+    aggregator: str = "filter"
     es_days: int = 1
     es: es.ESConfig = field(
         default_factory=lambda: es.ESConfig(learning_rate=0.001, sigma=0.001, population=8, antithetic=True)
@@ -58,7 +71,8 @@ class ScaleJob:
 def run_job(district: SyntheticDistrict, config: ScaleConfig, job: ScaleJob, out: Path | None) -> dict[str, Any]:
     """Run the job (see the module docstring); returns what ``result.json`` holds."""
     n_classes = len(district.base.names)
-    layout = ClassPolicyLayout(config.horizon_h, n_classes)
+    if job.aggregator != "filter" and ":" not in job.aggregator:
+        raise ConfigError(f"aggregator must be 'filter' or module:Class at scale, got {job.aggregator!r}")
     c0 = time.perf_counter()
     backend = make_backend(
         job.backend, district, job.shards, config, threads_per_worker=job.threads_per_worker,
@@ -69,15 +83,17 @@ def run_job(district: SyntheticDistrict, config: ScaleConfig, job: ScaleJob, out
         f"{district.n_buildings} buildings in {job.shards} shard(s) on {job.backend} (started in {started_s:.1f} s)"
     )
     es_rows = []
+    es_rng = np.random.default_rng(job.seed)
+    kappa_rng = np.random.default_rng(np.random.SeedSequence([job.seed, 1]))
     try:
-        state = es.init(layout.initial_theta())
+        classes = np.asarray(district.base_index, dtype=np.int64)
+        state = es.init(ClassPolicyLayout(config.horizon_h, classes, district.share_weight, n_classes).initial_theta())
         if job.es_generations:
-            rng = np.random.default_rng(job.seed)
             starts = training_day_starts(district.base.month, job.es_days)
             for g in range(job.es_generations):
                 first = int(starts[(g * 7) % starts.size])
                 hours = slice(first, first + 24 * job.es_days)
-                gen = es_generation(backend, config, state, job.es, rng, hours, n_classes)
+                gen = es_generation(backend, config, state, job.es, es_rng, hours, n_classes)
                 state = gen.state
                 scores = -100 * gen.returns
                 es_rows.append((g, hours.start, hours.stop, float(scores.mean()), float(scores.min())))
@@ -90,9 +106,26 @@ def run_job(district: SyntheticDistrict, config: ScaleConfig, job: ScaleJob, out
                 rate = (time.perf_counter() - c1) / done
                 log.info(f"hour {done}/{total} ({rate:.3f} s per step)")
 
-        run = run_district(backend, config, state.theta, job.hours, n_classes, progress=progress)
+        initial_kappa = None
+        if config.parameter_spread > 0:
+            truth = np.concatenate(backend.call("true_parameters", [()] * backend.n_shards))
+            initial_kappa = ModelParameters.perturbed(truth, kappa_rng, config.parameter_spread).values
+        builder: AggregatorBuilder | None = None
+        if ":" in job.aggregator:
+            spec = job.aggregator
+
+            def builder(context: AggregatorContext, _layout: ClassPolicyLayout) -> Aggregator:
+                return user_aggregator(spec, context)
+
+        elif job.es_online:
+            builder = online_filter(state.theta, job.es, es_rng, config.apportion == "flexibility")
+        run = run_district(
+            backend, config, job.hours, n_classes, thetas=state.theta, aggregator=builder,
+            initial_kappa=initial_kappa, progress=progress,
+        )  # fmt: skip
     finally:
         backend.close()
+    final = run.aggregator.theta if isinstance(run.aggregator, FilterAggregator) else state.theta
     result: dict[str, Any] = {
         "n_buildings": district.n_buildings,
         "seed": district.seed,
@@ -105,7 +138,7 @@ def run_job(district: SyntheticDistrict, config: ScaleConfig, job: ScaleJob, out
         "peak_memory_bytes": run.peak_memory_bytes,
         "clipped_tank_hours": run.clipped_tank_hours,
         "qp_not_optimal": run.qp_not_optimal,
-        "theta": [float(x) for x in state.theta],
+        "theta": [float(x) for x in final],
         "config": asdict(config),
         "job": {**{k: v for k, v in asdict(job).items() if k != "hours"}, "hours": [job.hours.start, job.hours.stop]},
     }

@@ -1,29 +1,29 @@
 """A shard of the building layer: some buildings' controllers and their simulated physics, behind messages.
 
-The aggregator never sees a building. Each hour t it gets from every shard a :class:`ShardReport` (the shard's
-summed no-storage net demand over t-T .. t+2T-1, its forecast part included, and, for the flexibility
-apportioning, per-class sums of what its buildings can still absorb or shed) and sends back a
-:class:`Command` (the district's shift DeltaP over the horizon and the class weights of Phi); the shard turns
-that into each building's request (Eq. (1c)), solves its buildings' QPs in one batch (Eq. (9)), applies the
-first hour and steps its part of the simulator, and answers a :class:`ShardOutcome` (its net electricity).
-Messages are O(T + classes) floats whatever the shard's size.
+The coordinator (``scale.run.ShardedBuildings``, the closed loop's building layer) never holds a building. Each
+hour t it gets from every shard a :class:`ShardReport` (the shard's summed no-storage net demand over
+t-T .. t+2T-1, its forecast part included, and, for requests apportioned by flexibility, the sum over its
+buildings of Phi_i times what each can still absorb or shed) and sends back a :class:`ShardCommand`: the
+district's shift DeltaP over the horizon, the buildings' shares Phi only when they changed, or, for an
+aggregator that plans each building, the shard's rows of the requests. The shard turns that into each building's
+request (Eq. (1c)), solves its buildings' QPs in one batch (Eq. (9)), applies the first hour and steps its part of
+the simulator, meters the hour (parameter learning, Eq. (10), when on) and answers a :class:`ShardOutcome` (its
+net electricity and its RBC twin's). With the paper's aggregator the messages are O(T) floats a step whatever the
+shard's size (and O(buildings) once, when the shares change); an aggregator that reads per-building fields of its
+observation makes the coordinator gather them from the shards (``window``, ``soc_fraction``, ``flexibility``,
+``problem``), which costs O(buildings) a step.
 
-Phi is parametrised per class (the base building a synthetic one is made from), so the ES searches 2T+1 taps
-and C class weights, not one weight per building:
-
-    Phi_i = w_c(i) s_i / sum_j w_c(j) s_j,   w_c = exp(phi_c)
-
-with s_i the building's positive no-storage net demand over the training months (the paper's initial Phi,
-which phi = 0 gives back). A shard may carry S scenarios (copies of its buildings with their own tanks and
-commands): the evolution strategy's perturbations are evaluated that way, all in the same QP batch.
+A shard may carry S scenarios (copies of its buildings with their own tanks and commands): the evolution
+strategy's perturbations are evaluated that way, all in the same QP batch.
 
 Sums across buildings (the reports, the district's net electricity) are exact: each building's value is
 rounded to a multiple of 2^-24 (about 6e-8 of its unit) and the multiples are added as integers, so that the
 results do not depend on how the buildings are split into shards or in what order the shards answer: every
 backend and every shard count gives bit-identical results.
 
-Forecasts are the oracle (the expanded future hours, clamped at the data's end, as ``OracleForecaster``),
-and the buildings know their true parameters (no parameter learning at this scale).
+Forecasts are the oracle (the expanded future hours, clamped at the data's end, as ``OracleForecaster``). The
+buildings start from their true parameters, or from the truth perturbed by the coordinator, and learn them by
+prediction error when ``ScaleConfig.learn_parameters`` is on.
 """
 
 from __future__ import annotations
@@ -35,8 +35,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tclflex.control.building import BuildingControllers, ControllerConfig
-from tclflex.control.parameters import ModelParameters
-from tclflex.control.problem import DEFAULT_EPS, Status
+from tclflex.control.parameters import AdagradConfig, ModelParameters
+from tclflex.control.problem import DEFAULT_EPS, Status, TrackingProblem
 from tclflex.core.errors import ConfigError
 from tclflex.core.types import FloatArray
 from tclflex.scale.synth import HourlyPhysics, SyntheticDistrict
@@ -54,26 +54,37 @@ class ScaleConfig:
             building's tanks can still absorb or shed, as ``RunConfig.apportion``).
         qp_eps: the QP's regulariser.
         qp_solver: the registered QP solver.
+        learn_parameters: the buildings learn kappa by prediction error (Eq. (10)) from what they meter.
+        parameter_spread: their initial kappa is the truth times Uniform(1 - spread, 1 + spread), drawn by the
+            coordinator from the run's seed (0: the truth).
+        pem_learning_rate: Adagrad's step for kappa.
     """
 
     horizon_h: int = 12
     apportion: str = "fixed"
     qp_eps: float = DEFAULT_EPS
     qp_solver: str = "active-set"
+    learn_parameters: bool = False
+    parameter_spread: float = 0.0
+    pem_learning_rate: float = AdagradConfig().learning_rate
 
     def __post_init__(self) -> None:
         if self.horizon_h < 1:
             raise ConfigError(f"horizon_h must be at least 1, got {self.horizon_h}")
         if self.apportion not in ("fixed", "flexibility"):
             raise ConfigError(f"apportion must be 'fixed' or 'flexibility', got {self.apportion!r}")
+        if not 0 <= self.parameter_spread < 1:
+            raise ConfigError(f"parameter_spread must be in [0, 1), got {self.parameter_spread}")
+        if not (np.isfinite(self.pem_learning_rate) and self.pem_learning_rate > 0):
+            raise ConfigError(f"pem_learning_rate must be a positive number, got {self.pem_learning_rate}")
 
 
 @dataclass(frozen=True)
 class ShardReport:
     """Up, each hour t, as exact fixed-point sums (``fixed_sum``): the shard's no-storage net demand summed over
-    its buildings for the hours t-T .. t+2T-1 (3T values; the future ones are its forecast), and for
-    ``flexibility`` the (S, C, 2) sums over its buildings of each class of s_i x the electricity it can still add
-    / shed this hour."""
+    its buildings for the hours t-T .. t+2T-1 (3T values; the future ones are its forecast), and, when the
+    shard holds shares and the run apportions by flexibility, (S, 2) the sums over its buildings of
+    Phi_i x the electricity each can still add / shed this hour."""
 
     idle_net_fixed: NDArray[np.int64]
     flexibility_fixed: NDArray[np.int64] | None
@@ -81,14 +92,14 @@ class ShardReport:
 
 
 @dataclass(frozen=True)
-class Command:
-    """Down, each hour: (S, T) the district's shift DeltaP; (S, C) the class weights w; (S,) the normaliser
-    sum_j w_c(j) s_j; for ``flexibility`` (S, 2) the normalisers sum_j w_c(j) s_j flex_j (up, down)."""
+class ShardCommand:
+    """Down, each hour: either (S, T) the district's shift DeltaP (the shard applies its shares, Eq. (1c)) with,
+    for apportioning by flexibility, (S, 2) the district's sums of Phi x flexibility (up, down); or (S, n, T)
+    the requests of the shard's buildings, planned one by one by the aggregator."""
 
-    shift_kwh: FloatArray
-    class_weight: FloatArray
-    normaliser: FloatArray
-    flexibility_normaliser: FloatArray | None = None
+    shift_kwh: FloatArray | None = None
+    flexibility_total: FloatArray | None = None
+    requests_kwh: FloatArray | None = None
 
 
 @dataclass(frozen=True)
@@ -150,21 +161,23 @@ class Shard:
         self._physics_now: HourPhysics | None = None
         self._forecast: tuple[FloatArray, FloatArray] | None = None
         self._flex: FloatArray | None = None
+        self._share: FloatArray | None = None  # (S, n) the buildings' Phi, as last sent
         self._hourly: dict[int, HourlyPhysics] = {}  # one hour's arrays, (N, ...)
         self._idle_sums: dict[int, int] = {}  # one hour's summed no-storage net demand, fixed point
+        self._idle: dict[int, FloatArray] = {}  # one hour's no-storage net demand per building
 
-    def _class_sums(self, values: FloatArray) -> NDArray[np.int64]:
-        """(C,) exact fixed-point sums of (N,) values over the shard's buildings of each class."""
-        out = np.zeros(self.n_classes, dtype=np.int64)
-        np.add.at(out, self.classes, fixed_sum(values[:, None], axis=1))
-        return out
+    def layout(self) -> tuple[NDArray[np.int64], FloatArray, NDArray[np.int64]]:
+        """(n,) the shard's buildings' classes, (n,) their training shares s_i, and (H,) the data's hour of the
+        day of each hour (1..24)."""
+        return self.classes, np.asarray(self.part.share_weight, dtype=np.float64), np.asarray(self.part.base.hour)
 
-    def class_shares(self) -> NDArray[np.int64]:
-        """(C,) sum of s_i over the shard's buildings of each class (fixed point)."""
-        return self._class_sums(self.part.share_weight)
+    def true_parameters(self) -> FloatArray:
+        """(n, 7) the buildings' true kappa."""
+        return true_parameters(self.part).values
 
-    def begin(self, start_hour: int, n_scenarios: int) -> int:
-        """Empty tanks at ``start_hour`` for S scenarios (each with the RBC's twin); returns the buildings."""
+    def begin(self, start_hour: int, n_scenarios: int, initial_kappa: FloatArray | None = None) -> int:
+        """Empty tanks at ``start_hour`` for S scenarios (each with the RBC's twin), the controllers started at
+        ``initial_kappa`` (S x n, 7) or the truth; returns the buildings."""
         if n_scenarios < 1:
             raise ConfigError(f"a shard needs at least one scenario, got {n_scenarios}")
         p = self.part
@@ -172,18 +185,24 @@ class Shard:
         self._n_scenarios, self._start = s, start_hour
         self._soc = np.zeros((s, p.n_buildings, 2))
         self._rbc_soc = np.zeros((1, p.n_buildings, 2))
-        kappa = true_parameters(p)
+        kappa = np.tile(true_parameters(p).values, (s, 1)) if initial_kappa is None else np.asarray(initial_kappa)
+        if kappa.shape != (s * p.n_buildings, 7):
+            raise ConfigError(f"initial kappa of shape {kappa.shape}, expected {(s * p.n_buildings, 7)}")
+        cfg = self.config
         self._controllers = BuildingControllers(
             rated_power_kw=np.tile(p.nominal_power_kw, (s, 1)),
             has_tank=np.tile(p.has_tank, (s, 1)),
-            initial_parameters=ModelParameters(np.tile(kappa.values, (s, 1))),
+            initial_parameters=ModelParameters(kappa),
             config=ControllerConfig(
-                horizon_h=self.config.horizon_h, eps=self.config.qp_eps, solver=self.config.qp_solver, learn=False
+                horizon_h=cfg.horizon_h, eps=cfg.qp_eps, solver=cfg.qp_solver, learn=cfg.learn_parameters,
+                adagrad=AdagradConfig(learning_rate=cfg.pem_learning_rate),
             ),
-        )
+        )  # fmt: skip
         self._hour = None
+        self._share = None
         self._hourly.clear()
         self._idle_sums.clear()
+        self._idle.clear()
         return p.n_buildings
 
     def report(self, hour: int) -> ShardReport:
@@ -208,27 +227,36 @@ class Shard:
             np.stack([x.thermal_load_kwh for x in hourly], axis=1),  # (N, T, 2)
             np.stack([x.outdoor_temperature_c for x in hourly], axis=1),  # (N, T)
         )
-        flex_sums = None
-        if self.config.apportion == "flexibility":
-            self._flex = self._flexibility()
-            weighted = np.clip(self._flex, 0.0, None) * p.share_weight[None, :, None]  # (S, N, 2)
-            flex_sums = np.zeros((self._n_scenarios, self.n_classes, 2), dtype=np.int64)
-            for k in range(2):
-                for s in range(self._n_scenarios):
-                    flex_sums[s, :, k] = self._class_sums(weighted[s, :, k])
+        self._flex = self._flexibility() if self.config.apportion == "flexibility" else None
         self._hour = hour
         idle = np.array([self._idle_sums[h] for h in range(hour - t_h, hour + 2 * t_h)], dtype=np.int64)
-        return ShardReport(idle, flex_sums, time.perf_counter() - c0)
+        return ShardReport(idle, self._flexibility_sums(), time.perf_counter() - c0)
+
+    def _flexibility_sums(self) -> NDArray[np.int64] | None:
+        """(S, 2) fixed-point sums over the shard's buildings of Phi_i x clip(flexibility_i, 0) (up, down)."""
+        if self._flex is None or self._share is None:
+            return None
+        weighted = self._share[:, :, None] * np.clip(self._flex, 0.0, None)  # (S, n, 2)
+        return fixed_sum(weighted, axis=1)
+
+    def set_share(self, share: FloatArray) -> NDArray[np.int64] | None:
+        """Keep (S, n) the buildings' shares Phi; returns the flexibility sums under them (as the report's)."""
+        share = np.asarray(share, dtype=np.float64)
+        if share.shape != (self._n_scenarios, self.part.n_buildings):
+            raise ConfigError(f"shares of shape {share.shape}, expected {(self._n_scenarios, self.part.n_buildings)}")
+        self._share = share
+        return self._flexibility_sums()
 
     def _expand_window(self, hour: int) -> None:
         """Expand the hours of the window t-T .. t+2T-1 not expanded yet (one a step in a run): each hour's
-        physics is kept while it is in t .. t+2T-1 (the QPs' horizon comes from it), its summed no-storage net
-        demand while it is in the window."""
+        physics is kept while it is in t .. t+2T-1 (the QPs' horizon comes from it), its no-storage net
+        demand (per building, and summed) while it is in the window."""
         t_h = self.config.horizon_h
         for h in [h for h in self._hourly if h < hour]:
             del self._hourly[h]
         for h in [h for h in self._idle_sums if h < hour - t_h]:
             del self._idle_sums[h]
+            self._idle.pop(h, None)
         missing = [h for h in range(hour - t_h, hour + 2 * t_h) if h not in self._idle_sums or (
             h >= hour and h not in self._hourly)]  # fmt: skip
         if not missing:
@@ -237,12 +265,13 @@ class Shard:
         sums = fixed_sum(physics.idle_net_kwh, axis=1)
         for m, h in enumerate(missing):
             self._idle_sums[h] = int(sums[m])
+            self._idle[h] = physics.idle_net_kwh[m]
             if h >= hour:
                 self._hourly[h] = HourlyPhysics(*(getattr(physics, f.name)[m] for f in fields(HourlyPhysics)))
 
     def _flexibility(self) -> FloatArray:
         """(S, N, 2): the electricity each building can add now by charging, shed now by discharging (as
-        ``run_scheme``'s flexibility apportioning)."""
+        ``LocalBuildings``' flexibility)."""
         now = self._physics_now
         assert now is not None
         cap = self.part.capacity_kwh
@@ -253,25 +282,70 @@ class Shard:
         both = np.stack([room, shed], -1) / now.efficiency[None, :, :, None]  # (S, N, 2 tanks, 2 directions)
         return np.asarray(np.where(self.part.has_tank[None, :, :, None], both, 0.0).sum(axis=2))
 
-    def requests(self, command: Command) -> FloatArray:
-        """(S, N, T) each building's request DeltaP^(i) (Eq. (1c), or the flexibility-weighted shares)."""
-        s_i = self.part.share_weight
-        w = command.class_weight[:, self.classes]  # (S, N)
-        phi = w * s_i[None, :] / command.normaliser[:, None]
+    # What an aggregator that plans building by building reads; the coordinator gathers it on demand.
+
+    def window(self, start_known: int) -> tuple[FloatArray, FloatArray]:
+        """(n, T) the buildings' no-storage net demand of t-T .. t-1 (NaN before ``start_known``) and (n, 2T)
+        their forecasts for t .. t+2T-1, t the hour reported last."""
+        assert self._hour is not None
+        t, t_h = self._hour, self.config.horizon_h
+        past = np.stack([self._idle[h] if h >= start_known else np.full(self.part.n_buildings, np.nan)
+                         for h in range(t - t_h, t)], axis=1)  # fmt: skip
+        future = np.stack([self._idle[h] for h in range(t, t + 2 * t_h)], axis=1)
+        return past, future
+
+    def soc_fraction(self) -> FloatArray:
+        """(S, n, 2) the tanks' state of charge now."""
+        return np.asarray(self._soc / self.part.capacity_kwh[None])
+
+    def flexibility(self) -> FloatArray:
+        """(S, n, 2) what each building can add / shed now."""
+        return self._flexibility() if self._flex is None else self._flex
+
+    def net_forecast(self, hours: int) -> FloatArray:
+        """(n, h) the buildings' no-storage net demand over the next h hours (the oracle, clamped at the end)."""
+        assert self._hour is not None
+        index = np.minimum(np.arange(self._hour, self._hour + hours), self.part.n_hours - 1)
+        return np.asarray(self.part.physics(index).idle_net_kwh.T)
+
+    def problem(self, hours: int) -> TrackingProblem:
+        """The buildings' virtual batteries over the next h hours (``BuildingControllers.problem``), S x n rows."""
+        assert self._hour is not None and self._controllers is not None
+        index = np.minimum(np.arange(self._hour, self._hour + hours), self.part.n_hours - 1)
+        physics = self.part.physics(index)
+        s = self._n_scenarios
+        loads = np.tile(np.swapaxes(physics.thermal_load_kwh, 0, 1), (s, 1, 1))  # (S x n, h, 2)
+        t_out = np.tile(physics.outdoor_temperature_c.T, (s, 1))
+        n = self._controllers.n_buildings
+        return self._controllers.problem(self.soc_fraction().reshape(n, 2), np.zeros((n, hours)), loads, t_out)
+
+    def parameters(self) -> FloatArray:
+        """(S x n, 7) the controllers' current kappa."""
+        assert self._controllers is not None
+        return self._controllers.parameters.values
+
+    def requests(self, command: ShardCommand) -> FloatArray:
+        """(S, n, T) each building's request DeltaP^(i) (Eq. (1c), or the flexibility-weighted shares)."""
+        if command.requests_kwh is not None:
+            return np.asarray(command.requests_kwh)
+        if command.shift_kwh is None or self._share is None:
+            raise ConfigError("a command needs the shift and shares sent before it, or the requests")
+        phi = self._share
         delta = command.shift_kwh[:, None, :]  # (S, 1, T)
-        if self.config.apportion == "fixed":
+        if command.flexibility_total is None:
             return np.asarray(phi[:, :, None] * delta)  # (1c)
-        assert self._flex is not None and command.flexibility_normaliser is not None
+        assert self._flex is not None
         shares = []
         for k in range(2):
-            total = command.flexibility_normaliser[:, k : k + 1]  # (S, 1)
-            weighted = w * s_i[None, :] * np.clip(self._flex[:, :, k], 0.0, None)
+            total = command.flexibility_total[:, k : k + 1]  # (S, 1)
+            weighted = phi * np.clip(self._flex[:, :, k], 0.0, None)
             shares.append(np.where(total > 0, weighted / np.where(total > 0, total, 1.0), phi))
         share = np.where(delta >= 0, shares[0][:, :, None], shares[1][:, :, None])
         return np.asarray(share * delta)
 
-    def act(self, hour: int, command: Command) -> ShardOutcome:
-        """Follow the command for the hour reported last: QPs, actions, one simulated hour (and the RBC's)."""
+    def act(self, hour: int, command: ShardCommand) -> ShardOutcome:
+        """Follow the command for the hour reported last: QPs, actions, one simulated hour (and the RBC's), and
+        the buildings' metering."""
         if self._hour != hour or self._controllers is None or self._physics_now is None or self._forecast is None:
             raise ConfigError(f"act({hour}) must follow report({hour}) after begin()")
         s, n = self._n_scenarios, self.part.n_buildings
@@ -280,25 +354,32 @@ class Shard:
         loads, t_out = self._forecast
         cap = self.part.capacity_kwh
         c1 = time.perf_counter()
-        plan = self._controllers.plan(
-            (self._soc / cap[None]).reshape(s * n, 2),
-            request,
-            np.tile(loads, (s, 1, 1)),
-            np.tile(t_out, (s, 1)),
-        )
+        soc_before = (self._soc / cap[None]).reshape(s * n, 2)
+        plan = self._controllers.plan(soc_before, request, np.tile(loads, (s, 1, 1)), np.tile(t_out, (s, 1)))
         c2 = time.perf_counter()
-        result = step_physics(self._physics_now, self._soc, plan.actions.reshape(s, n, 2))
+        now = self._physics_now
+        result = step_physics(now, self._soc, plan.actions.reshape(s, n, 2))
         self._soc = result.soc_kwh
-        rbc = step_physics(self._physics_now, self._rbc_soc, rbc_actions(self.part.base.hour[[hour]], n))
+        rbc = step_physics(now, self._rbc_soc, rbc_actions(self.part.base.hour[[hour]], n))
         self._rbc_soc = rbc.soc_kwh
         c3 = time.perf_counter()
+        if self.config.learn_parameters:
+            self._controllers.record(
+                hour,
+                result.device_electricity_kwh.reshape(s * n, 2),
+                np.tile(now.thermal_load_kwh, (s, 1)),
+                np.tile(t_out[:, 0], s),
+                soc_before,
+                (self._soc / cap[None]).reshape(s * n, 2),
+            )
+        c4 = time.perf_counter()
         self._hour = None
         return ShardOutcome(
             net_fixed=fixed_sum(result.building_net_kwh, axis=1),
             rbc_net_fixed=fixed_sum(rbc.building_net_kwh, axis=1),
             clipped_tank_hours=int(result.clipped.sum()),
             qp_not_optimal=int((plan.status != Status.OPTIMAL).sum()),
-            seconds={"requests": c1 - c0, "qp": c2 - c1, "simulator": c3 - c2},
+            seconds={"requests": c1 - c0, "qp": c2 - c1, "simulator": c3 - c2, "learning": c4 - c3},
         )
 
     def peak_memory_bytes(self) -> int:

@@ -6,9 +6,12 @@ Every hour t of the run: the buildings forecast their no-storage net demand (2T 
 the hour (kappa's data, Eq. (10)) and the aggregator is told the district load. After each day the loop computes
 the day's cost relative to a reference (the RBC over the same hours) and tells the aggregator (its learning).
 
-The loop owns the simulator; the aggregator and the buildings see only what the paper gives them. S scenarios of
-the same district run at once (the evolution strategy's rollouts): the buildings' controllers are then S x B
-batched QPs, the aggregator plans (S, B, T) requests, and the simulator steps (S, B, 2) tanks.
+The buildings, their controllers and the simulator form the building layer (``BuildingLayer``): the aggregator
+sees them only through its observation and its requests. ``LocalBuildings`` holds a district in this process;
+``tclflex.scale`` holds a large one split into shards on worker processes or Ray actors, and runs this same loop.
+S scenarios of the same district run at once (the evolution strategy's rollouts): the buildings' controllers are
+then S x B batched QPs, the aggregator plans (S, B, T) requests (or the district's shift and the buildings' shares,
+``Apportioned``), and the simulator steps (S, B, 2) tanks.
 """
 
 from __future__ import annotations
@@ -16,13 +19,17 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
-from tclflex.aggregator.base import Aggregator, DayOutcome, HourObservation
+from tclflex.aggregator.base import Aggregator, Apportioned, DayOutcome, HourObservation, Requests
+from tclflex.aggregator.policy import apportion
 from tclflex.control.building import BuildingControllers
+from tclflex.control.parameters import ModelParameters
 from tclflex.control.problem import TrackingProblem
 from tclflex.core import cost
+from tclflex.core.errors import ConfigError
 from tclflex.core.types import BoolArray, FloatArray, IntArray
 from tclflex.forecast.base import Forecaster, no_storage_net_kwh
 from tclflex.sim import District, step
@@ -40,40 +47,10 @@ class TimeSplit:
     aggregator: float = 0.0
     qp: float = 0.0
     learning: float = 0.0
+    building_layer: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         return dict(self.__dict__)
-
-
-@dataclass(frozen=True)
-class Trace:
-    """What happened in a run of S scenarios over N hours of B buildings.
-
-    Attributes:
-        district_net_kwh: (S, N) the district's net electricity each hour.
-        actions: (S, N, B, 2) the actions applied (fractions of the buildings' believed capacities).
-        requested_kwh: (S, N, B) the first hour of each building's request.
-        soc_kwh: (S, N, B, 2) the tanks' energy after each hour.
-        delivered_kwh: (S, N, B, 2) the energy that went into each tank in the hour (negative: out of it).
-        device_electricity_kwh: (S, N, B, 2) the heat pump's and the heater's electricity.
-        clipped: (S, N, B, 2) tank-hours in which the simulator clipped the action.
-        qp_status: (S, N, B) the QPs' statuses (``control.problem.Status``).
-        daily_relative_cost: (S, D) each day's cost relative to the reference on that day (NaN without one).
-        score_so_far: (S, D) the run's score x 100 over the hours up to the end of each day (NaN where not kept).
-        time_split: seconds per part of the loop.
-    """
-
-    district_net_kwh: FloatArray
-    actions: FloatArray
-    requested_kwh: FloatArray
-    soc_kwh: FloatArray
-    delivered_kwh: FloatArray
-    device_electricity_kwh: FloatArray
-    clipped: BoolArray
-    qp_status: IntArray
-    daily_relative_cost: FloatArray
-    score_so_far: FloatArray
-    time_split: dict[str, float] = field(default_factory=dict)
 
 
 def _per_scenario(per_building: FloatArray, n_scenarios: int) -> FloatArray:
@@ -83,85 +60,164 @@ def _per_scenario(per_building: FloatArray, n_scenarios: int) -> FloatArray:
     return np.tile(per_building, (n_scenarios,) + (1,) * (per_building.ndim - 1))
 
 
-def run_closed_loop(
-    district: District,
-    hours: slice,
-    aggregator: Aggregator,
-    controllers: BuildingControllers,
-    forecaster: Forecaster,
-    *,
-    n_scenarios: int = 1,
-    initial_soc_kwh: FloatArray | None = None,
-    known_from_hour: int | None = None,
-    reference_net_kwh: FloatArray | None = None,
-    before: tuple[float, float] | None = None,
-    meter: bool = True,
-    score_days: bool = False,
-    progress: Progress | None = None,
-) -> Trace:
-    """Run the closed loop over ``hours`` of the district (see the module docstring).
+def expand_requests(requests: Requests, flexibility_kwh: FloatArray | None) -> FloatArray:
+    """(S, B, T) requests from what ``Aggregator.plan`` returned (Eq. (1c) multiplied out where factored)."""
+    if not isinstance(requests, Apportioned):
+        return np.asarray(requests)
+    if requests.by_flexibility and flexibility_kwh is None:
+        raise ConfigError("requests apportioned by flexibility need an aggregator with needs_flexibility = True")
+    return np.stack(
+        [
+            apportion(
+                requests.share[s],
+                requests.shift_kwh[s],
+                flexibility_kwh[s] if requests.by_flexibility and flexibility_kwh is not None else None,
+            )
+            for s in range(requests.shift_kwh.shape[0])
+        ]
+    )
+
+
+@dataclass(frozen=True)
+class HourResult:
+    """What the building layer answers after an hour: (S,) the district's metered net electricity, and the
+    reference's (the RBC's) over the same hour where the layer simulates one alongside (else None)."""
+
+    district_net_kwh: FloatArray
+    reference_net_kwh: float | None = None
+
+
+class BuildingLayer(Protocol):
+    """The buildings of S scenarios of a district and their physics, as the loop drives them: each hour it is
+    asked for the aggregator's observation, then given the requests; it plans (the QPs), acts, steps the
+    simulator, meters the hour (parameter learning) and answers the district's net load. ``LocalBuildings`` holds
+    a district in this process; ``tclflex.scale`` holds one split into shards on worker processes or Ray actors."""
+
+    n_scenarios: int
+    n_buildings: int
+    horizon_h: int
+
+    def observe(self, run_hour: int, hour: int, flexibility: bool) -> HourObservation: ...
+
+    def act(self, hour: int, requests: Requests) -> HourResult: ...
+
+    @property
+    def parameters(self) -> ModelParameters:
+        """The buildings' current kappa (S x B rows, scenario-major)."""
+        ...
+
+
+@dataclass(frozen=True)
+class BuildingTrace:
+    """What happened in each building of a :class:`LocalBuildings` run (S scenarios, N hours, B buildings).
+
+    Attributes:
+        actions: (S, N, B, 2) the actions applied (fractions of the buildings' believed capacities).
+        requested_kwh: (S, N, B) the first hour of each building's request.
+        soc_kwh: (S, N, B, 2) the tanks' energy after each hour.
+        delivered_kwh: (S, N, B, 2) the energy that went into each tank in the hour (negative: out of it).
+        device_electricity_kwh: (S, N, B, 2) the heat pump's and the heater's electricity.
+        clipped: (S, N, B, 2) tank-hours in which the simulator clipped the action.
+        qp_status: (S, N, B) the QPs' statuses (``control.problem.Status``).
+    """
+
+    actions: FloatArray
+    requested_kwh: FloatArray
+    soc_kwh: FloatArray
+    delivered_kwh: FloatArray
+    device_electricity_kwh: FloatArray
+    clipped: BoolArray
+    qp_status: IntArray
+
+
+class LocalBuildings:
+    """The building layer of a district in this process: S x B controllers (scenario-major), the forecaster, the
+    simulator, and a :class:`BuildingTrace` of every hour.
 
     Args:
-        controllers: the buildings' controllers, S x B of them (scenario-major).
+        hours: the run's hours (the trace's length).
         initial_soc_kwh: (S, B, 2) the tanks' energy at the start (default: empty).
         known_from_hour: the past no-storage demand before this hour is unknown to the aggregator (NaN); default
             the run's first hour.
-        reference_net_kwh: (N,) the reference's (the RBC's) district net load over the same hours: the daily
-            relative costs (the aggregator's returns) are computed against it.
-        before: (district net, reference net) of the hour before the run, for the first day's ramp.
         meter: the buildings meter each hour (their parameter learning and its log).
-        score_days: keep the score so far at the end of each day (needs ``reference_net_kwh``).
-        progress: called after each day with the first scenario's score so far.
     """
-    split = TimeSplit()
-    s_count, n_build = n_scenarios, district.n_buildings
-    if controllers.n_buildings != s_count * n_build:
-        raise ValueError(f"{controllers.n_buildings} controllers for {s_count} scenarios of {n_build} buildings")
-    t_h = controllers.config.horizon_h
-    start, stop = hours.start, hours.stop
-    n = stop - start
-    known = start if known_from_hour is None else known_from_hour
-    idle_net = no_storage_net_kwh(district.data)  # (H, B): what each building knows its past no-storage load was
-    t_out = district.data.weather[:, 0]
-    cap = district.capacity_kwh
-    keep = 1 - district.loss_per_h
-    soc = np.zeros((s_count, n_build, 2)) if initial_soc_kwh is None else np.array(initial_soc_kwh, dtype=np.float64)
-    net = np.zeros((s_count, n))
-    applied = np.zeros((s_count, n, n_build, 2))
-    requested = np.zeros((s_count, n, n_build))
-    soc_trace = np.zeros((s_count, n, n_build, 2))
-    delivered = np.zeros((s_count, n, n_build, 2))
-    electricity = np.zeros((s_count, n, n_build, 2))
-    clipped = np.zeros((s_count, n, n_build, 2), dtype=np.bool_)
-    status = np.zeros((s_count, n, n_build), dtype=np.int64)
-    n_days = -(-n // 24)
-    daily = np.full((s_count, n_days), np.nan)
-    score_so_far = np.full((s_count, n_days), np.nan)
-    for i in range(n):
-        t = start + i
-        day, hour_of_day = divmod(i, 24)
+
+    def __init__(
+        self,
+        district: District,
+        controllers: BuildingControllers,
+        forecaster: Forecaster,
+        hours: slice,
+        *,
+        n_scenarios: int = 1,
+        initial_soc_kwh: FloatArray | None = None,
+        known_from_hour: int | None = None,
+        meter: bool = True,
+    ) -> None:
+        s_count, n_build = n_scenarios, district.n_buildings
+        if controllers.n_buildings != s_count * n_build:
+            raise ValueError(f"{controllers.n_buildings} controllers for {s_count} scenarios of {n_build} buildings")
+        self.district, self.controllers, self.forecaster = district, controllers, forecaster
+        self.n_scenarios, self.n_buildings = s_count, n_build
+        self.horizon_h = controllers.config.horizon_h
+        self.meter = meter
+        self.start = hours.start
+        n = hours.stop - hours.start
+        self.known = hours.start if known_from_hour is None else known_from_hour
+        self.idle_net = no_storage_net_kwh(district.data)  # (H, B): what each building knows its past load was
+        self.t_out = district.data.weather[:, 0]
+        self.keep = 1 - district.loss_per_h
+        self.soc = (
+            np.zeros((s_count, n_build, 2)) if initial_soc_kwh is None else np.array(initial_soc_kwh, dtype=np.float64)
+        )
+        self.split = TimeSplit()
+        shape = (s_count, n, n_build)
+        self._trace = BuildingTrace(
+            actions=np.zeros((*shape, 2)),
+            requested_kwh=np.zeros(shape),
+            soc_kwh=np.zeros((*shape, 2)),
+            delivered_kwh=np.zeros((*shape, 2)),
+            device_electricity_kwh=np.zeros((*shape, 2)),
+            clipped=np.zeros((*shape, 2), dtype=np.bool_),
+            qp_status=np.zeros(shape, dtype=np.int64),
+        )
+        self._hour: tuple[FloatArray, FloatArray, FloatArray, FloatArray | None] | None = None
+
+    @property
+    def parameters(self) -> ModelParameters:
+        return self.controllers.parameters
+
+    @property
+    def trace(self) -> BuildingTrace:
+        return self._trace
+
+    def observe(self, run_hour: int, hour: int, flexibility: bool) -> HourObservation:
+        t, t_h, s_count, district = hour, self.horizon_h, self.n_scenarios, self.district
         c0 = time.perf_counter()
         past_idx = np.arange(t - t_h, t)
-        past = np.where((past_idx >= known)[None, :], idle_net[np.clip(past_idx, 0, None)].T, np.nan)
+        past = np.where((past_idx >= self.known)[None, :], self.idle_net[np.clip(past_idx, 0, None)].T, np.nan)
         c1 = time.perf_counter()
+        forecaster = self.forecaster
         forecast_net = forecaster.net_demand_kwh(t, 2 * t_h)
         loads = forecaster.thermal_loads_kwh(t, t_h)
         t_out_fc = forecaster.outdoor_temperature_c(t, t_h)
         c2 = time.perf_counter()
-        soc_before = soc / cap  # (S, B, 2)
+        cap = district.capacity_kwh
+        soc_before = self.soc / cap  # (S, B, 2)
         soc_flat = soc_before.reshape(-1, 2)  # (S x B, 2), the controllers' batch
-        flexibility = None
-        if aggregator.needs_flexibility:
-            stored = soc * keep  # what each tank holds after this hour's loss, kWh_th
+        flex = None
+        if flexibility:
+            stored = self.soc * self.keep  # what each tank holds after this hour's loss, kWh_th
             cop_now = district.efficiency[t]  # the building's own device model (known to it)
             room = np.minimum(cap - stored, np.maximum(district.headroom_kwh[t], 0.0))
-            flexibility = np.where(
+            flex = np.where(
                 district.has_tank[:, :, None],
                 np.stack([room, np.minimum(stored, district.thermal_load_kwh[t])], -1) / cop_now[:, :, None],
                 0.0,
             ).sum(axis=-2)  # (S, B, 2): electricity it can add now by charging, shed now by discharging
+        controllers = self.controllers
 
-        def batteries(h: int, t: int = t, soc_flat: FloatArray = soc_flat) -> TrackingProblem:
+        def batteries(h: int) -> TrackingProblem:
             return controllers.problem(
                 soc_flat,
                 np.zeros((controllers.n_buildings, h)),
@@ -169,56 +225,180 @@ def run_closed_loop(
                 np.broadcast_to(forecaster.outdoor_temperature_c(t, h), (controllers.n_buildings, h)),
             )
 
-        def net_forecast(h: int, t: int = t) -> FloatArray:
+        def net_forecast(h: int) -> FloatArray:
             return forecaster.net_demand_kwh(t, h)
 
-        observation = HourObservation(
-            run_hour=i,
-            hour=t,
-            clock_hour=int(district.data.hour[t] - 1) % 24,  # the data's hours are 1..24
+        self._hour = (soc_flat, loads, t_out_fc, flex)
+        self.split.aggregator += c1 - c0
+        self.split.forecasts += c2 - c1
+        return HourObservation(
+            run_hour,
+            t,
+            int(district.data.hour[t] - 1) % 24,  # the data's hours are 1..24
             past_net_kwh=past,
             forecast_net_kwh=forecast_net,
             soc_fraction=soc_before,
-            flexibility_kwh=flexibility,
+            flexibility_kwh=flex,
             virtual_batteries=batteries,
             net_forecast_kwh=net_forecast,
         )
-        requests = np.asarray(aggregator.plan(observation)).reshape(s_count * n_build, t_h)
-        c3 = time.perf_counter()
-        plan = controllers.plan(
+
+    def act(self, hour: int, requests: Requests) -> HourResult:
+        if self._hour is None:
+            raise ValueError(f"act({hour}) must follow observe({hour})")
+        soc_flat, loads, t_out_fc, flex = self._hour
+        self._hour = None
+        t, s_count, n_build, district = hour, self.n_scenarios, self.n_buildings, self.district
+        i = t - self.start
+        c0 = time.perf_counter()
+        request = expand_requests(requests, flex).reshape(s_count * n_build, self.horizon_h)
+        c1 = time.perf_counter()
+        plan = self.controllers.plan(
             soc_flat,
-            requests,
+            request,
             _per_scenario(loads, s_count),
-            np.broadcast_to(t_out_fc, (s_count * n_build, t_h)),
+            np.broadcast_to(t_out_fc, (s_count * n_build, self.horizon_h)),
         )
-        c4 = time.perf_counter()
+        c2 = time.perf_counter()
         actions = plan.actions.reshape(s_count, n_build, 2)
-        result = step(district, soc, actions, t)
-        soc = result.soc_kwh
-        net[:, i] = result.district_net_kwh
-        aggregator.record(result.district_net_kwh)
-        applied[:, i] = actions
-        requested[:, i] = requests[:, 0].reshape(s_count, n_build)
-        soc_trace[:, i] = soc
-        delivered[:, i] = np.where(district.has_tank, soc - keep * soc_before * cap, 0.0)
-        electricity[:, i] = result.device_electricity_kwh
-        clipped[:, i] = result.clipped
-        status[:, i] = plan.status.reshape(s_count, n_build)
-        c5 = time.perf_counter()
-        if meter:
-            controllers.record(
+        result = step(district, self.soc, actions, t)
+        cap = district.capacity_kwh
+        self.soc = result.soc_kwh
+        tr = self._trace
+        tr.actions[:, i] = actions
+        tr.requested_kwh[:, i] = request[:, 0].reshape(s_count, n_build)
+        tr.soc_kwh[:, i] = self.soc
+        tr.delivered_kwh[:, i] = np.where(
+            district.has_tank, self.soc - self.keep * soc_flat.reshape(s_count, n_build, 2) * cap, 0.0
+        )
+        tr.device_electricity_kwh[:, i] = result.device_electricity_kwh
+        tr.clipped[:, i] = result.clipped
+        tr.qp_status[:, i] = plan.status.reshape(s_count, n_build)
+        c3 = time.perf_counter()
+        if self.meter:
+            self.controllers.record(
                 t,
                 result.device_electricity_kwh.reshape(-1, 2),
                 _per_scenario(district.thermal_load_kwh[t], s_count),
-                np.full(s_count * n_build, t_out[t]),
+                np.full(s_count * n_build, self.t_out[t]),
                 soc_flat,
-                (soc / cap).reshape(-1, 2),
+                (self.soc / cap).reshape(-1, 2),
             )
-        c6 = time.perf_counter()
+        c4 = time.perf_counter()
+        self.split.aggregator += c1 - c0
+        self.split.qp += c2 - c1
+        self.split.simulator += c3 - c2
+        self.split.learning += c4 - c3
+        return HourResult(np.asarray(result.district_net_kwh))
+
+
+@dataclass(frozen=True)
+class Trace:
+    """What happened in a run of S scenarios over N hours.
+
+    Attributes:
+        district_net_kwh: (S, N) the district's net electricity each hour.
+        reference_net_kwh: (N,) the reference's (the RBC's) over the same hours, where there is one (else None).
+        daily_relative_cost: (S, D) each day's cost relative to the reference on that day (NaN without one).
+        score_so_far: (S, D) the run's score x 100 over the hours up to the end of each day (NaN where not kept).
+        buildings: what happened in each building, where the layer keeps it (``LocalBuildings``; else None).
+        time_split: seconds per part of the loop.
+    """
+
+    district_net_kwh: FloatArray
+    reference_net_kwh: FloatArray | None
+    daily_relative_cost: FloatArray
+    score_so_far: FloatArray
+    buildings: BuildingTrace | None = None
+    time_split: dict[str, float] = field(default_factory=dict)
+
+    def _local(self) -> BuildingTrace:
+        if self.buildings is None:
+            raise ValueError("this run's building layer kept no per-building trace")
+        return self.buildings
+
+    @property
+    def actions(self) -> FloatArray:
+        return self._local().actions
+
+    @property
+    def requested_kwh(self) -> FloatArray:
+        return self._local().requested_kwh
+
+    @property
+    def soc_kwh(self) -> FloatArray:
+        return self._local().soc_kwh
+
+    @property
+    def delivered_kwh(self) -> FloatArray:
+        return self._local().delivered_kwh
+
+    @property
+    def device_electricity_kwh(self) -> FloatArray:
+        return self._local().device_electricity_kwh
+
+    @property
+    def clipped(self) -> BoolArray:
+        return self._local().clipped
+
+    @property
+    def qp_status(self) -> IntArray:
+        return self._local().qp_status
+
+
+def run_closed_loop(
+    buildings: BuildingLayer,
+    hours: slice,
+    aggregator: Aggregator,
+    *,
+    reference_net_kwh: FloatArray | None = None,
+    before: tuple[float, float] | None = None,
+    score_days: bool = False,
+    progress: Progress | None = None,
+    on_hour: Callable[[int], None] | None = None,
+) -> Trace:
+    """Run the closed loop over ``hours`` (see the module docstring).
+
+    Args:
+        buildings: the building layer (``LocalBuildings``, or a sharded district of ``tclflex.scale``).
+        reference_net_kwh: (N,) the reference's (the RBC's) district net load over the same hours: the daily
+            relative costs (the aggregator's returns) are computed against it. Where None, the reference is the
+            one the building layer simulates alongside (``HourResult.reference_net_kwh``), if any.
+        before: (district net, reference net) of the hour before the run, for the first day's ramp.
+        score_days: keep the score so far at the end of each day (needs a reference).
+        progress: called after each day with the first scenario's score so far.
+        on_hour: called with the run hour's index before each hour (a test's hook, e.g. to kill a worker).
+    """
+    split = TimeSplit()
+    s_count = buildings.n_scenarios
+    start, stop = hours.start, hours.stop
+    n = stop - start
+    net = np.zeros((s_count, n))
+    ref: FloatArray | None = None if reference_net_kwh is None else np.asarray(reference_net_kwh, dtype=np.float64)
+    own_ref = np.full(n, np.nan)
+    n_days = -(-n // 24)
+    daily = np.full((s_count, n_days), np.nan)
+    score_so_far = np.full((s_count, n_days), np.nan)
+    for i in range(n):
+        t = start + i
+        day, hour_of_day = divmod(i, 24)
+        if on_hour is not None:
+            on_hour(i)
+        observation = buildings.observe(i, t, aggregator.needs_flexibility)
+        c0 = time.perf_counter()
+        requests = aggregator.plan(observation)
+        c1 = time.perf_counter()
+        result = buildings.act(t, requests)
+        c2 = time.perf_counter()
+        net[:, i] = result.district_net_kwh
+        if result.reference_net_kwh is not None:
+            own_ref[i] = result.reference_net_kwh
+        aggregator.record(result.district_net_kwh)
         if hour_of_day == 23 or i == n - 1:
+            if ref is None and result.reference_net_kwh is not None:
+                ref = own_ref
             first = day * 24
-            if reference_net_kwh is not None:
-                ref = reference_net_kwh
+            if ref is not None:
                 for s in range(s_count):
                     prev: float | None = None
                     prev_ref: float | None = None
@@ -232,25 +412,24 @@ def run_closed_loop(
                     for s in range(s_count):
                         so_far = cost.relative_costs(cost.raw_costs(net[s, : i + 1]), reference_raw)
                         score_so_far[s, day] = 100 * float(cost.score(so_far))
-            aggregator.end_of_day(DayOutcome(day, daily[:, day], controllers.parameters))
+            aggregator.end_of_day(DayOutcome(day, daily[:, day], buildings.parameters))
             if progress is not None:
                 progress(day + 1, n_days, float(score_so_far[0, day]))
-        c7 = time.perf_counter()
-        split.aggregator += (c1 - c0) + (c3 - c2) + (c7 - c6)
-        split.forecasts += c2 - c1
-        split.qp += c4 - c3
-        split.simulator += c5 - c4
-        split.learning += c6 - c5
+        c3 = time.perf_counter()
+        split.aggregator += (c1 - c0) + (c3 - c2)
+        split.building_layer += c2 - c1
+    local = buildings if isinstance(buildings, LocalBuildings) else None
+    times = split.as_dict()
+    if local is not None:  # the layer's own parts, in place of its total
+        times.pop("building_layer")
+        for key, value in local.split.as_dict().items():
+            if key != "building_layer":
+                times[key] += value
     return Trace(
         district_net_kwh=net,
-        actions=applied,
-        requested_kwh=requested,
-        soc_kwh=soc_trace,
-        delivered_kwh=delivered,
-        device_electricity_kwh=electricity,
-        clipped=clipped,
-        qp_status=status,
+        reference_net_kwh=ref,
         daily_relative_cost=daily,
         score_so_far=score_so_far,
-        time_split=split.as_dict(),
+        buildings=local.trace if local is not None else None,
+        time_split=times,
     )

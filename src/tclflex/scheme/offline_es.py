@@ -23,7 +23,7 @@ from tclflex.core.types import FloatArray
 from tclflex.data import DistrictData
 from tclflex.forecast.base import no_storage_net_kwh
 from tclflex.forecast.registry import make_forecaster
-from tclflex.scheme.loop import run_closed_loop
+from tclflex.scheme.loop import LocalBuildings, run_closed_loop
 from tclflex.sim import District, build_district, simulate
 from tclflex.sim.policies import rbc_actions
 
@@ -92,18 +92,19 @@ class SameDayRollouts:
         n_scen = len(thetas)
         start = 24 * self.day
         before = (self.shadow_prev, float(self.rbc_net[start - 1])) if self.shadow_prev is not None else None
-        trace = run_closed_loop(
+        day = slice(start, start + 24)
+        buildings = LocalBuildings(
             d,
-            slice(start, start + 24),
-            ScenarioFilter(self.layout, thetas),
             self._controllers(kappa, n_scen),
             self.forecaster,
+            day,
             n_scenarios=n_scen,
             initial_soc_kwh=np.tile(self.shadow_soc, (n_scen, 1, 1)),
             known_from_hour=0,  # the training days before this one are the aggregator's past
-            reference_net_kwh=self.rbc_net[start : start + 24],
-            before=before,
             meter=False,
+        )
+        trace = run_closed_loop(
+            buildings, day, ScenarioFilter(self.layout, thetas), reference_net_kwh=self.rbc_net[day], before=before
         )
         returns = -trace.daily_relative_cost[1:, 0]
         for eps, value in zip(noise, returns, strict=True):

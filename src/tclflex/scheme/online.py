@@ -23,7 +23,7 @@ from tclflex.core.types import FloatArray
 from tclflex.data import DistrictData
 from tclflex.forecast.registry import make_forecaster
 from tclflex.scheme.config import RunConfig
-from tclflex.scheme.loop import Progress, TimeSplit, run_closed_loop
+from tclflex.scheme.loop import LocalBuildings, Progress, TimeSplit, run_closed_loop
 from tclflex.scheme.parts import building_controllers, make_aggregator
 from tclflex.scheme.tracking import true_parameters
 from tclflex.sim import District, simulate
@@ -101,10 +101,8 @@ def run_scheme(
     aggregator = make_aggregator(config, context, es_rng, controllers.config, training_data)
     forecaster = make_forecaster(config.forecaster, district.data, training_data)
     rbc_net = simulate(district, rbc_actions(district.data.hour[hours], n_build), start=hours.start).district_net_kwh[0]
-    trace = run_closed_loop(
-        district, hours, aggregator, controllers, forecaster, reference_net_kwh=rbc_net, score_days=True,
-        progress=progress,
-    )  # fmt: skip
+    buildings = LocalBuildings(district, controllers, forecaster, hours)
+    trace = run_closed_loop(buildings, hours, aggregator, reference_net_kwh=rbc_net, score_days=True, progress=progress)
     net = trace.district_net_kwh[0]
     evaluation = score_district_net(net, rbc_raw_costs(district, hours), zone=district.name, protocol=protocol)
     has = np.column_stack([np.ones((n_build, 4), dtype=bool), np.repeat(district.has_tank[:, 1:], 3, axis=1)])

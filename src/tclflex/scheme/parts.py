@@ -11,7 +11,7 @@ import numpy as np
 from tclflex.aggregator.base import Aggregator, AggregatorContext
 from tclflex.aggregator.filter import FilterAggregator
 from tclflex.aggregator.mpc import CostReference, MpcAggregator, RecedingHorizonPlanner
-from tclflex.aggregator.policy import PolicyLayout, initial_theta
+from tclflex.aggregator.policy import PolicyLayout, initial_theta_from_share
 from tclflex.control.building import BuildingControllers, ControllerConfig
 from tclflex.control.parameters import AdagradConfig, ModelParameters
 from tclflex.core.errors import ConfigError
@@ -69,7 +69,8 @@ def make_aggregator(
     if ":" in config.aggregator:
         return user_aggregator(config.aggregator, context)
     layout = PolicyLayout(config.horizon_h, context.n_buildings, hourly_gain=config.hourly_gain)
-    theta = initial_theta(layout, context.training_net_kwh)
+    assert context.training_share_kwh is not None  # filled from training_net_kwh when not given
+    theta = initial_theta_from_share(layout, context.training_share_kwh)
     if config.es_same_day_offline and config.apportion != "fixed":
         raise ConfigError("es_same_day_offline rollouts use the paper's fixed apportioning only")
     evaluator = None

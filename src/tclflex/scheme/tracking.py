@@ -19,7 +19,7 @@ from tclflex.control.problem import TrackingProblem, TrackingSolution
 from tclflex.control.qp import Solver, get_solver
 from tclflex.core.types import FloatArray
 from tclflex.forecast.base import Forecaster, OracleForecaster, window
-from tclflex.scheme.loop import run_closed_loop
+from tclflex.scheme.loop import LocalBuildings, run_closed_loop
 from tclflex.sim import District
 
 RequestSource = Callable[[int, int], FloatArray]
@@ -136,7 +136,7 @@ def track_requests(
 ) -> TrackingRun:
     """Run the building controllers over ``hours``, each following its request, re-planning every hour."""
     source = RequestSourceAggregator(requests, controllers.config.horizon_h)
-    trace = run_closed_loop(district, hours, source, controllers, forecaster)
+    trace = run_closed_loop(LocalBuildings(district, controllers, forecaster, hours), hours, source)
     idle = district.no_storage_electricity_kwh()[hours]
     asked = np.where(district.has_tank, trace.actions[0] * district.capacity_kwh, 0.0)
     return TrackingRun(

@@ -44,7 +44,10 @@ def _cmd_scale(args: argparse.Namespace) -> int:
     from tclflex.scale.shard import ScaleConfig
 
     district = synth.load(args.district)
-    config = ScaleConfig(horizon_h=args.horizon, apportion=args.apportion)
+    config = ScaleConfig(
+        horizon_h=args.horizon, apportion=args.apportion, learn_parameters=args.learn_parameters,
+        parameter_spread=args.parameter_spread,
+    )  # fmt: skip
     job = ScaleJob(
         backend=args.backend,
         shards=args.shards,
@@ -52,6 +55,8 @@ def _cmd_scale(args: argparse.Namespace) -> int:
         ray_address=args.ray_address,
         hours=parse_hours(args.hours, district.n_hours),
         es_generations=args.es_generations,
+        es_online=args.es_online,
+        aggregator=args.aggregator,
         es_days=args.es_days,
         es=ESConfig(learning_rate=args.es_learning_rate, sigma=args.es_sigma, population=args.es_population,
                     antithetic=args.es_population % 2 == 0),
@@ -93,9 +98,10 @@ def add_parsers(sub: Any) -> None:
     sc = sub.add_parser(
         "scale",
         help="the control scheme on a synthetic district, the building layer in shards on a backend",
-        description="Run the aggregator and the buildings' QPs (oracle forecasts, true parameters) over a synthetic "
-        "district whose buildings are split into shards, in this process, in worker processes or as Ray actors; "
-        "optionally train the aggregator first with ES generations on training-month days.",
+        description="Run the closed loop (the aggregator, the buildings' QPs with oracle forecasts, their parameter "
+        "learning if asked for) over a synthetic district whose buildings are split into shards, in this process, in "
+        "worker processes or as Ray actors; optionally train the aggregator first with ES generations on "
+        "training-month days, or online during the pass.",
     )
     sc.add_argument("--district", metavar="DIR", required=True, help="a folder written by tclflex data synth")
     sc.add_argument("--backend", choices=["local", "processes", "ray"], default="local", help="default local")
@@ -106,12 +112,34 @@ def add_parsers(sub: Any) -> None:
     sc.add_argument("--hours", default=":-1", metavar="START:END", help="default all but the last hour")
     sc.add_argument("--apportion", choices=["fixed", "flexibility"], default="fixed", help="default fixed")
     sc.add_argument("--horizon", type=int, default=12, help="T [h] (default 12)")
+    sc.add_argument(
+        "--aggregator",
+        default="filter",
+        metavar="filter|module:Class",
+        help="the paper's filter with a per-class Phi, or an aggregator of your own (default filter)",
+    )
+    sc.add_argument(
+        "--learn-parameters",
+        action="store_true",
+        help="the buildings learn their models by prediction error (default: they know the truth)",
+    )
+    sc.add_argument(
+        "--parameter-spread",
+        type=float,
+        default=0.0,
+        help="initial models = truth x Uniform(1 - s, 1 + s), drawn from --seed (default 0)",
+    )
+    sc.add_argument(
+        "--es-online",
+        action="store_true",
+        help="the paper's online ES during the pass (a perturbation a day; default off)",
+    )
     sc.add_argument("--es-generations", type=int, default=0, help="offline ES generations first (default 0)")
     sc.add_argument("--es-population", type=int, default=8, help="perturbations per generation (default 8)")
     sc.add_argument("--es-days", type=int, default=1, help="days of a training month per generation (default 1)")
     sc.add_argument("--es-sigma", type=float, default=0.001, help="default 0.001")
     sc.add_argument("--es-learning-rate", type=float, default=0.001, help="default 0.001")
-    sc.add_argument("--seed", type=int, default=0, help="the ES's seed (default 0)")
+    sc.add_argument("--seed", type=int, default=0, help="the ES's and the initial models' seed (default 0)")
     sc.add_argument("--out", metavar="DIR", help="write result.json, net.csv (and es.csv) here")
     sc.add_argument("--json", action="store_true", help="print result.json's object")
     sc.set_defaults(func=_cmd_scale)
