@@ -166,3 +166,40 @@ def test_worker_processes_report_their_progress_to_the_parent(caplog: pytest.Log
     for seed in (0, 1):
         assert f"zone1_full-year/seed{seed}: day 2/2, score so far" in caplog.text  # from the worker
     assert "[2/2] zone1_full-year/seed" in caplog.text
+
+
+def test_the_trace_keeps_each_days_learning() -> None:
+    """The paper's online ES moves theta after every N = 2 days (its population) and only then; the buildings'
+    kappa, learned by prediction error from a perturbed start, moves after each day (one update a day)."""
+    from tclflex.aggregator.es import ESConfig
+    from tclflex.aggregator.filter import FilterAggregator
+    from tclflex.aggregator.policy import PolicyLayout, initial_theta
+    from tclflex.control.parameters import ModelParameters
+    from tclflex.forecast.base import no_storage_net_kwh
+    from tclflex.scheme.online import training_net_demand
+    from tclflex.scheme.tracking import true_parameters
+    from tclflex.sim import simulate
+    from tclflex.sim.policies import rbc_actions
+
+    data = load_zone(1)
+    district, hours = protocol_period(data, "full-year", "0:96")
+    layout = PolicyLayout(12, district.n_buildings)
+    theta0 = initial_theta(layout, training_net_demand(no_storage_net_kwh(data), data.month))
+    es_config = ESConfig(learning_rate=0.05, sigma=0.05, population=2)
+    aggregator = FilterAggregator(layout, theta0, es_config, np.random.default_rng(0))
+    start = ModelParameters.perturbed(true_parameters(district).values, np.random.default_rng(1), 0.2)
+    controllers = controllers_for(district, start, learn=True)
+    rbc = simulate(district, rbc_actions(district.data.hour[hours], district.n_buildings), start=0)
+    buildings = LocalBuildings(district, controllers, OracleForecaster(district.data), hours)
+    trace = run_closed_loop(buildings, hours, aggregator, reference_net_kwh=rbc.district_net_kwh[0])
+    policy = trace.policy_by_day
+    assert policy is not None and policy.shape == (4, layout.size)
+    np.testing.assert_array_equal(policy[0], theta0)  # day 0: no update yet
+    assert not np.array_equal(policy[1], policy[0])  # after day 1: the first update (days 0 and 1)
+    np.testing.assert_array_equal(policy[2], policy[1])
+    assert not np.array_equal(policy[3], policy[2])
+    kappa = trace.buildings.parameters_by_day if trace.buildings is not None else None
+    assert kappa is not None and kappa.shape == (4, district.n_buildings, 7)
+    for d in range(1, 4):
+        assert np.abs(kappa[d] - kappa[d - 1]).max() > 0
+    assert np.abs(kappa[0] - start.values).max() > 0  # the first update at the end of day 0

@@ -183,12 +183,17 @@ class DayOutcome:
     Attributes:
         day: the day's index in the run.
         relative_cost: (S,) the day's cost relative to the RBC on that day (the return is its negative).
-        parameters: the buildings' current kappa (the controllers' learned models).
+        parameters: the buildings' current kappa (the controllers' learned models); read on demand (a sharded
+            district gathers it from its shards).
     """
 
     day: int
     relative_cost: FloatArray
-    parameters: ModelParameters
+    read_parameters: Callable[[], ModelParameters]
+
+    @property
+    def parameters(self) -> ModelParameters:
+        return self.read_parameters()
 
 
 @runtime_checkable

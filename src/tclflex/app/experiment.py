@@ -44,6 +44,7 @@ from tclflex.control.parameters import PARAMETER_NAMES
 from tclflex.core import cost
 from tclflex.core.errors import ConfigError
 from tclflex.core.io import write_atomic
+from tclflex.core.progress import progress_bar
 from tclflex.data import DistrictData, load_folder, load_zone
 from tclflex.forecast.base import no_storage_net_kwh
 from tclflex.scheme import SchemeRun, run_scheme, training_net_demand
@@ -260,7 +261,7 @@ def run_all(
     pass's days, from the workers too, and the passes done) is logged (``tclflex.app.experiment``), with a bar
     over the passes on a terminal."""
     days = _DayProgress()
-    with _passes_bar(len(jobs)) as bar:
+    with progress_bar(len(jobs), "pass", "passes") as bar:
 
         def finished(k: int, job: Job, result: dict[str, Any]) -> None:
             log.info(f"[{k + 1}/{len(jobs)}] {job.key}: score {result['score']:.2f} ({result['seconds']:.1f} s)")
@@ -299,22 +300,6 @@ def run_all(
                 for f in futures:
                     f.cancel()
                 raise
-
-
-@contextlib.contextmanager
-def _passes_bar(total: int) -> Iterator[Any]:
-    """A tqdm bar over the passes on standard error (on a terminal only, and not under ``-q``), with the log lines
-    printed above it rather than through it."""
-    from tqdm import tqdm
-    from tqdm.contrib.logging import logging_redirect_tqdm
-
-    quiet = not logging.getLogger("tclflex").isEnabledFor(logging.INFO)  # -q: no bar either
-    with tqdm(total=total, unit="pass", desc="passes", disable=True if quiet else None, leave=False) as bar:
-        if bar.disable:
-            yield bar
-        else:
-            with logging_redirect_tqdm(loggers=[logging.getLogger("tclflex")]):
-                yield bar
 
 
 def baseline_row(zone: str, protocol: str, hours: str | None, policy: str) -> dict[str, Any]:

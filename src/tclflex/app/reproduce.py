@@ -37,6 +37,7 @@ from tclflex.app import experiment
 from tclflex.core import cost
 from tclflex.core.errors import ConfigError
 from tclflex.core.io import write_atomic
+from tclflex.core.progress import progress_bar
 from tclflex.data import ZONES, load_zone
 from tclflex.data.protocol import PROTOCOLS
 from tclflex.scheme.config import load_config
@@ -267,10 +268,14 @@ def _oracle(method: Method, plan: Plan, out: Path, workers: int, report_only: bo
     todo = [] if report_only else [c for c in cases if c[2] not in found]
     log.info(f"{method.label}: {len(found)} of {len(cases)} LPs already solved")
     if todo:
-        with ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo)))) as pool:
+        with (
+            ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo)))) as pool,
+            progress_bar(len(todo), "LP", "perfect-foresight LPs") as bar,
+        ):
             futures = {pool.submit(_oracle_job, z, p, plan.hours, folder): (z, p, folder) for z, p, folder in todo}
             for future, (z, p, folder) in futures.items():
                 found[folder] = future.result()
+                bar.update(1)
                 log.info(f"  perfect foresight, zone {z}, {p}: {found[folder]['score']:.2f} "
                     f"({found[folder]['seconds']:.0f} s)")  # fmt: skip
     return [found[folder] | {"protocol": p} for _, p, folder in cases if folder in found]
@@ -342,14 +347,17 @@ def reproduce(
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     passes: dict[str, list[dict[str, Any]]] = {}
-    for method in plan.methods:
-        if method.kind in ("none", "rbc"):
-            passes[method.name] = _deterministic(method, plan)
-        elif method.kind == "oracle":
-            passes[method.name] = _oracle(method, plan, out, n_workers, report_only)
-        else:
-            found = _run_learning(method, plan, out, n_workers, report_only)
-            passes[method.name] = [r | {"seed": job.seed, "protocol": job.protocol} for job, r in found]
+    with progress_bar(len(plan.methods), "method", "reproduce") as bar:
+        for method in plan.methods:
+            bar.set_postfix_str(method.label)
+            if method.kind in ("none", "rbc"):
+                passes[method.name] = _deterministic(method, plan)
+            elif method.kind == "oracle":
+                passes[method.name] = _oracle(method, plan, out, n_workers, report_only)
+            else:
+                found = _run_learning(method, plan, out, n_workers, report_only)
+                passes[method.name] = [r | {"seed": job.seed, "protocol": job.protocol} for job, r in found]
+            bar.update(1)
     table_ii = _table_ii(plan, out)
     rows = [row for m in plan.methods for row in summarise(m, passes[m.name])]
     results = {

@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tclflex.core.errors import ConfigError
+from tclflex.core.progress import progress_bar
 from tclflex.core.types import FloatArray
 from tclflex.forecast.features import (
     Batch,
@@ -245,33 +246,36 @@ def fit_model(
     best, best_state, stale = math.inf, None, 0
     history = []
     t0 = time.perf_counter()
-    for epoch in range(model_config.max_epochs):
-        model.train()
-        order = rng.permutation(n_train)
-        total = 0.0
-        for start in range(0, n_train, model_config.batch_size):
-            idx = order[start : start + model_config.batch_size]
-            wp, wfut, bld, last, lags, tgt = _model_inputs(train, idx)
-            optimiser.zero_grad()
-            pred = model(wp, wfut, bld, last, lags, tgt, model_config.teacher_forcing)
-            weight = torch.from_numpy(train["mape_weight"][idx]) if loss_name == "mape" else None
-            loss = _loss(loss_name, pred, tgt, weight, target_weight)
-            loss.backward()
-            optimiser.step()
-            total += float(loss.detach()) * len(last)
-        val_loss = _evaluate_loss(model, val, loss_name, target_weight=target_weight)
-        minutes = (time.perf_counter() - t0) / 60
-        history.append({"epoch": epoch + 1, f"train_{loss_name}": total / n_train, f"val_{loss_name}": val_loss,
-                        "minutes": minutes})  # fmt: skip
-        log.info(f"  {kind} epoch {epoch + 1}: train {loss_name.upper()} {total / n_train:.4f}, validation "
-               f"{loss_name.upper()} {val_loss:.4f} ({minutes:.1f} min)")  # fmt: skip
-        if val_loss < best:
-            best, stale = val_loss, 0
-            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-        else:
-            stale += 1
-        if stale >= model_config.patience or minutes > config.max_minutes:
-            break
+    with progress_bar(model_config.max_epochs, "epoch", f"{kind} model") as bar:
+        for epoch in range(model_config.max_epochs):
+            model.train()
+            order = rng.permutation(n_train)
+            total = 0.0
+            for start in range(0, n_train, model_config.batch_size):
+                idx = order[start : start + model_config.batch_size]
+                wp, wfut, bld, last, lags, tgt = _model_inputs(train, idx)
+                optimiser.zero_grad()
+                pred = model(wp, wfut, bld, last, lags, tgt, model_config.teacher_forcing)
+                weight = torch.from_numpy(train["mape_weight"][idx]) if loss_name == "mape" else None
+                loss = _loss(loss_name, pred, tgt, weight, target_weight)
+                loss.backward()
+                optimiser.step()
+                total += float(loss.detach()) * len(last)
+            val_loss = _evaluate_loss(model, val, loss_name, target_weight=target_weight)
+            minutes = (time.perf_counter() - t0) / 60
+            history.append({"epoch": epoch + 1, f"train_{loss_name}": total / n_train, f"val_{loss_name}": val_loss,
+                            "minutes": minutes})  # fmt: skip
+            log.info(f"  {kind} epoch {epoch + 1}: train {loss_name.upper()} {total / n_train:.4f}, validation "
+                   f"{loss_name.upper()} {val_loss:.4f} ({minutes:.1f} min)")  # fmt: skip
+            if val_loss < best:
+                best, stale = val_loss, 0
+                best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+            else:
+                stale += 1
+            bar.update(1)
+            bar.set_postfix({f"val_{loss_name}": f"{val_loss:.4f}"})
+            if stale >= model_config.patience or minutes > config.max_minutes:
+                break
     assert best_state is not None
     model.load_state_dict(best_state)
     model.eval()

@@ -29,6 +29,7 @@ from tclflex.control.parameters import ModelParameters
 from tclflex.core import cost
 from tclflex.core.errors import ConfigError
 from tclflex.core.io import write_atomic
+from tclflex.core.progress import progress_bar
 from tclflex.scale.backends import make_backend
 from tclflex.scale.run import AggregatorBuilder, es_generation, online_filter, run_district, training_day_starts
 from tclflex.scale.shard import ScaleConfig
@@ -90,21 +91,18 @@ def run_job(district: SyntheticDistrict, config: ScaleConfig, job: ScaleJob, out
         state = es.init(ClassPolicyLayout(config.horizon_h, classes, district.share_weight, n_classes).initial_theta())
         if job.es_generations:
             starts = training_day_starts(district.base.month, job.es_days)
-            for g in range(job.es_generations):
-                first = int(starts[(g * 7) % starts.size])
-                hours = slice(first, first + 24 * job.es_days)
-                gen = es_generation(backend, config, state, job.es, es_rng, hours, n_classes)
-                state = gen.state
-                scores = -100 * gen.returns
-                es_rows.append((g, hours.start, hours.stop, float(scores.mean()), float(scores.min())))
-                log.info(f"ES generation {g + 1}/{job.es_generations}: hours {hours.start}:{hours.stop}, "
-                    f"population mean {scores.mean():.2f}, best {scores.min():.2f}")  # fmt: skip
+            with progress_bar(job.es_generations, "generation", "ES generations") as bar:
+                for g in range(job.es_generations):
+                    first = int(starts[(g * 7) % starts.size])
+                    hours = slice(first, first + 24 * job.es_days)
+                    gen = es_generation(backend, config, state, job.es, es_rng, hours, n_classes)
+                    state = gen.state
+                    scores = -100 * gen.returns
+                    es_rows.append((g, hours.start, hours.stop, float(scores.mean()), float(scores.min())))
+                    log.info(f"ES generation {g + 1}/{job.es_generations}: hours {hours.start}:{hours.stop}, "
+                        f"population mean {scores.mean():.2f}, best {scores.min():.2f}")  # fmt: skip
+                    bar.update(1)
         c1 = time.perf_counter()
-
-        def progress(done: int, total: int) -> None:
-            if done == total or done % (24 * 7) == 0:
-                rate = (time.perf_counter() - c1) / done
-                log.info(f"hour {done}/{total} ({rate:.3f} s per step)")
 
         initial_kappa = None
         if config.parameter_spread > 0:
@@ -119,10 +117,20 @@ def run_job(district: SyntheticDistrict, config: ScaleConfig, job: ScaleJob, out
 
         elif job.es_online:
             builder = online_filter(state.theta, job.es, es_rng, config.apportion == "flexibility")
-        run = run_district(
-            backend, config, job.hours, n_classes, thetas=state.theta, aggregator=builder,
-            initial_kappa=initial_kappa, progress=progress,
-        )  # fmt: skip
+        with progress_bar(job.hours.stop - job.hours.start, "h", "hours") as bar:
+            shown = [0]
+
+            def progress(done: int, total: int) -> None:
+                bar.update(done - shown[0])
+                shown[0] = done
+                if done == total or done % (24 * 7) == 0:
+                    rate = (time.perf_counter() - c1) / done
+                    log.info(f"hour {done}/{total} ({rate:.3f} s per step)")
+
+            run = run_district(
+                backend, config, job.hours, n_classes, thetas=state.theta, aggregator=builder,
+                initial_kappa=initial_kappa, progress=progress,
+            )  # fmt: skip
     finally:
         backend.close()
     final = run.aggregator.theta if isinstance(run.aggregator, FilterAggregator) else state.theta

@@ -119,6 +119,7 @@ class BuildingTrace:
         device_electricity_kwh: (S, N, B, 2) the heat pump's and the heater's electricity.
         clipped: (S, N, B, 2) tank-hours in which the simulator clipped the action.
         qp_status: (S, N, B) the QPs' statuses (``control.problem.Status``).
+        parameters_by_day: (D, S x B, 7) the buildings' kappa at the end of each day (their learning).
     """
 
     actions: FloatArray
@@ -128,6 +129,7 @@ class BuildingTrace:
     device_electricity_kwh: FloatArray
     clipped: BoolArray
     qp_status: IntArray
+    parameters_by_day: FloatArray
 
 
 class LocalBuildings:
@@ -161,7 +163,7 @@ class LocalBuildings:
         self.n_scenarios, self.n_buildings = s_count, n_build
         self.horizon_h = controllers.config.horizon_h
         self.meter = meter
-        self.start = hours.start
+        self.start, self.stop = hours.start, hours.stop
         n = hours.stop - hours.start
         self.known = hours.start if known_from_hour is None else known_from_hour
         self.idle_net = no_storage_net_kwh(district.data)  # (H, B): what each building knows its past load was
@@ -180,6 +182,7 @@ class LocalBuildings:
             device_electricity_kwh=np.zeros((*shape, 2)),
             clipped=np.zeros((*shape, 2), dtype=np.bool_),
             qp_status=np.zeros(shape, dtype=np.int64),
+            parameters_by_day=np.zeros((-(-n // 24), s_count * n_build, 7)),
         )
         self._hour: tuple[FloatArray, FloatArray, FloatArray, FloatArray | None] | None = None
 
@@ -284,6 +287,8 @@ class LocalBuildings:
                 soc_flat,
                 (self.soc / cap).reshape(-1, 2),
             )
+        if i % 24 == 23 or t == self.stop - 1:
+            tr.parameters_by_day[i // 24] = self.controllers.parameters.values
         c4 = time.perf_counter()
         self.split.aggregator += c1 - c0
         self.split.qp += c2 - c1
@@ -301,7 +306,10 @@ class Trace:
         reference_net_kwh: (N,) the reference's (the RBC's) over the same hours, where there is one (else None).
         daily_relative_cost: (S, D) each day's cost relative to the reference on that day (NaN without one).
         score_so_far: (S, D) the run's score x 100 over the hours up to the end of each day (NaN where not kept).
-        buildings: what happened in each building, where the layer keeps it (``LocalBuildings``; else None).
+        policy_by_day: (D, P) the aggregator's policy theta after each day's learning, for an aggregator that has
+            one (a ``theta`` attribute: the filter with its ES); else None.
+        buildings: what happened in each building, where the layer keeps it (``LocalBuildings``, with the
+            buildings' kappa after each day); else None.
         time_split: seconds per part of the loop.
     """
 
@@ -309,6 +317,7 @@ class Trace:
     reference_net_kwh: FloatArray | None
     daily_relative_cost: FloatArray
     score_so_far: FloatArray
+    policy_by_day: FloatArray | None = None
     buildings: BuildingTrace | None = None
     time_split: dict[str, float] = field(default_factory=dict)
 
@@ -379,6 +388,7 @@ def run_closed_loop(
     n_days = -(-n // 24)
     daily = np.full((s_count, n_days), np.nan)
     score_so_far = np.full((s_count, n_days), np.nan)
+    policy_by_day: list[FloatArray] = []
     for i in range(n):
         t = start + i
         day, hour_of_day = divmod(i, 24)
@@ -412,7 +422,10 @@ def run_closed_loop(
                     for s in range(s_count):
                         so_far = cost.relative_costs(cost.raw_costs(net[s, : i + 1]), reference_raw)
                         score_so_far[s, day] = 100 * float(cost.score(so_far))
-            aggregator.end_of_day(DayOutcome(day, daily[:, day], buildings.parameters))
+            aggregator.end_of_day(DayOutcome(day, daily[:, day], lambda: buildings.parameters))
+            theta = getattr(aggregator, "theta", None)
+            if theta is not None:  # an aggregator that learns a policy vector: its value after each day
+                policy_by_day.append(np.array(theta, dtype=np.float64))
             if progress is not None:
                 progress(day + 1, n_days, float(score_so_far[0, day]))
         c3 = time.perf_counter()
@@ -430,6 +443,7 @@ def run_closed_loop(
         reference_net_kwh=ref,
         daily_relative_cost=daily,
         score_so_far=score_so_far,
+        policy_by_day=np.stack(policy_by_day) if len(policy_by_day) == n_days else None,
         buildings=local.trace if local is not None else None,
         time_split=times,
     )

@@ -23,11 +23,19 @@ def _cmd_data_synth(args: argparse.Namespace) -> int:
     if args.export_csv and args.buildings > 200:
         raise ConfigError("--export-csv is for small districts (at most 200 buildings)")
 
-    def progress(done: int, total: int) -> None:
-        if done == total or done % (24 * 30 * 3) < 24 * 7:
-            log.info(f"sizing devices: hour {done}/{total}")
+    from tclflex.core.progress import progress_bar
 
-    district = synth.generate(args.buildings, args.seed, zones, progress=progress)
+    with progress_bar(8760, "h", "sizing devices") as bar:
+        shown = [0]
+
+        def progress(done: int, total: int) -> None:
+            bar.total = total
+            bar.update(done - shown[0])
+            shown[0] = done
+            if done == total or done % (24 * 30 * 3) < 24 * 7:
+                log.info(f"sizing devices: hour {done}/{total}")
+
+        district = synth.generate(args.buildings, args.seed, zones, progress=progress)
     out = synth.save(district, args.out)
     print(f"wrote {out / synth.SPEC_FILE} and {out / synth.META_FILE}: {json.dumps(district.summary())}")
     if args.export_csv:
