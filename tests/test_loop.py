@@ -203,3 +203,20 @@ def test_the_trace_keeps_each_days_learning() -> None:
     for d in range(1, 4):
         assert np.abs(kappa[d] - kappa[d - 1]).max() > 0
     assert np.abs(kappa[0] - start.values).max() > 0  # the first update at the end of day 0
+
+
+def test_the_oracles_plan_tracked_by_the_buildings_comes_near_the_bound(tmp_path: Path) -> None:
+    """``--aggregator oracle``: the perfect-foresight plan's per-building shifts as requests, tracked by the buildings'
+    QPs (true models, oracle forecasts), score within a point of the bound over the same hours and never below it
+    (a plan shifted by an hour, or of the wrong sign, lands far from it)."""
+    from tclflex.baselines.oracle import perfect_foresight
+
+    (tmp_path / "truth.toml").write_text("[buildings]\nlearn_parameters = false\nparameter_spread = 0.0\n")
+    out = tmp_path / "tracked"
+    argv = ["run", "--zone", "1", "--hours", "0:48", "--seeds", "1", "--config", str(tmp_path / "truth.toml")]
+    assert cli.main([*argv, "--aggregator", "oracle", "--out", str(out)]) == 0
+    (result_file,) = out.rglob("result.json")
+    tracked = json.loads(result_file.read_text())["score"]
+    district, hours = protocol_period(load_zone(1), "full-year", "0:48")
+    bound = perfect_foresight(district, hours).evaluation.score
+    assert bound - 0.05 <= tracked <= bound + 1.0, (tracked, bound)

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from tclflex.aggregator.base import DayOutcome, HourObservation
 from tclflex.aggregator.lp import bounds, district_cost_rows, quiet_highs
 from tclflex.core import cost
 from tclflex.core.errors import TclflexError
@@ -185,3 +186,32 @@ class _Solver:
             raise OracleError(f"district {name}: the LP did not solve ({h.modelStatusToString(status)})")
         h.setOptionValue("solver", "simplex")  # re-solves start from this basis
         return np.asarray(h.getSolution().col_value), float(h.getInfo().objective_function_value)
+
+
+class PlanAggregator:
+    """The perfect-foresight plan as an aggregator: each hour every building is asked for the electricity shift
+    the plan gives it over the QP's horizon (its planned device electricity minus its no-storage electricity), and
+    its own QP tracks that request with its own model and forecasts. The gap between this run's score and the
+    bound's is what the building layer (the tracking QPs, the buildings' models) costs the best plan there is.
+
+    Args:
+        shift_kwh: (N, B) the plan's electricity shift of each building in each hour of the run.
+        horizon_h: T, the requests' length (zero past the run's last hour).
+    """
+
+    needs_flexibility = False
+
+    def __init__(self, shift_kwh: FloatArray, horizon_h: int) -> None:
+        b = np.shape(shift_kwh)[1]
+        self.padded = np.concatenate([np.asarray(shift_kwh, dtype=np.float64), np.zeros((horizon_h, b))])
+        self.horizon_h = horizon_h
+
+    def plan(self, observation: HourObservation) -> FloatArray:
+        i = observation.run_hour
+        return np.asarray(self.padded[i : i + self.horizon_h].T)[None]
+
+    def record(self, district_net_kwh: FloatArray) -> None:
+        pass
+
+    def end_of_day(self, outcome: DayOutcome) -> None:
+        pass

@@ -23,7 +23,7 @@ from tclflex.core.errors import ConfigError
 from tclflex.forecast.registry import ForecasterSpec
 
 #: The aggregators built in (``scheme.parts.make_aggregator``).
-AGGREGATORS: tuple[str, ...] = ("filter", "mpc")
+AGGREGATORS: tuple[str, ...] = ("filter", "mpc", "oracle")
 
 
 @dataclass(frozen=True)
@@ -58,10 +58,11 @@ class RunConfig:
             (``tclflex.scheme.offline_es``); off in the paper's setup.
         apportion: ``fixed`` (the paper's time-invariant Phi, Eq. (1c)) or ``flexibility`` (beyond the paper: Phi
             weighted each hour by what each building's tanks can still absorb or release, ``plan_requests``).
-        aggregator: ``filter`` (the paper's Eqs. (1a)-(1c)) or ``mpc`` (beyond the paper: a receding-horizon LP
+        aggregator: ``filter`` (the paper's Eqs. (1a)-(1c)), ``mpc`` (beyond the paper: a receding-horizon LP
             over the buildings' virtual batteries, ``aggregator/mpc.py``; the ES and ``apportion`` do not apply),
-            or ``module:Class``, a user's aggregator (``aggregator.base.Aggregator``) built from the run's
-            ``AggregatorContext``.
+            ``oracle`` (the perfect-foresight plan of the run's hours as requests, tracked by the buildings' QPs:
+            what the building layer costs the best plan), or ``module:Class``, a user's aggregator
+            (``aggregator.base.Aggregator``) built from the run's ``AggregatorContext``.
         mpc_horizon_h: the ``mpc`` aggregator's window H [h] (>= horizon_h).
         mpc_warm_start: start each hour's LP from the last hour's optimal basis (a pass 2.5x faster; the same optimum to
             the solver's tolerance, though a tie between optimal plans may break the other way); off: every LP

@@ -19,7 +19,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -66,20 +66,15 @@ def expand_requests(requests: Requests, flexibility_kwh: FloatArray | None) -> F
         return np.asarray(requests)
     if requests.by_flexibility and flexibility_kwh is None:
         raise ConfigError("requests apportioned by flexibility need an aggregator with needs_flexibility = True")
-    return np.stack(
-        [
-            apportion(
-                requests.share[s],
-                requests.shift_kwh[s],
-                flexibility_kwh[s] if requests.by_flexibility and flexibility_kwh is not None else None,
-            )
-            for s in range(requests.shift_kwh.shape[0])
-        ]
-    )
+    flex = flexibility_kwh if requests.by_flexibility else None
+    rows = [
+        apportion(requests.share[s], requests.shift_kwh[s], flex[s] if flex is not None else None)
+        for s in range(requests.shift_kwh.shape[0])
+    ]
+    return rows[0][None] if len(rows) == 1 else np.stack(rows)
 
 
-@dataclass(frozen=True)
-class HourResult:
+class HourResult(NamedTuple):
     """What the building layer answers after an hour: (S,) the district's metered net electricity, and the
     reference's (the RBC's) over the same hour where the layer simulates one alongside (else None)."""
 

@@ -98,7 +98,9 @@ def run_scheme(
     truth = true_parameters(district)
     controllers = building_controllers(district, config.buildings, config.horizon_h, truth, kappa_rng)
     context = AggregatorContext(n_build, config.horizon_h, n, 1, training_net_kwh)
-    aggregator = make_aggregator(config, context, es_rng, controllers.config, training_data)
+    aggregator = make_aggregator(
+        config, context, es_rng, controllers.config, training_data, district=district, hours=hours
+    )
     forecaster = make_forecaster(config.forecaster, district.data, training_data)
     rbc_net = simulate(district, rbc_actions(district.data.hour[hours], n_build), start=hours.start).district_net_kwh[0]
     buildings = LocalBuildings(district, controllers, forecaster, hours)

@@ -11,15 +11,18 @@ import numpy as np
 from tclflex.aggregator.base import Aggregator, AggregatorContext
 from tclflex.aggregator.filter import FilterAggregator
 from tclflex.aggregator.mpc import CostReference, MpcAggregator, RecedingHorizonPlanner
+from tclflex.aggregator.oracle import PlanAggregator, plan_perfect_foresight
 from tclflex.aggregator.policy import PolicyLayout, initial_theta_from_share
 from tclflex.control.building import BuildingControllers, ControllerConfig
 from tclflex.control.parameters import AdagradConfig, ModelParameters
 from tclflex.core.errors import ConfigError
+from tclflex.core.types import FloatArray
 from tclflex.data import DistrictData
 from tclflex.scheme.config import BuildingsConfig, RunConfig
 from tclflex.scheme.offline_es import SameDayRollouts, training_district
 from tclflex.scheme.tracking import controllers_for
 from tclflex.sim import District, simulate
+from tclflex.sim.evaluate import rbc_raw_costs
 from tclflex.sim.policies import rbc_actions
 
 
@@ -44,6 +47,20 @@ def building_controllers(
     )
 
 
+def oracle_plan_aggregator(district: District, hours: slice, horizon_h: int) -> PlanAggregator:
+    """The perfect-foresight plan over ``hours`` (``aggregator.oracle.plan_perfect_foresight``) as requests: each
+    building's planned device electricity minus its no-storage electricity, hour by hour."""
+
+    def replay(actions: FloatArray) -> FloatArray:
+        return np.asarray(simulate(district, actions, start=hours.start).district_net_kwh[0])
+
+    plan = plan_perfect_foresight(district, hours, rbc_raw_costs(district, hours), replay)
+    run = simulate(district, plan.actions, start=hours.start, record=True)
+    assert run.device_electricity_kwh is not None
+    shift = (run.device_electricity_kwh[0] - district.no_storage_electricity_kwh()[hours]).sum(axis=-1)
+    return PlanAggregator(shift, horizon_h)
+
+
 def user_aggregator(spec: str, context: AggregatorContext) -> Aggregator:
     """A user's aggregator from ``module:Class`` (or ``module:function``), built from the run's context."""
     module_name, _, attribute = spec.partition(":")
@@ -63,11 +80,19 @@ def make_aggregator(
     rng: np.random.Generator,
     controller_config: ControllerConfig,
     training_data: DistrictData | None,
+    *,
+    district: District | None = None,
+    hours: slice | None = None,
 ) -> Aggregator:
     """The aggregator ``config.aggregator`` names, with its ES (``rng``) and, for the ``mpc`` and the same-day
-    rollouts, the district of the training months (``training_data``, the zone's full data)."""
+    rollouts, the district of the training months (``training_data``, the zone's full data); the ``oracle``
+    plans the run's ``hours`` of the ``district`` with perfect foresight."""
     if ":" in config.aggregator:
         return user_aggregator(config.aggregator, context)
+    if config.aggregator == "oracle":
+        if district is None or hours is None:
+            raise ConfigError("the oracle aggregator needs the run's district and hours")
+        return oracle_plan_aggregator(district, hours, config.horizon_h)
     layout = PolicyLayout(config.horizon_h, context.n_buildings, hourly_gain=config.hourly_gain)
     assert context.training_share_kwh is not None  # filled from training_net_kwh when not given
     theta = initial_theta_from_share(layout, context.training_share_kwh)
