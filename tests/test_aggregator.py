@@ -222,7 +222,9 @@ def test_configuration_errors_name_the_file_key_value_and_choices(
         load_config("nope")
     bad = tmp_path / "bad.toml"
     bad.write_text('aggregator = "lp"\n')
-    allowed = r"bad.toml: aggregator must be one of 'filter', 'mpc', 'oracle' \(or a module:Class of your own\); got 'lp'"
+    allowed = (
+        r"bad.toml: aggregator must be one of 'filter', 'mpc', 'oracle' \(or a module:Class of your own\); got 'lp'"
+    )
     with pytest.raises(ConfigError, match=allowed):
         load_config(bad)
     bad.write_text('[buildings]\nqp_solver = "osqp"\n')
