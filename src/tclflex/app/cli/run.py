@@ -21,11 +21,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         config = config.replace(forecaster=args.forecaster)
     if args.aggregator is not None:
         config = config.replace(aggregator=args.aggregator)
-    label = (
-        f"ours ({config.forecaster})"
-        if config.aggregator in AGGREGATORS
-        else f"{config.aggregator} ({config.forecaster})"
-    )
+    label = f"{config.aggregator} ({config.forecaster})"
     return _run_jobs(args, config, "scheme", label)
 
 
