@@ -16,8 +16,13 @@ Output folder layout (all plain text):
                                                  with the no-storage row beside
     OUT/table.txt                                the printed table
 
-A seed's folder is written only when the seed has finished (``result.json`` last, atomically), so an
-interrupted run leaves every finished seed on disk and ``resume`` finishes the rest.
+    OUT/zone{Z}_{protocol}/seed{S}/complete.json written last: the pass's identity (version, method,
+                                                 configuration, data fingerprint, protocol, hours, seed,
+                                                 forecaster weights) and every file's checksum
+
+A pass counts as done only when its ``complete.json`` matches the run's identity and every file it lists is
+intact, so an interrupted run leaves every finished pass on disk and ``--resume`` finishes the rest, and never
+takes a pass of another run (other hours, data, seed, configuration) for one of this run.
 """
 
 from __future__ import annotations
@@ -25,11 +30,13 @@ from __future__ import annotations
 import contextlib
 import csv
 import functools
+import hashlib
 import json
 import logging
 import multiprocessing
 import os
 import queue as queue_module
+import shutil
 import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -43,9 +50,11 @@ from tclflex.app.files import write_actions_csv, write_trace_csv
 from tclflex.control.parameters import PARAMETER_NAMES
 from tclflex.core import cost
 from tclflex.core.errors import ConfigError
-from tclflex.core.io import write_atomic
+from tclflex.core.io import check_output_dir, write_atomic
+from tclflex.core.processes import die_with_parent, terminate
 from tclflex.core.progress import progress_bar
-from tclflex.data import DistrictData, load_folder, load_zone
+from tclflex.data import DistrictData, data_fingerprint, load_folder, load_zone
+from tclflex.data.protocol import protocol_hours
 from tclflex.forecast.base import no_storage_net_kwh
 from tclflex.scheme import SchemeRun, run_scheme, training_net_demand
 from tclflex.scheme.config import config_from_dict
@@ -71,6 +80,7 @@ class Job:
         return f"zone{name}_{self.protocol}/seed{self.seed}"
 
 
+@functools.lru_cache(maxsize=8)
 def _data(zone: str) -> DistrictData:
     return load_zone(int(zone)) if zone.isdigit() else load_folder(zone)
 
@@ -126,6 +136,7 @@ def run_job(
         if job.seed == 0:
             write_replay(folder, district, hours, run.actions, run.evaluation.score)
         write_atomic(folder / "result.json", json.dumps(result, indent=2))
+        write_complete(folder, pass_identity(job, config))
     return result
 
 
@@ -157,6 +168,7 @@ def _run_rl_job(
         if job.seed == 0:
             write_replay(folder, district, hours, run.actions, run.evaluation.score)
         write_atomic(folder / "result.json", json.dumps(result, indent=2))
+        write_complete(folder, pass_identity(job, config))
     return result
 
 
@@ -188,6 +200,109 @@ def plain_config(config: Any) -> Any:
     return json.loads(json.dumps(config.to_dict()))
 
 
+COMPLETE_FILE = "complete.json"
+
+
+def _sha256_file(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+@functools.lru_cache(maxsize=8)
+def _data_fingerprint(zone: str) -> str:
+    return data_fingerprint(_data(zone))
+
+
+@functools.lru_cache(maxsize=4)
+def _weights_fingerprint(forecaster: str) -> str | None:
+    """The shipped forecaster weights a learned forecaster reads (every file of the weights folder), or None."""
+    if "seq2seq" not in forecaster and "gbm" not in forecaster:
+        return None
+    from tclflex.forecast.weights import shipped_weights_dir
+
+    root = shipped_weights_dir().resolve()
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*")):
+        if path.is_file():
+            digest.update(str(path.relative_to(root)).encode() + b"\0" + _sha256_file(path).encode())
+    return digest.hexdigest()[:24]
+
+
+def pass_identity(job: Job, config: Any) -> dict[str, Any]:
+    """Everything that determines a pass's result: the package's version, the method and its configuration, the
+    data's content, the protocol and the hours it resolves to, the seed, and the forecaster weights it reads."""
+    from tclflex import __version__
+
+    period = protocol_hours(_data(job.zone), job.protocol, job.hours)
+    return {
+        "tclflex": __version__,
+        "method": job.method,
+        "config": plain_config(config),
+        "district": job.key.split("/")[0],
+        "data": _data_fingerprint(job.zone),
+        "protocol": job.protocol,
+        "hours": [period.start, period.stop],
+        "seed": job.seed,
+        "weights": _weights_fingerprint(str(getattr(config, "forecaster", ""))),
+    }
+
+
+def fingerprint(identity: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:24]
+
+
+def write_complete(folder: Path, identity: dict[str, Any]) -> None:
+    """The pass's completion record, written last (atomically): its identity and every file's checksum."""
+    files = {p.name: _sha256_file(p) for p in sorted(folder.iterdir()) if p.is_file() and p.name != COMPLETE_FILE}
+    record = {"fingerprint": fingerprint(identity), "identity": identity, "files": files}
+    write_atomic(folder / COMPLETE_FILE, json.dumps(record, indent=2, sort_keys=True) + "\n")
+
+
+def _differences(stored: Any, identity: dict[str, Any]) -> list[str]:
+    if not isinstance(stored, dict):
+        return ["the completion record"]
+    out = []
+    for key, value in identity.items():
+        if stored.get(key) != value:
+            if key == "config" and isinstance(stored.get(key), dict):
+                keys = sorted(k for k in set(value) | set(stored[key]) if value.get(k) != stored[key].get(k))
+                out.append("config (" + ", ".join(keys) + ")")
+            elif key == "hours":
+                have = stored.get(key)
+                have_text = f"{have[0]}:{have[1]}" if isinstance(have, list) and len(have) == 2 else repr(have)
+                out.append(f"hours ({have_text} on disk, {value[0]}:{value[1]} now)")
+            elif key in ("data", "weights"):
+                out.append(f"{key} (other content)")
+            else:
+                out.append(f"{key} ({stored.get(key)!r} on disk, {value!r} now)")
+    return out
+
+
+def pass_status(folder: Path, identity: dict[str, Any]) -> tuple[str, list[str]]:
+    """``done`` (complete, same identity, every file intact), ``empty`` (nothing there), ``incomplete`` (files
+    but no valid completion record, or a file changed since) or ``other`` (a complete pass of another run; with
+    what differs)."""
+    record_path = folder / COMPLETE_FILE
+    if not folder.is_dir() or not any(folder.iterdir()):
+        return "empty", []
+    try:
+        record = json.loads(record_path.read_text())
+        files = record["files"]
+        stored_fp = record["fingerprint"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return "incomplete", []
+    if stored_fp != fingerprint(identity):
+        return "other", _differences(record.get("identity"), identity)
+    for name, checksum in files.items():
+        path = folder / name
+        if not path.is_file() or _sha256_file(path) != checksum:
+            return "incomplete", [name]
+    return "done", []
+
+
 def stored_config_matches(stored: Any, config: Any) -> bool:
     """Whether a configuration read back from ``config.json`` is ``config``, keys added since it was written
     taking their defaults (so a folder from an older tclflex resumes when nothing it ran has changed)."""
@@ -202,20 +317,44 @@ def stored_config_matches(stored: Any, config: Any) -> bool:
     return bool(plain_config(rebuilt) == plain_config(config))
 
 
-def prepare_out(out: Path, config: Any, jobs: Sequence[Job], resume: bool) -> list[Job]:
-    """Check the output folder; the jobs still to run (all of them unless resuming)."""
+def prepare_out(out: Path, config: Any, jobs: Sequence[Job], resume: bool, *, rerun_stale: bool = False) -> list[Job]:
+    """Check the output folder before any work; the jobs still to run.
+
+    A pass counts as done only when its completion record matches this run's identity (``pass_identity``) and
+    every file it lists is intact. Without ``resume`` a folder that already holds passes is refused; with it,
+    the done passes are kept, incomplete ones are rerun, and passes of another run (other hours, data, seed,
+    configuration, weights or version) are refused with what differs, or, with ``rerun_stale``, moved aside to
+    ``<pass>.stale`` and rerun.
+    """
+    check_output_dir(out)
+    status = {j: pass_status(out / j.key, pass_identity(j, config)) for j in jobs}
+    present = [j for j, (state, _) in status.items() if state != "empty"]
+    if present and not resume:
+        raise ConfigError(f"{out} already holds results: use --resume to finish them, or another --out")
+    other = [(j, why) for j, (state, why) in status.items() if state == "other"]
+    if other and not rerun_stale:
+        job, why = other[0]
+        more = f" (and {len(other) - 1} more passes)" if len(other) > 1 else ""
+        raise ConfigError(f"{out / job.key} holds a pass of another run{more}: {'; '.join(why)} differ; use another "
+                          "--out, or --rerun-stale to move such passes aside and run them again")  # fmt: skip
+    todo = []
+    for job in jobs:
+        state, why = status[job]
+        folder = out / job.key
+        if state == "done":
+            continue
+        if state == "other" or state == "incomplete":
+            stale = folder.with_name(folder.name + ".stale")
+            if stale.exists():
+                shutil.rmtree(stale)
+            folder.rename(stale)
+            reason = "of another run" if state == "other" else "incomplete" + (f" ({why[0]} changed)" if why else "")
+            log.info(f"{folder}: {reason}; moved to {stale}, the pass is rerun")
+        todo.append(job)
     meta = {"config": plain_config(config), "options": _options(jobs)}
-    config_path = out / "config.json"
-    done = [j for j in jobs if (out / j.key / "result.json").is_file()]
-    if config_path.is_file():
-        stored = json.loads(config_path.read_text())
-        if not resume and done:
-            raise ConfigError(f"{out} already holds results: use --resume to finish them, or another --out")
-        if resume and not stored_config_matches(stored.get("config"), config):
-            raise ConfigError(f"{out} holds results of another configuration; --resume needs the same one")
     out.mkdir(parents=True, exist_ok=True)
-    write_atomic(config_path, json.dumps(meta, indent=2, sort_keys=True))
-    return [j for j in jobs if j not in done] if resume else list(jobs)
+    write_atomic(out / "config.json", json.dumps(meta, indent=2, sort_keys=True))
+    return todo
 
 
 class _DayProgress:
@@ -240,6 +379,7 @@ _WORKER_PROGRESS: Any = None  # a worker process's queue to the parent (``run_al
 
 def _init_worker(queue: Any) -> None:
     global _WORKER_PROGRESS
+    die_with_parent()
     _WORKER_PROGRESS = queue
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -296,10 +436,18 @@ def run_all(
                 with contextlib.suppress(queue_module.Empty):  # the last messages, still on their way up
                     while True:
                         days(*queue.get(timeout=0.2))
-            except BaseException:
+            except BaseException:  # an error, or SIGTERM / Ctrl-C: no worker goes on without the parent
                 for f in futures:
                     f.cancel()
+                stop_pool(pool)
                 raise
+
+
+def stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Stop a process pool's workers now (the passes they were running are lost; the finished ones are on disk)."""
+    workers = list((getattr(pool, "_processes", None) or {}).values())  # the executor's own worker table
+    pool.shutdown(wait=False, cancel_futures=True)
+    terminate(workers)
 
 
 def baseline_row(zone: str, protocol: str, hours: str | None, policy: str) -> dict[str, Any]:
@@ -389,11 +537,11 @@ def write_summary(out: Path, rows: Sequence[dict[str, Any]], table: str) -> None
     write_atomic(out / "table.txt", table + "\n")
 
 
-def load_results(out: Path, jobs: Sequence[Job]) -> list[tuple[Job, dict[str, Any]]]:
-    """The results already on disk for these jobs."""
+def load_results(out: Path, jobs: Sequence[Job], config: Any) -> list[tuple[Job, dict[str, Any]]]:
+    """The results on disk of these jobs' complete passes of this run (``pass_status`` done)."""
     found = []
     for job in jobs:
-        path = out / job.key / "result.json"
-        if path.is_file():
-            found.append((job, json.loads(path.read_text())))
+        folder = out / job.key
+        if pass_status(folder, pass_identity(job, config))[0] == "done":
+            found.append((job, json.loads((folder / "result.json").read_text())))
     return found

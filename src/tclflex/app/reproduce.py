@@ -37,6 +37,7 @@ from tclflex.app import experiment
 from tclflex.core import cost
 from tclflex.core.errors import ConfigError
 from tclflex.core.io import write_atomic
+from tclflex.core.processes import die_with_parent
 from tclflex.core.progress import progress_bar
 from tclflex.data import ZONES, load_zone
 from tclflex.data.protocol import PROTOCOLS
@@ -205,10 +206,10 @@ def _run_learning(
         return []
     jobs = experiment.jobs_for(plan.zones, plan.protocols, plan.seeds, plan.hours, method.kind)
     if report_only:
-        found = experiment.load_results(folder, jobs)
+        found = experiment.load_results(folder, jobs, method.config)
         log.info(f"{method.label}: {len(found)} of {len(jobs)} passes on disk")
         return found
-    todo = experiment.prepare_out(folder, method.config, jobs, resume=True)
+    todo = experiment.prepare_out(folder, method.config, jobs, resume=True, rerun_stale=True)
     log.info(f"{method.label}: {len(jobs) - len(todo)} of {len(jobs)} passes already done")
     if todo:
         if method.kind == "scheme" and method.config.forecaster.startswith("seq2seq"):
@@ -216,7 +217,7 @@ def _run_learning(
         n = max(1, min(workers, len(todo)))
         for _ in experiment.run_all(todo, method.config, folder, n_workers=n):
             pass
-    return experiment.load_results(folder, jobs)
+    return experiment.load_results(folder, jobs, method.config)
 
 
 def _warm_forecast_cache(zones: Sequence[str]) -> None:
@@ -269,15 +270,19 @@ def _oracle(method: Method, plan: Plan, out: Path, workers: int, report_only: bo
     log.info(f"{method.label}: {len(found)} of {len(cases)} LPs already solved")
     if todo:
         with (
-            ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo)))) as pool,
+            ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo))), initializer=die_with_parent) as pool,
             progress_bar(len(todo), "LP", "perfect-foresight LPs") as bar,
         ):
             futures = {pool.submit(_oracle_job, z, p, plan.hours, folder): (z, p, folder) for z, p, folder in todo}
-            for future, (z, p, folder) in futures.items():
-                found[folder] = future.result()
-                bar.update(1)
-                log.info(f"  perfect foresight, zone {z}, {p}: {found[folder]['score']:.2f} "
-                    f"({found[folder]['seconds']:.0f} s)")  # fmt: skip
+            try:
+                for future, (z, p, folder) in futures.items():
+                    found[folder] = future.result()
+                    bar.update(1)
+                    log.info(f"  perfect foresight, zone {z}, {p}: {found[folder]['score']:.2f} "
+                        f"({found[folder]['seconds']:.0f} s)")  # fmt: skip
+            except BaseException:  # an error, or SIGTERM / Ctrl-C: no LP goes on without the parent
+                experiment.stop_pool(pool)
+                raise
     return [found[folder] | {"protocol": p} for _, p, folder in cases if folder in found]
 
 

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
+
+from tclflex.core.errors import ConfigError
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -12,3 +15,39 @@ def write_atomic(path: Path, text: str) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
+
+
+def _probe_writable(folder: Path, what: str) -> None:
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise ConfigError(f"{what} {folder}: not writable ({exc.strerror or exc})") from None
+
+
+def _nearest_existing(path: Path) -> Path:
+    probe = path.absolute()
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    return probe
+
+
+def check_output_dir(path: Path, what: str = "output folder") -> None:
+    """Fail early (ConfigError) where ``path`` cannot be an output folder: a file is there, or the folder (or the
+    nearest folder above it that exists, where it is to be created) is not writable. Creates nothing."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"{what} {path}: a file is there, not a folder")
+    base = _nearest_existing(path)
+    if not base.is_dir():
+        raise ConfigError(f"{what} {path}: {base} is a file, not a folder")
+    _probe_writable(base, what)
+
+
+def check_output_file(path: Path, what: str = "output file") -> None:
+    """Fail early (ConfigError) where ``path`` cannot be written: a folder is there, or its folder (or the nearest
+    one above it that exists) is not writable. Creates nothing."""
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"{what} {path}: a folder is there, not a file")
+    check_output_dir(path.parent, f"{what} {path}: its folder")

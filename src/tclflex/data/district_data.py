@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from typing import TypeVar
 
@@ -128,3 +129,14 @@ def _own(arr: NDArray[np.generic], dtype: type[_T]) -> NDArray[_T]:
     out: NDArray[_T] = np.array(arr, dtype=dtype, order="C", copy=True)
     out.flags.writeable = False
     return out
+
+
+def data_fingerprint(data: DistrictData) -> str:
+    """A short hash of the district's content (calendar, weather, every building's series and attributes): two
+    districts with the same fingerprint give the same results whatever their folders are called."""
+    digest = hashlib.sha256()
+    for arr in (data.month, data.hour, data.day_type, data.daylight_savings, data.weather, data.series,
+                data.hours_in_source):  # fmt: skip
+        digest.update(str(arr.dtype).encode() + str(arr.shape).encode() + np.ascontiguousarray(arr).tobytes())
+    digest.update(repr(data.buildings).encode())
+    return digest.hexdigest()[:24]

@@ -33,6 +33,18 @@ def protocol_data(data: DistrictData, protocol: str) -> DistrictData:
     raise ConfigError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
 
 
+def protocol_hours(data: DistrictData, protocol: str, hours: str | None) -> slice:
+    """The hours of ``protocol_data(data, protocol)`` a run covers (its default period, or ``hours``), without
+    building the protocol's data."""
+    if protocol == "full-year":
+        n = data.n_hours
+    elif protocol == "test-split":
+        n = min(int((data.month % 2 == 0).sum()), TEST_SPLIT_HOURS)
+    else:
+        raise ConfigError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
+    return default_hours(n) if hours is None else parse_hours(hours, n)
+
+
 def default_hours(n_hours: int) -> slice:
     """The release's default period over H hours of data: hours 0..H-2 (H-1 steps)."""
     return slice(0, n_hours - 1)
@@ -48,6 +60,10 @@ def parse_hours(text: str, n_hours: int) -> slice:
         end = int(parts[1]) if parts[1].strip() else None
     except ValueError:
         raise ConfigError(f"--hours must be START:END with integers, got {text!r}") from None
+    for value in (start, end):
+        if value is not None and not -n_hours <= value <= n_hours:
+            raise ConfigError(f"--hours {text!r}: {value} is outside the protocol's {n_hours} hours "
+                              f"(-{n_hours}..{n_hours})")  # fmt: skip
     lo, hi, _ = slice(start, end).indices(n_hours)
     if hi - lo < 2:
         raise ConfigError(f"--hours {text!r} selects {max(hi - lo, 0)} of the {n_hours} hours; at least 2 are needed")

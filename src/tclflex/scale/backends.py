@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tclflex.core.errors import BackendError, ConfigError
+from tclflex.core.processes import die_with_parent
 from tclflex.scale.shard import ScaleConfig, Shard
 from tclflex.scale.synth import SyntheticDistrict
 
@@ -100,6 +101,7 @@ class LocalBackend:
 def _worker_main(
     conn: Connection, part: SyntheticDistrict, config: ScaleConfig, n_classes: int, threads: int | None
 ) -> None:
+    die_with_parent()
     try:
         server = ShardServer(part, config, n_classes, threads)
         conn.send_bytes(pickle.dumps(("ok", os.getpid())))

@@ -8,11 +8,16 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
+import threading
 from collections.abc import Sequence
+from pathlib import Path
 
 from tclflex.app.cli import evaluate, forecast, paper, run, scale
-from tclflex.core.errors import TclflexError
+from tclflex.core.errors import ConfigError, TclflexError
+from tclflex.core.io import check_output_dir, check_output_file
+from tclflex.core.processes import Interrupted, install_signal_handlers
 
 __all__ = ["build_parser", "configure_logging", "console_main", "main"]
 
@@ -70,18 +75,42 @@ def configure_logging(verbosity: int) -> None:
     logger.setLevel(logging.WARNING if verbosity < 0 else logging.INFO if verbosity == 0 else logging.DEBUG)
 
 
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Every output path of the command usable before any work (``--out`` a folder, ``--trace-out`` a file), and
+    never inside the installed package's data or weights."""
+    package = Path(__file__).resolve().parents[2]
+    for name, check in (("out", check_output_dir), ("trace_out", check_output_file)):
+        value = getattr(args, name, None)
+        if value:
+            path = Path(value)
+            option = "--" + name.replace("_", "-")
+            if path.resolve().is_relative_to(package):
+                raise ConfigError(f"{option} {path}: inside the installed package ({package}); choose another folder")
+            check(path, option)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     configure_logging(-1 if getattr(args, "quiet", False) else getattr(args, "verbose", 0))
+    handles_signals = threading.current_thread() is threading.main_thread()
+    if handles_signals:
+        install_signal_handlers()
     try:
+        _check_outputs(args)
         code: int = args.func(args)
     except TclflexError as exc:
         print(f"tclflex: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("tclflex: interrupted; finished passes are on disk (--resume finishes the rest)", file=sys.stderr)
-        return 130
+    except (Interrupted, KeyboardInterrupt) as exc:
+        signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
+        name = signal.Signals(signum).name
+        print(f"tclflex: interrupted ({name}); what finished is on disk (--resume finishes the rest)", file=sys.stderr)
+        return 128 + signum
+    finally:
+        if handles_signals:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            signal.signal(signal.SIGINT, signal.default_int_handler)
     return code
 
 

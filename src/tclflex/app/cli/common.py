@@ -65,14 +65,15 @@ def _run_jobs(args: argparse.Namespace, config: Any, method: str, label: str) ->
             protocol_period(data, args.protocol, args.hours)
     jobs = experiment.jobs_for(zones, [args.protocol], args.seeds, args.hours, method)
     out = Path(args.out) if args.out else None
-    todo = experiment.prepare_out(out, config, jobs, args.resume) if out is not None else jobs
+    rerun_stale = getattr(args, "rerun_stale", False)
+    todo = experiment.prepare_out(out, config, jobs, args.resume, rerun_stale=rerun_stale) if out is not None else jobs
 
     if out is not None and len(todo) < len(jobs):
         log.info(f"resuming: {len(jobs) - len(todo)} of {len(jobs)} passes already done in {out}")
     workers = args.jobs if args.jobs is not None else min(len(todo), os.cpu_count() or 1)
     results = list(experiment.run_all(todo, config, out, n_workers=workers))
     if out is not None:
-        results = experiment.load_results(out, jobs)
+        results = experiment.load_results(out, jobs, config)
     order = {j: k for k, j in enumerate(jobs)}
     results.sort(key=lambda item: order[item[0]])
     rows = experiment.summarise(results)
@@ -114,6 +115,16 @@ def _add_pass_options(parser: argparse.ArgumentParser) -> None:
     _add_district_options(parser, default_zone="1")
     parser.add_argument("--seeds", type=int, default=5, help="number of seeds, 0..N-1 (default 5)")
     parser.add_argument("--out", metavar="DIR", help="write configuration, per-seed results and summaries here")
-    parser.add_argument("--resume", action="store_true", help="finish the passes missing in --out")
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="finish the passes missing in --out (a pass of another run there is refused)",
+    )
+    parser.add_argument(
+        "--rerun-stale",
+        action="store_true",
+        help="with --resume: move passes of another run (other hours, data, seed, configuration, "
+        "version) aside to <pass>.stale and run them again",
+    )
     parser.add_argument("--jobs", type=int, help="worker processes (default: one per core, at most one per pass)")
     parser.add_argument("--json", action="store_true", help="machine-readable output (one object per seed)")

@@ -18,10 +18,9 @@ from tclflex.forecast.targets import LOSSES
 
 def _cmd_forecast_train(args: argparse.Namespace) -> int:
     from tclflex.forecast.train import TrainConfig
-    from tclflex.forecast.weights import shipped_weights_dir
     from tclflex.forecast.workflow import train_forecasters
 
-    out = Path(args.out) if args.out else shipped_weights_dir()
+    out = Path(args.out)
     quick: dict[str, Any] = {"max_epochs": args.max_epochs} if args.max_epochs else {}
     if args.learning_rate is not None:
         quick["learning_rate"] = args.learning_rate
@@ -56,10 +55,10 @@ def _cmd_forecast_ensemble(args: argparse.Namespace) -> int:
 
 
 def _cmd_forecast_boost(args: argparse.Namespace) -> int:
-    from tclflex.forecast.boosted import shipped_boosted_dir, train_boosted
+    from tclflex.forecast.boosted import train_boosted
     from tclflex.forecast.workflow import all_series, score_boosted
 
-    out = Path(args.out) if args.out else shipped_boosted_dir()
+    out = Path(args.out)
     config = BoostConfig(
         learning_rate=args.learning_rate, num_leaves=args.leaves, max_rounds=args.max_rounds,
         max_minutes=args.max_minutes, origin_stride=args.origin_stride, threads=args.threads, seed=args.seed,
@@ -98,7 +97,12 @@ def add_parsers(sub: Any) -> None:
     fc = sub.add_parser("forecast", help="train or score the seq2seq forecasters (Table II)")
     fc_sub = fc.add_subparsers(dest="forecast_command", required=True)
     tr = fc_sub.add_parser("train", help="train the load and solar models on the odd months of the four zones")
-    tr.add_argument("--out", metavar="DIR", help="where to write the weights (default: the package's own)")
+    tr.add_argument(
+        "--out",
+        metavar="DIR",
+        default="weights",
+        help="where to write the weights (default weights/ here; the package's own are never written)",
+    )
     tr.add_argument("--max-minutes", type=float, default=25.0, help="wall-clock budget per model (default 25)")
     tr.add_argument("--max-epochs", type=int, help="at most this many epochs (default: the paper's 50)")
     tr.add_argument("--max-windows", type=int, default=0, help="train on a random subset of windows (0: all)")
@@ -148,7 +152,12 @@ def add_parsers(sub: Any) -> None:
         "seq2seq-mape+lin+gbm row (seq2seq-mape's total load averaged with the trees') on the even months.",
     )  # fmt: skip
     boost = BoostConfig()  # the options' defaults are the configuration's
-    bo.add_argument("--out", metavar="DIR", help="where to write the trees (default: the package's own)")
+    bo.add_argument(
+        "--out",
+        metavar="DIR",
+        default="weights/boosted",
+        help="where to write the trees (default weights/boosted/ here; never the package's own)",
+    )
     bo.add_argument("--learning-rate", type=float, default=boost.learning_rate,
                     help=f"LightGBM's shrinkage (default {boost.learning_rate})")  # fmt: skip
     bo.add_argument("--leaves", type=int, default=boost.num_leaves,
