@@ -164,3 +164,167 @@ def test_a_killed_parallel_run_leaves_no_worker_and_resumes_to_the_same_results(
     assert resumed.returncode == 0, resumed.stderr
     fresh = subprocess.run([*base, "--out", str(tmp_path / "fresh")], capture_output=True, env=env, timeout=300)
     assert json.loads(resumed.stdout) == json.loads(fresh.stdout)
+
+
+def _leaf_fields(cls: type, prefix: str = "") -> list[tuple[str, object]]:
+    """Every leaf key of a configuration dataclass with its type hint, nested tables as ``es.sigma``."""
+    import dataclasses
+    from typing import get_type_hints
+
+    hints = get_type_hints(cls)
+    out: list[tuple[str, object]] = []
+    for f in dataclasses.fields(cls):
+        hint = hints[f.name]
+        if dataclasses.is_dataclass(hint):
+            out += _leaf_fields(hint, f"{prefix}{f.name}.")  # type: ignore[arg-type]
+        else:
+            out.append((prefix + f.name, hint))
+    return out
+
+
+def _nested(key: str, value: object) -> dict[str, object]:
+    head, _, rest = key.partition(".")
+    return {head: _nested(rest, value) if rest else value}
+
+
+def test_every_configuration_field_takes_a_good_value_or_fails_with_one_clear_error() -> None:
+    """Property-based, over every key of RunConfig: any value of any type (numbers with NaN, infinities, negatives
+    and huge ones, text, booleans, lists, tables) gives a configuration whose numbers are finite, or a
+    ConfigError naming the key; never another exception."""
+    import math
+
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    from tclflex.core.errors import ConfigError
+    from tclflex.scheme.config import RunConfig, config_from_dict
+
+    fields = _leaf_fields(RunConfig)
+    values = st.one_of(
+        st.floats(allow_nan=True, allow_infinity=True),
+        st.integers(min_value=-(10**20), max_value=10**20),
+        st.booleans(),
+        st.text(max_size=12),
+        st.lists(st.integers(-3, 3), max_size=3),
+        st.dictionaries(st.text(max_size=3), st.integers(), max_size=2),
+        st.none(),
+    )
+
+    @settings(max_examples=600, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+    @given(st.sampled_from(fields), values)
+    def check(field: tuple[str, object], value: object) -> None:
+        key, _ = field
+        try:
+            config = config_from_dict(_nested(key, value))
+        except ConfigError as exc:
+            assert key.split(".")[-1] in str(exc) or "forecaster" in str(exc), (key, value, str(exc))
+            return
+        got: object = config
+        for part in key.split("."):
+            got = getattr(got, part)
+        if isinstance(got, float):
+            assert math.isfinite(got), (key, value)
+
+    check()
+    for key, bad in (("es.learning_rate", math.inf), ("es.sigma", -0.1), ("horizon_h", math.nan), ("horizon_h", 0),
+                     ("buildings.pem_learning_rate", -1.0), ("buildings.parameter_spread", 1.0),
+                     ("buildings.qp_eps", math.inf), ("mpc_horizon_h", 3), ("es.population", 1)):  # fmt: skip
+        with pytest.raises(ConfigError, match=key.split(".")[-1]):
+            config_from_dict(_nested(key, bad))
+
+
+def test_numbers_that_go_bad_in_a_pass_stop_it_with_the_hour(tmp_path: Path) -> None:
+    """An aggregator answering NaN stops the pass with one line naming the hour and the quantity."""
+    from tclflex.aggregator.base import AggregatorContext
+    from tclflex.core.errors import NumericalError
+    from tclflex.data import load_zone
+    from tclflex.forecast.base import OracleForecaster
+    from tclflex.scheme.loop import LocalBuildings, run_closed_loop
+    from tclflex.scheme.tracking import controllers_for
+    from tclflex.sim.evaluate import protocol_period
+
+    class NanAt5:
+        needs_flexibility = False
+
+        def __init__(self, context: AggregatorContext) -> None:
+            self.shape = (1, context.n_buildings, context.horizon_h)
+
+        def plan(self, observation: object) -> np.ndarray:
+            out = np.zeros(self.shape)
+            if observation.run_hour == 5:
+                out[0, 3, 2] = np.nan
+            return out
+
+        def record(self, district_net_kwh: np.ndarray) -> None:
+            pass
+
+        def end_of_day(self, outcome: object) -> None:
+            pass
+
+    district, hours = protocol_period(load_zone(1), "full-year", "100:130")
+    context = AggregatorContext(district.n_buildings, 12, 30, 1, np.ones((10, district.n_buildings)))
+    buildings = LocalBuildings(district, controllers_for(district), OracleForecaster(district.data), hours)
+    with pytest.raises(NumericalError, match=r"hour 105: the aggregator's requests are not finite \(building 4"):
+        run_closed_loop(buildings, hours, NanAt5(context))
+
+
+def test_bad_caches_weights_and_actions_end_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A damaged forecast cache is deleted and rebuilt; a weights file that is not one, and a boosted model of bad
+    gzip or JSON, end in one line; out-of-range actions are counted and reported."""
+    from tclflex.core.errors import ConfigError
+    from tclflex.forecast.boosted import ABOUT_FILE, MODEL_FILE, BoostedTotalLoad, shipped_boosted_dir
+    from tclflex.forecast.learned import _read_cache
+    from tclflex.forecast.train import load_weights
+
+    cache = tmp_path / "c.npy"
+    for content in (np.zeros((4, 2, 12, 4)), np.full((4, 2, 12, 4), np.nan), np.ones((3, 2, 12, 4))):
+        np.save(cache, content)
+        assert _read_cache(cache, (4, 2, 12, 4)) is None and not cache.exists()
+    cache.write_bytes(b"\x93NUMPY garbage")
+    assert _read_cache(cache, (4, 2, 12, 4)) is None and not cache.exists()
+    np.save(cache, np.ones((4, 2, 12, 4)))
+    assert _read_cache(cache, (4, 2, 12, 4)) is not None
+    import pickle
+
+    weights = tmp_path / "load.pt"
+    weights.write_bytes(pickle.dumps({"format": object()}))
+    with pytest.raises(ConfigError) as info:
+        load_weights(weights)
+    assert "\n" not in str(info.value) and "weights_only" not in str(info.value)
+    boosted = tmp_path / "boosted"
+    boosted.mkdir()
+    (boosted / MODEL_FILE).write_bytes((shipped_boosted_dir() / MODEL_FILE).read_bytes())
+    (boosted / ABOUT_FILE).write_text("{not json")
+    with pytest.raises(ConfigError, match="not readable JSON"):
+        BoostedTotalLoad.load(boosted)
+    (boosted / ABOUT_FILE).write_text((shipped_boosted_dir() / ABOUT_FILE).read_text())
+    (boosted / MODEL_FILE).write_bytes(b"not gzip")
+    with pytest.raises(ConfigError, match="not a readable boosted model"):
+        BoostedTotalLoad.load(boosted)
+    # actions of 5.0 and -3 on two tanks: scored with the simulator's clipping, counted, a warning
+    from tclflex.app.files import write_actions_csv
+    from tclflex.data import load_zone
+    from tclflex.sim.evaluate import protocol_period
+
+    district, _ = protocol_period(load_zone(1), "full-year", "0:48")
+    actions = np.zeros((48, district.n_buildings, 2))
+    actions[3, 0, 0], actions[7, 1, 1] = 5.0, -3.0
+    write_actions_csv(tmp_path / "a.csv", district, actions)
+    assert main(["evaluate", "--zone", "1", "--hours", "0:48", "--actions", str(tmp_path / "a.csv"), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)[0]["actions_out_of_range"] == 2
+    assert "2 actions outside the release's action bounds" in captured.err
+
+
+def test_a_district_without_tanks_ends_in_one_line_or_runs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    folder = extract_zone(1, tmp_path / "cap0")
+    attributes = json.loads((folder / "attributes.json").read_text())
+    for building in attributes.values():
+        building["Chilled_Water_Tank"]["capacity"] = 0
+        building["DHW_Tank"]["capacity"] = 0
+    (folder / "attributes.json").write_text(json.dumps(attributes))
+    assert main(["run", "--data", str(folder), "--seeds", "1", "--hours", "0:48", "--out", str(tmp_path / "o")]) == 0
+    capsys.readouterr()
+    assert main(["oracle", "--data", str(folder), "--hours", "0:48"]) == 2
+    err = capsys.readouterr().err
+    assert "no tank has a capacity above 0" in err and err.count("\n") == 1

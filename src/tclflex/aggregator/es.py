@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from tclflex.core.config import check_number
 from tclflex.core.errors import ConfigError
 from tclflex.core.types import FloatArray
 
@@ -37,8 +38,8 @@ class ESConfig:
     antithetic: bool = False
 
     def __post_init__(self) -> None:
-        if not (self.learning_rate > 0 and self.sigma > 0):
-            raise ConfigError("the ES learning rate and sigma must be positive")
+        check_number("es.learning_rate", self.learning_rate, low=0, low_open=True)
+        check_number("es.sigma", self.sigma, low=0, low_open=True)
         if self.population < 2 or (self.antithetic and self.population % 2):
             raise ConfigError("the ES population must be at least 2 (and even when antithetic)")
 

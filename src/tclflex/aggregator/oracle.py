@@ -91,6 +91,9 @@ def plan_perfect_foresight(
     start, n = hours.start, hours.stop - hours.start
     tanks = [(b, k) for b in range(district.n_buildings) for k in range(2) if district.has_tank[b, k]]
     n_tanks = len(tanks)
+    if n_tanks == 0:
+        raise OracleError(f"district {district.name}: no tank has a capacity above 0, so there is nothing to plan "
+                          "(the bound is the no-storage score: tclflex evaluate --policy none)")  # fmt: skip
     days = np.arange(n) // cost.DAY_HOURS
     blocks = np.arange(n) // cost.LOAD_FACTOR_BLOCK_HOURS
     sl = slice(start, start + n)

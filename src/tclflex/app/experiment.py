@@ -88,6 +88,9 @@ def _data(zone: str) -> DistrictData:
 def write_replay(folder: Path, district: Any, hours: slice, actions: Any, score: float) -> None:
     """Replay a pass's actions through the simulator and write ``actions.csv`` and ``trace.csv``; the replay must
     score what the pass scored (else RuntimeError: the pass and the simulator disagree)."""
+    if not district.has_tank.any():
+        log.info(f"{folder}: the district has no tank: no actions.csv or trace.csv to write")
+        return
     evaluation, trajectory = evaluate_actions(district, actions, hours, protocol="replay", record=True)
     if abs(evaluation.score - score) > 1e-9 * max(1.0, abs(score)):
         raise RuntimeError(f"replayed actions score {evaluation.score!r}, the pass scored {score!r}")

@@ -38,8 +38,12 @@ def read_actions_csv(path: str | Path, district: District, n_hours: int) -> tupl
     try:
         with p.open(newline="", encoding="utf-8-sig") as handle:
             rows = list(csv.reader(handle))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ActionsError(f"{p}: cannot be read ({exc})") from exc
+    except FileNotFoundError:
+        raise ActionsError(f"{p}: file not found") from None
+    except OSError as exc:
+        raise ActionsError(f"{p}: cannot be read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError:
+        raise ActionsError(f"{p}: not a text file (an actions CSV is text)") from None
     if not rows:
         raise ActionsError(f"{p}: empty file (a header row is needed)")
     header = [h.strip() for h in rows[0]]

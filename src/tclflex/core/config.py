@@ -8,6 +8,7 @@ the choices of a ``Literal`` field, the type otherwise; the caller adds the file
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 import types
 import typing
@@ -23,14 +24,18 @@ def read_table(path: str | Path) -> dict[str, Any]:
     """The nested keys of a TOML (``.toml``) or YAML (``.yaml``/``.yml``) file."""
     p = Path(path)
     try:
-        text = p.read_text()
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: file not found") from None
     except OSError as exc:
-        raise ConfigError(f"{p}: cannot be read ({exc})") from exc
+        raise ConfigError(f"{p}: cannot be read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{p}: not a text file (a configuration is TOML or YAML text)") from None
     if p.suffix == ".toml":
         try:
             values = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{p}: not valid TOML ({exc})") from exc
+            raise ConfigError(f"{p}: not valid TOML ({exc})") from None
     elif p.suffix in (".yaml", ".yml"):
         try:
             import yaml
@@ -39,12 +44,33 @@ def read_table(path: str | Path) -> dict[str, Any]:
         try:
             values = yaml.safe_load(text) or {}
         except yaml.YAMLError as exc:
-            raise ConfigError(f"{p}: not valid YAML ({exc})") from exc
+            mark = getattr(exc, "problem_mark", None)
+            where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+            problem = getattr(exc, "problem", None) or type(exc).__name__
+            raise ConfigError(f"{p}: not valid YAML{where} ({problem})") from None
     else:
         raise ConfigError(f"{p}: a configuration is a .toml, .yaml or .yml file")
     if not isinstance(values, dict):
         raise ConfigError(f"{p}: the configuration must be a table of keys")
+    if not values:
+        raise ConfigError(f"{p}: the configuration is empty (leave out --config to run the defaults)")
     return values
+
+
+def check_number(key: str, value: float, *, low: float | None = None, high: float | None = None,
+                 low_open: bool = False, high_open: bool = False, unit: str = "") -> None:  # fmt: skip
+    """ConfigError unless ``value`` is a finite number in the range (``low_open``: > low, else >= low; the same
+    for ``high``); the message names the key, the value, the range and the unit."""
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if ok and low is not None:
+        ok = value > low if low_open else value >= low
+    if ok and high is not None:
+        ok = value < high if high_open else value <= high
+    if not ok:
+        lo = "" if low is None else (f"> {low:g}" if low_open else f">= {low:g}")
+        hi = "" if high is None else (f"< {high:g}" if high_open else f"<= {high:g}")
+        rule = " and ".join(x for x in (lo, hi) if x) or "finite"
+        raise ConfigError(f"{key} must be a finite number {rule}{(' ' + unit) if unit else ''}, got {value!r}")
 
 
 def from_dict(cls: type[T], values: Any, where: str = "") -> T:
@@ -83,7 +109,9 @@ def _value(hint: Any, value: Any, key: str) -> Any:
     if hint in (int, float):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{key} must be a number, got {value!r}")
-        if hint is int and value != int(value):
+        if not math.isfinite(value):
+            raise ConfigError(f"{key} must be a finite number, got {value!r}")
+        if hint is int and not float(value).is_integer():
             raise ConfigError(f"{key} must be an integer, got {value!r}")
         return hint(value)
     if hint is str:

@@ -24,3 +24,7 @@ class ConfigError(TclflexError):
 
 class BackendError(TclflexError):
     """A worker of a parallel backend died or failed; the run is abandoned and no result is returned."""
+
+
+class NumericalError(TclflexError):
+    """A pass's state became NaN or infinite; the message names the first hour and the quantity."""

@@ -222,13 +222,26 @@ class BoostedTotalLoad:
         model, about_file = folder / MODEL_FILE, folder / ABOUT_FILE
         if not model.is_file() or not about_file.is_file():
             raise ConfigError(f"{folder}: no boosted total-load model; run `tclflex forecast boost` to make it")
-        about = json.loads(about_file.read_text())
-        if about.get("format") != BOOSTED_FORMAT or about.get("features") != list(FEATURES):
+        try:
+            about = json.loads(about_file.read_text())
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise ConfigError(f"{about_file}: not readable JSON ({type(exc).__name__}); run `tclflex forecast boost` "
+                              "again") from None  # fmt: skip
+        if (
+            not isinstance(about, dict)
+            or about.get("format") != BOOSTED_FORMAT
+            or about.get("features") != list(FEATURES)
+        ):
             raise ConfigError(
                 f"{about_file}: format {about.get('format')!r} or features differ from this version's "
                 f"({BOOSTED_FORMAT}); run `tclflex forecast boost` again"
             )
-        return BoostedTotalLoad(lgb.Booster(model_str=gzip.decompress(model.read_bytes()).decode()), about)
+        try:
+            booster = lgb.Booster(model_str=gzip.decompress(model.read_bytes()).decode())
+        except Exception as exc:  # a damaged gzip, text that is not a LightGBM model
+            raise ConfigError(f"{model}: not a readable boosted model ({type(exc).__name__}); run `tclflex forecast "
+                              "boost` again") from None  # fmt: skip
+        return BoostedTotalLoad(booster, about)
 
 
 def shipped_boosted_dir() -> Path:

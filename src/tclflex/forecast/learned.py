@@ -11,7 +11,9 @@ columns published by hour t, ``features.weather_forecast``), not the actual weat
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import logging
 import os
 from pathlib import Path
 
@@ -23,6 +25,8 @@ from tclflex.data import DistrictData, schema
 from tclflex.forecast.base import no_storage_net_kwh, window
 from tclflex.forecast.features import BuildingStats, building_stats, weather_forecast, zone_series
 from tclflex.forecast.weights import shipped_weights_dir
+
+log = logging.getLogger(__name__)
 
 
 def _cache_dir() -> Path:
@@ -47,6 +51,27 @@ def _fingerprint(weights_dir: Path, data: DistrictData, stats: BuildingStats, bo
     return digest.hexdigest()[:24]
 
 
+def _read_cache(path: Path, shape: tuple[int, ...]) -> FloatArray | None:
+    """The cached forecasts, or None (the file deleted, to be rebuilt) where it is unreadable, of another shape or
+    type, not finite, or all zeros."""
+    try:
+        values = np.load(path, allow_pickle=False)
+        good = (
+            values.shape == shape
+            and values.dtype.kind == "f"
+            and bool(np.isfinite(values).all())
+            and bool(np.any(values != 0))
+        )
+    except (OSError, ValueError, EOFError):
+        good = False
+    if good:
+        return np.asarray(values)
+    log.warning(f"{path}: a damaged forecast cache; deleted, the forecasts are computed again")
+    with contextlib.suppress(OSError):
+        path.unlink()
+    return None
+
+
 def zone_index(data: DistrictData) -> int:
     """The climate zone's 0-based index for the one-hot feature (a folder's district counts as zone 1)."""
     return int(data.name) - 1 if data.name.isdigit() and 1 <= int(data.name) <= 4 else 0
@@ -68,8 +93,11 @@ def predict_all_hours(
     stats = stats if stats is not None else building_stats(full_data, zone_index(full_data))
     trees = BoostedTotalLoad.load(boosted_dir) if boosted_dir is not None else None  # checked before the cache
     cache = _cache_dir() / f"{_fingerprint(wdir, full_data, stats, boosted_dir)}.npy"
+    shape = (full_data.n_hours, full_data.n_buildings, 12, 4)
     if cache.is_file():
-        return np.asarray(np.load(cache))
+        cached = _read_cache(cache, shape)
+        if cached is not None:
+            return cached
     series = zone_series(full_data, zone_index(full_data), stats)
     predictor = seq2seq_predictor(wdir)
     if trees is not None:

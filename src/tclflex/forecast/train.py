@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import logging
 import math
+import pickle
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -378,8 +379,12 @@ def load_weights(path: Path) -> tuple[Any, Any, Normaliser, dict[str, Any]]:
         else:
             model = SolarModel(info["weather_features"], config, info["lag_features"])
         model.load_state_dict(blob["state_dict"])
-    except Exception as exc:  # a file of another version or shape
-        raise ConfigError(f"{path}: weights do not match this tclflex ({exc}); rerun `tclflex forecast train`") from exc
+    except Exception as exc:  # a file of another version or shape, a damaged file, or one holding other objects
+        text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if "weights only load failed" in text.lower() or isinstance(exc, pickle.UnpicklingError):
+            text = "not a weights file of tensors and plain values (damaged, or made by something else)"
+        raise ConfigError(f"{path}: weights do not match this tclflex ({text[:200]}); rerun `tclflex forecast "
+                          "train`") from None  # fmt: skip
     model.eval()
     return model, config, Normaliser(**blob["normaliser"]), blob
 

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from tclflex.aggregator.es import ESConfig
-from tclflex.core.config import from_dict, read_table
+from tclflex.core.config import check_number, from_dict, read_table
 from tclflex.core.errors import ConfigError
 from tclflex.forecast.registry import ForecasterSpec
 
@@ -43,6 +43,11 @@ class BuildingsConfig:
     pem_learning_rate: float = 0.01
     qp_solver: Literal["active-set", "cvxpy"] = "active-set"
     qp_eps: float = 1e-6
+
+    def __post_init__(self) -> None:
+        check_number("buildings.parameter_spread", self.parameter_spread, low=0, high=1, high_open=True)
+        check_number("buildings.pem_learning_rate", self.pem_learning_rate, low=0, low_open=True)
+        check_number("buildings.qp_eps", self.qp_eps, low=0, high=1)
 
 
 @dataclass(frozen=True)
@@ -87,8 +92,8 @@ class RunConfig:
 
     def __post_init__(self) -> None:
         ForecasterSpec.parse(self.forecaster)  # a registered model with the options it takes
-        if self.horizon_h < 1:
-            raise ConfigError(f"horizon_h must be at least 1, got {self.horizon_h}")
+        check_number("horizon_h", self.horizon_h, low=1, high=168, unit="h")
+        check_number("mpc_horizon_h", self.mpc_horizon_h, low=1, high=24 * 28, unit="h")
         if self.apportion not in ("fixed", "flexibility"):
             raise ConfigError(f"apportion must be 'fixed' or 'flexibility', got {self.apportion!r}")
         module, colon, attribute = self.aggregator.partition(":")
@@ -99,8 +104,6 @@ class RunConfig:
             raise ConfigError(f"mpc_horizon_h must be at least horizon_h ({self.horizon_h}), got {self.mpc_horizon_h}")
         if self.hourly_gain and self.es_same_day_offline:
             raise ConfigError("hourly_gain is not implemented for es_same_day_offline rollouts")
-        if not 0 <= self.buildings.parameter_spread < 1:
-            raise ConfigError(f"parameter_spread must be in [0, 1), got {self.buildings.parameter_spread}")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -140,10 +143,11 @@ def load_config(name_or_path: str | Path) -> RunConfig:
     """Read a configuration of the scheme: a named one (``load_config("mpc_weekly")``, :func:`named_configs`) or
     a TOML (``.toml``) or YAML (``.yaml``/``.yml``) file."""
     path = config_path(name_or_path)
+    values = read_table(path)  # its errors name the file
     try:
-        return config_from_dict(read_table(path))
+        return config_from_dict(values)
     except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from exc
+        raise ConfigError(f"{path}: {exc}") from None
 
 
 def config_json(config: RunConfig) -> str:

@@ -29,7 +29,7 @@ from tclflex.control.building import BuildingControllers
 from tclflex.control.parameters import ModelParameters
 from tclflex.control.problem import TrackingProblem
 from tclflex.core import cost
-from tclflex.core.errors import ConfigError
+from tclflex.core.errors import ConfigError, NumericalError
 from tclflex.core.types import BoolArray, FloatArray, IntArray
 from tclflex.forecast.base import Forecaster, no_storage_net_kwh
 from tclflex.sim import District, step
@@ -58,6 +58,15 @@ def _per_scenario(per_building: FloatArray, n_scenarios: int) -> FloatArray:
     if n_scenarios == 1:
         return per_building
     return np.tile(per_building, (n_scenarios,) + (1,) * (per_building.ndim - 1))
+
+
+def _check_finite(values: FloatArray, hour: int, what: str, n_buildings: int) -> None:
+    """NumericalError naming the hour, the quantity and the first building where ``values`` (rows scenario-major,
+    S x B) are not finite."""
+    if not np.isfinite(values).all():
+        row = int(np.flatnonzero(~np.isfinite(values).reshape(values.shape[0], -1).all(axis=1))[0])
+        raise NumericalError(f"hour {hour}: {what} are not finite (building {row % n_buildings + 1}, first of them); "
+                             "the pass is stopped")  # fmt: skip
 
 
 def expand_requests(requests: Requests, flexibility_kwh: FloatArray | None) -> FloatArray:
@@ -250,6 +259,7 @@ class LocalBuildings:
         i = t - self.start
         c0 = time.perf_counter()
         request = expand_requests(requests, flex).reshape(s_count * n_build, self.horizon_h)
+        _check_finite(request, t, "the aggregator's requests", n_build)
         c1 = time.perf_counter()
         plan = self.controllers.plan(
             soc_flat,
@@ -259,6 +269,7 @@ class LocalBuildings:
         )
         c2 = time.perf_counter()
         actions = plan.actions.reshape(s_count, n_build, 2)
+        _check_finite(plan.actions, t, "the buildings' actions (their QPs)", n_build)
         result = step(district, self.soc, actions, t)
         cap = district.capacity_kwh
         self.soc = result.soc_kwh

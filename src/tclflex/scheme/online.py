@@ -75,6 +75,11 @@ def training_net_demand(full_data_net_kwh: FloatArray, month: NDArray[np.int64])
     return np.asarray(full_data_net_kwh[month % 2 == 1])
 
 
+def _mean(values: FloatArray) -> float:
+    """The mean, NaN for no values (a district without tanks), without numpy's warning."""
+    return float(np.mean(values)) if np.size(values) else float("nan")
+
+
 def run_scheme(
     district: District,
     hours: slice,
@@ -110,7 +115,7 @@ def run_scheme(
     has = np.column_stack([np.ones((n_build, 4), dtype=bool), np.repeat(district.has_tank[:, 1:], 3, axis=1)])
     errors = np.array(
         [
-            [np.abs(e.parameters[:, j] / truth.values[:, j] - 1)[has[:, j]].mean() for j in range(7)]
+            [_mean(np.abs(e.parameters[:, j] / truth.values[:, j] - 1)[has[:, j]]) for j in range(7)]
             for e in controllers.log
         ]
     ).reshape(-1, 7)
@@ -133,7 +138,7 @@ def run_scheme(
         phi=layout.phi(theta) if layout is not None else np.zeros(0),
         parameter_error=errors,
         clipped_energy_share=missed,
-        clipped_tank_hours=float(trace.clipped[0][:, district.has_tank].mean()),
+        clipped_tank_hours=_mean(trace.clipped[0][:, district.has_tank]) if district.has_tank.any() else 0.0,
         time_split=trace.time_split,
         actions=applied,
         lp_failures=planner.failures if planner is not None else 0,

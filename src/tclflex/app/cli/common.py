@@ -58,6 +58,10 @@ def _run_jobs(args: argparse.Namespace, config: Any, method: str, label: str) ->
 
     if args.seeds < 1:
         raise ConfigError(f"--seeds must be at least 1, got {args.seeds}")
+    if args.jobs is not None and args.jobs < 1:
+        raise ConfigError(f"--jobs must be at least 1, got {args.jobs}")
+    if getattr(args, "rerun_stale", False) and not args.resume:
+        raise ConfigError("--rerun-stale goes with --resume")
     zones = [args.data] if args.data is not None else (list(map(str, ZONES)) if args.zone == "all" else [args.zone])
     for zone in zones:  # fail early on bad data or hours, before any long work
         data = load_folder(zone) if args.data is not None else load_zone(int(zone))

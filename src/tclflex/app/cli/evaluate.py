@@ -7,6 +7,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from tclflex.app.cli.common import (
     _add_district_options,
     _districts,
@@ -24,11 +26,17 @@ from tclflex.sim.evaluate import POLICIES, Evaluation, evaluate_actions, policy_
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     runs: list[tuple[Evaluation, District, Trajectory]] = []
     warnings: list[str] = []
+    out_of_range: dict[str, int] = {}
     for data in _districts(args):
         district, hours = protocol_period(data, args.protocol, args.hours)
         if args.actions is not None:
             actions, notes = read_actions_csv(args.actions, district, hours.stop - hours.start)
             warnings += notes
+            outside = int((np.abs(actions) > district.action_bound[None] * (1 + 1e-6))[:, district.has_tank].sum())
+            out_of_range[district.name] = outside
+            if outside:
+                warnings.append(f"zone {district.name}: {outside} actions outside the release's action bounds "
+                                "(min(1, 1/capacity ratio)); the simulator clips what the tanks can take")  # fmt: skip
         else:
             actions = policy_actions(district, args.policy, hours)
         evaluation, trajectory = evaluate_actions(
@@ -42,7 +50,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             write_trace_csv(_trace_path(Path(args.trace_out), evaluation.zone, len(runs) > 1), district, trajectory)
     evaluations = [r[0] for r in runs]
     if args.json:
-        print(json.dumps([e.to_json() for e in evaluations], indent=2))
+        extra = [{"actions_out_of_range": out_of_range[e.zone]} if e.zone in out_of_range else {} for e in evaluations]
+        print(json.dumps([e.to_json() | x for e, x in zip(evaluations, extra, strict=True)], indent=2))
     else:
         label = Path(args.actions).name if args.actions is not None else args.policy
         print(format_table(evaluations, label))

@@ -9,6 +9,7 @@ from tclflex.app.cli.common import (
     _add_pass_options,
     _run_jobs,
 )
+from tclflex.core.errors import ConfigError
 from tclflex.forecast.registry import FORECASTER_NAMES
 from tclflex.scheme.config import AGGREGATORS, named_configs
 
@@ -29,7 +30,13 @@ def _cmd_baseline(args: argparse.Namespace) -> int:
     from tclflex.baselines.rl import RLConfig, rl_config_from_dict
     from tclflex.core.config import read_table
 
-    config = rl_config_from_dict(read_table(args.config)) if args.config else RLConfig()
+    config = RLConfig()
+    if args.config:
+        values = read_table(args.config)  # its errors name the file
+        try:
+            config = rl_config_from_dict(values)
+        except ConfigError as exc:
+            raise ConfigError(f"{args.config}: {exc}") from None
     if args.passes is not None:
         config = rl_config_from_dict(config.to_dict() | {"passes": args.passes})
     return _run_jobs(args, config, args.method, args.method.upper())
