@@ -105,7 +105,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (Interrupted, KeyboardInterrupt) as exc:
         signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
         name = signal.Signals(signum).name
-        print(f"tclflex: interrupted ({name}); what finished is on disk (--resume finishes the rest)", file=sys.stderr)
+        hint = "; what finished is on disk (--resume finishes the rest)" if hasattr(args, "resume") else ""
+        print(f"tclflex: interrupted ({name}){hint}", file=sys.stderr)
         return 128 + signum
     finally:
         if handles_signals:
