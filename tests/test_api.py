@@ -100,3 +100,34 @@ def test_every_option_default_is_in_the_help() -> None:
                 flag = action.option_strings[-1]
                 after = text.split(flag, 2)[-1][:400]  # the option's line in the options list
                 assert "default" in after, f"{parser.prog} {flag}: no default in its help"
+
+
+def test_the_environments_are_registered_with_gymnasium_and_the_cli_has_a_version(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """After ``import tclflex``, ``gymnasium.make`` builds both environments (zone, protocol, hours as keywords),
+    they pass Gymnasium's checker, and an episode is as long as the hours asked for; ``tclflex --version``."""
+    import warnings
+
+    import gymnasium
+    from gymnasium.utils.env_checker import check_env
+
+    import tclflex
+    from tclflex.app.cli import main
+
+    for env_id, cls in (("tclflex/CityLearn2020-v0", tclflex.DecentralisedEnv),
+                        ("tclflex/CityLearn2020Central-v0", tclflex.CentralEnv)):  # fmt: skip
+        env = gymnasium.make(env_id, zone=2, protocol="test-split", hours="0:30")
+        assert isinstance(env.unwrapped, cls) and env.unwrapped.district.name == "2"
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the checker's note on constant observation bounds
+            check_env(env.unwrapped)
+        env.reset(seed=0)
+        steps, done = 0, False
+        while not done:
+            _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+            steps, done = steps + 1, terminated or truncated
+        assert steps == 30
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--version"])
+    assert exit_info.value.code == 0 and capsys.readouterr().out.strip() == f"tclflex {tclflex.__version__}"

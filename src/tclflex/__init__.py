@@ -8,7 +8,9 @@ cheap):
 * scoring: :func:`protocol_period`, :func:`evaluate_actions`, :func:`policy_actions`, :class:`Evaluation`,
   :func:`rbc_actions`, :func:`no_storage_actions`;
 * the closed loop: :class:`RunConfig`, :func:`load_config`, :func:`run_scheme`, :class:`SchemeRun`;
-* the Gymnasium environments: :class:`DecentralisedEnv`, :class:`CentralEnv`;
+* the Gymnasium environments: :class:`DecentralisedEnv`, :class:`CentralEnv`, registered as
+  ``tclflex/CityLearn2020-v0`` and ``tclflex/CityLearn2020Central-v0`` (``gymnasium.make(id, zone=1,
+  protocol="test-split")``);
 * the perfect-foresight bound: :func:`perfect_foresight`, :class:`OraclePlan`;
 * the exceptions: :class:`TclflexError` and its subclasses; the array type ``FloatArray``.
 """
@@ -93,6 +95,26 @@ if TYPE_CHECKING:
     from tclflex.sim.env import CentralEnv, DecentralisedEnv
     from tclflex.sim.evaluate import Evaluation, evaluate_actions, policy_actions, protocol_period
     from tclflex.sim.policies import no_storage_actions, rbc_actions
+
+
+#: The Gymnasium ids registered on ``import tclflex`` (the environments load when first made).
+ENV_IDS: dict[str, str] = {
+    "tclflex/CityLearn2020-v0": "tclflex.sim.env:make_decentralised_env",
+    "tclflex/CityLearn2020Central-v0": "tclflex.sim.env:make_central_env",
+}
+
+
+def _register_environments() -> None:
+    try:
+        import gymnasium
+    except ImportError:  # pragma: no cover - gymnasium is a dependency
+        return
+    for env_id, entry_point in ENV_IDS.items():
+        if env_id not in gymnasium.registry:
+            gymnasium.register(id=env_id, entry_point=entry_point)
+
+
+_register_environments()
 
 
 def __getattr__(name: str) -> Any:

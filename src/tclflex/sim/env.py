@@ -230,3 +230,26 @@ class CentralEnv(_DistrictEnv):
 
     def _observation(self, shared: FloatArray, building: FloatArray) -> Any:
         return np.concatenate([shared, building.reshape(-1)])
+
+
+def _district_for(zone: int, protocol: str, hours: str | None, data: str | None) -> tuple[District, slice]:
+    from tclflex.data import load_folder, load_zone
+    from tclflex.sim.evaluate import protocol_period
+
+    return protocol_period(load_folder(data) if data is not None else load_zone(zone), protocol, hours)
+
+
+def make_decentralised_env(
+    zone: int = 1, protocol: str = "full-year", hours: str | None = None, data: str | None = None
+) -> DecentralisedEnv:
+    """``gymnasium.make("tclflex/CityLearn2020-v0", zone=1, protocol="test-split")``: one agent per building on a
+    bundled zone (or the district folder ``data``), the protocol's period or ``hours`` (``START:END``)."""
+    return DecentralisedEnv(*_district_for(zone, protocol, hours, data))
+
+
+def make_central_env(
+    zone: int = 1, protocol: str = "full-year", hours: str | None = None, data: str | None = None
+) -> CentralEnv:
+    """``gymnasium.make("tclflex/CityLearn2020Central-v0", ...)``: one agent for the district (arguments as
+    :func:`make_decentralised_env`)."""
+    return CentralEnv(*_district_for(zone, protocol, hours, data))

@@ -48,7 +48,10 @@ def _add_verbosity(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from tclflex import __version__
+
     parser = argparse.ArgumentParser(prog="tclflex", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"tclflex {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     for commands in (evaluate, run, forecast, paper, scale):
         commands.add_parsers(sub)
