@@ -2,12 +2,12 @@
 #   make demo   creates .venv, installs tclflex, runs the main job on the bundled data (no storage for all
 #               zones, then the paper's scheme on zone 1, one seed, written to results/demo)
 #   make test   creates .venv, installs the development extras, runs lint (with the import contracts of
-#               pyproject.toml), type check and tests
+#               pyproject.toml), type check, the docs site (mkdocs build --strict) and tests (two workers)
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test lint typecheck pytest bench clean
+.PHONY: demo test lint typecheck docs docs-serve pytest bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -20,7 +20,7 @@ demo: $(BIN)/python
 
 test: $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
-	$(MAKE) lint typecheck pytest
+	$(MAKE) lint typecheck docs pytest
 
 lint:
 	$(BIN)/ruff check src tests benchmarks scripts
@@ -30,8 +30,14 @@ lint:
 typecheck:
 	$(BIN)/mypy
 
+docs:
+	$(BIN)/mkdocs build --strict --quiet
+
+docs-serve:
+	$(BIN)/mkdocs serve
+
 pytest:
-	$(BIN)/pytest
+	$(BIN)/pytest -n 2
 
 bench: $(BIN)/python
 	$(BIN)/python benchmarks/bench_simulator.py

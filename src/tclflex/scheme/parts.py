@@ -5,6 +5,8 @@ objects, never the whole configuration."""
 from __future__ import annotations
 
 import importlib
+import os
+import sys
 
 import numpy as np
 
@@ -61,13 +63,25 @@ def oracle_plan_aggregator(district: District, hours: slice, horizon_h: int) -> 
     return PlanAggregator(shift, horizon_h)
 
 
+def _import_module(name: str) -> object:
+    """The module ``name``, found on the path or, as ``python -m`` would find it, in the current folder."""
+    try:
+        return importlib.import_module(name)
+    except ModuleNotFoundError as exc:
+        here = os.getcwd()
+        if exc.name != name.split(".")[0] or here in sys.path:
+            raise
+        sys.path.insert(0, here)
+        return importlib.import_module(name)
+
+
 def user_aggregator(spec: str, context: AggregatorContext) -> Aggregator:
     """A user's aggregator from ``module:Class`` (or ``module:function``), built from the run's context."""
     module_name, _, attribute = spec.partition(":")
     try:
-        factory = getattr(importlib.import_module(module_name), attribute)
+        factory = getattr(_import_module(module_name), attribute)
     except (ImportError, AttributeError) as exc:
-        raise ConfigError(f"aggregator {spec!r}: cannot be imported ({exc})") from exc
+        raise ConfigError(f"aggregator {spec!r}: cannot be imported ({exc})") from None
     aggregator = factory(context)
     if not isinstance(aggregator, Aggregator):
         raise ConfigError(f"aggregator {spec!r} is not an Aggregator (needs_flexibility, plan, record, end_of_day)")
