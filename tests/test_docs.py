@@ -59,3 +59,25 @@ def test_the_pages_code_runs(page: Path, tmp_path: Path, monkeypatch: pytest.Mon
                     assert main(words[1:]) == 0, line
     sys.modules.pop("flatten", None)
     os.environ.pop("COLUMNS", None)
+
+
+def test_every_command_has_an_example_that_parses_and_the_defaults_in_its_help() -> None:
+    import argparse
+
+    from tclflex.app.cli import EXAMPLES, build_parser
+
+    def leaves(parser: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
+        subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        if not subs:
+            return [parser]
+        return [leaf for a in subs for child in a.choices.values() for leaf in leaves(child)]
+
+    parser = build_parser()
+    found = leaves(parser)
+    assert {p.prog.removeprefix("tclflex ").strip() for p in found} == set(EXAMPLES)
+    for leaf in found:
+        text = leaf.format_help()
+        assert "example:\n  tclflex " in text, leaf.prog
+        if any(a.default not in (None, False, argparse.SUPPRESS) for a in leaf._actions if a.option_strings):
+            assert "(default" in text or "default " in text, leaf.prog
+        parser.parse_args(shlex.split(EXAMPLES[leaf.prog.removeprefix("tclflex ").strip()])[1:])

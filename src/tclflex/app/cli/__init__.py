@@ -22,8 +22,30 @@ from tclflex.core.processes import Interrupted, install_signal_handlers
 __all__ = ["build_parser", "configure_logging", "console_main", "main"]
 
 
+#: An example for each command's ``--help`` (its prog without ``tclflex``).
+EXAMPLES: dict[str, str] = {
+    "evaluate": "tclflex evaluate --zone all --policy rbc --protocol test-split",
+    "oracle": "tclflex oracle --zone 1 --hours 0:336 --out results/oracle",
+    "run": "tclflex run --config mpc_weekly --zone 1 --seeds 1 --out results/mpc",
+    "baseline": "tclflex baseline ppo --zone 1 --seeds 1 --hours 0:336",
+    "forecast train": "tclflex forecast train --out weights --max-minutes 10",
+    "forecast ensemble": "tclflex forecast ensemble weights/a weights/b --out weights/ensemble",
+    "forecast evaluate": "tclflex forecast evaluate --json",
+    "forecast boost": "tclflex forecast boost --out weights/boosted --max-minutes 5",
+    "reproduce": "tclflex reproduce --quick --out results/reproduce-quick",
+    "data synth": "tclflex data synth --buildings 10000 --seed 0 --out districts/n10k",
+    "scale": "tclflex scale --district districts/n10k --backend processes --shards 2 --hours 4344:4512",
+}
+
+
 class _HelpFormatter(argparse.HelpFormatter):
-    """Every option's default in its help, unless the help says it already (or there is none to show)."""
+    """Every option's default in its help, unless the help says it already (or there is none to show); the
+    example of the epilog kept on its own line."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        if text.startswith("example:"):
+            return "\n".join(indent + line for line in text.splitlines())
+        return super()._fill_text(text, width, indent)
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
@@ -44,6 +66,9 @@ def _add_verbosity(parser: argparse.ArgumentParser) -> None:
         return
     for sub in actions:
         for child in sub.choices.values():
+            example = EXAMPLES.get(child.prog.removeprefix("tclflex").strip())
+            if example is not None and child.epilog is None:
+                child.epilog = f"example:\n  {example}"
             _add_verbosity(child)
 
 
