@@ -388,6 +388,21 @@ def test_fit_mape_is_the_weighted_median_and_recovers_exact_fits() -> None:
     np.testing.assert_allclose(fit_mape(a, a @ w_true, ridge=0.0), w_true, atol=1e-6)
 
 
+def test_the_one_hot_fit_is_the_dense_fit() -> None:
+    """The MAPE fit through the one-hot block's Schur complement solves the same normal equations as the dense
+    one (random design with a one-hot block of 7 groups and 4 dense columns)."""
+    from tclflex.forecast.linear import fit_mape
+
+    rng = np.random.default_rng(3)
+    group = rng.integers(0, 7, 500)
+    a = np.hstack([np.eye(7)[group], rng.normal(size=(500, 4))])
+    y = rng.uniform(0.5, 3.0, 500)
+    for iterations in (0, 5):
+        np.testing.assert_allclose(
+            fit_mape(a, y, 0.5, iterations, n_onehot=7), fit_mape(a, y, 0.5, iterations), rtol=1e-10, atol=1e-12
+        )
+
+
 def test_linear_hot_water_models_have_no_leakage_and_blend() -> None:
     from tclflex.forecast.evaluation import HOT_WATER, hot_water_blend
     from tclflex.forecast.linear import LinearLeadModels

@@ -25,18 +25,43 @@ HORIZON_H = 12
 LAGS_BEFORE_ORIGIN_H = (0, 1, 2)  # x[t - l]
 LAGS_BEFORE_TARGET_H = (24, 48, 168, 336)  # x[t + k - l]; all > HORIZON_H, so in the past of the origin
 FIRST_ORIGIN = max(LAGS_BEFORE_TARGET_H)
+CALENDAR_COLUMNS = 8 * 24  # design's one-hot day type x hour of the target
 
 
-def fit_mape(a: FloatArray, y: FloatArray, ridge: float = 1.0, iterations: int = 30) -> FloatArray:
+def fit_mape(a: FloatArray, y: FloatArray, ridge: float = 1.0, iterations: int = 30, n_onehot: int = 0) -> FloatArray:
     """Coefficients w minimising sum |a w - y| / y (y > 0) by iteratively reweighted ridge regression, from the
-    least-squares fit (``iterations=0``: least squares)."""
-    reg = ridge * np.eye(a.shape[1])
-    w = np.linalg.solve(a.T @ a + reg, a.T @ y)
+    least-squares fit (``iterations=0``: least squares).
+
+    ``n_onehot``: the first columns of ``a`` are a one-hot block (one 1 in each row: the calendar of ``design``);
+    each weighted normal equation is then solved through that block's diagonal Gram and its Schur complement,
+    O(N d^2) for the d other columns instead of O(N F^2): the same solution, far faster.
+    """
+    a = np.asarray(a, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    n1 = n_onehot
+    group = np.argmax(a[:, :n1], axis=1) if n1 else np.zeros(0, dtype=np.int64)
+    dense = a[:, n1:]
+
+    def solve(weight: FloatArray) -> FloatArray:
+        wy = weight * y
+        if n1 == 0:
+            return np.asarray(np.linalg.solve(a.T @ (a * weight[:, None]) + ridge * np.eye(a.shape[1]), a.T @ wy))
+        diag = np.bincount(group, weights=weight, minlength=n1) + ridge  # the one-hot block's Gram, diagonal
+        cross = np.zeros((n1, dense.shape[1]))
+        np.add.at(cross, group, dense * weight[:, None])  # one-hot x dense
+        inner = dense.T @ (dense * weight[:, None]) + ridge * np.eye(dense.shape[1])
+        rhs_c = np.bincount(group, weights=wy, minlength=n1)
+        rhs_d = dense.T @ wy
+        scaled = cross / diag[:, None]
+        w_d = np.linalg.solve(inner - cross.T @ scaled, rhs_d - scaled.T @ rhs_c)  # the Schur complement
+        w_c = (rhs_c - cross @ w_d) / diag
+        return np.concatenate([w_c, w_d])
+
+    w = solve(np.ones_like(y))
     for _ in range(iterations):
-        residual = np.abs(a @ w - y)
-        weight = 1.0 / (y * np.maximum(residual, 1e-3 * y.mean()))
-        aw = a * weight[:, None]
-        w = np.linalg.solve(a.T @ aw + reg, aw.T @ y)
+        fitted = (w[:n1][group] if n1 else 0.0) + dense @ w[n1:]
+        residual = np.abs(fitted - y)
+        w = solve(1.0 / (y * np.maximum(residual, 1e-3 * y.mean())))
     return np.asarray(w)
 
 
@@ -47,7 +72,7 @@ def design(x: FloatArray, data: DistrictData, t: IntArray, k: int, temperature_c
     hour = (data.hour[target] - 1) % 24
     day_type = data.day_type[target] - 1
     season = 2 * np.pi * target / 8760.0
-    calendar = np.eye(8 * 24)[day_type * 24 + hour]
+    calendar = np.eye(CALENDAR_COLUMNS)[day_type * 24 + hour]
     past = [x[np.maximum(t - lag, 0)] for lag in LAGS_BEFORE_ORIGIN_H]
     past += [x[np.maximum(target - lag, 0)] for lag in LAGS_BEFORE_TARGET_H]
     other = [temperature_c, np.sin(season), np.cos(season), np.ones(t.size)]
@@ -77,7 +102,7 @@ class LinearLeadModels:
                 y = x[t + k]
                 scored = y > MAPE_FLOOR * peak
                 a = design(x, data, t[scored], k, temperature[scored, k - 1])
-                self.coefficients[(b, k)] = fit_mape(a, y[scored], ridge)
+                self.coefficients[(b, k)] = fit_mape(a, y[scored], ridge, n_onehot=CALENDAR_COLUMNS)
 
     def predict(self, t: IntArray, b: IntArray, series: ZoneSeries | None = None) -> FloatArray:
         """(N, 12) forecasts made at origins t for buildings b (0 where the building has no such load), from the
