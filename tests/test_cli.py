@@ -150,3 +150,24 @@ def test_all_8760_hours() -> None:
     out = run("evaluate", "--zone", "1", "--hours", "0:8760", "--json")
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout)[0]["hours"] == 8760
+
+
+def test_traces_in_parquet_and_csv_read_back_the_same(tmp_path: Path) -> None:
+    """``--trace-out`` writes Parquet for a ``.parquet`` name and CSV otherwise; ``read_trace`` reads both to the
+    same columns (the CSV to its 10 significant digits), and a run writes seed 0's trace in the format asked for."""
+    from tclflex.app.cli import main
+    from tclflex.app.files import read_trace
+
+    for name in ("t.parquet", "t.csv"):
+        assert (
+            main(["evaluate", "--zone", "1", "--policy", "rbc", "--hours", "0:48", "--trace-out", str(tmp_path / name)])
+            == 0
+        )
+    parquet, text = read_trace(tmp_path / "t.parquet"), read_trace(tmp_path / "t.csv")
+    assert list(parquet) == list(text) and parquet["hour"][0] == 0 and len(parquet["hour"]) == 48
+    for column in parquet:
+        np.testing.assert_allclose(parquet[column], text[column], rtol=1e-9, atol=1e-9)
+    out = tmp_path / "run"
+    argv = ["run", "--zone", "1", "--seeds", "1", "--hours", "0:48", "--trace-format", "csv", "--out", str(out)]
+    assert main(argv) == 0
+    np.testing.assert_allclose(read_trace(out / "zone1_full-year/seed0/trace.csv")["hour"], np.arange(48))

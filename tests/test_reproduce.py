@@ -10,7 +10,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from tclflex.app.experiment import stored_config_matches
@@ -89,8 +88,10 @@ def test_quick_report_numbers_match_csv(quick: tuple[Path, subprocess.CompletedP
     assert by["perfect_foresight"]["score"] < by["mpc_oracle"]["score"] < by["ours_oracle"]["score"]
     assert by["mpc_seq2seq_weekly"]["score"] < by["ours_seq2seq"]["score"]
     # seed 0's trace is the replay of its actions: its district load scores what the pass scored
-    trace = np.loadtxt(out / "runs/ours_seq2seq/zone1_full-year/seed0/trace.csv", delimiter=",", skiprows=1)
-    assert trace.shape[0] == 336 and trace[0, 0] == 4344
+    from tclflex.app.files import read_trace
+
+    trace = read_trace(out / "runs/ours_seq2seq/zone1_full-year/seed0/trace.parquet")
+    assert trace["hour"].shape == (336,) and trace["hour"][0] == 4344
 
 
 def test_rerun_reuses_passes(quick: tuple[Path, subprocess.CompletedProcess[str]]) -> None:

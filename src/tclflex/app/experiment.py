@@ -10,8 +10,9 @@ Output folder layout (all plain text):
                                                  (the pass's score over the hours up to that day's end)
     OUT/zone{Z}_{protocol}/seed{S}/parameter_error.csv    day, each parameter's mean relative error
     OUT/zone{Z}_{protocol}/seed0/actions.csv    seed 0 only: the applied actions (``tclflex evaluate --actions``)
-    OUT/zone{Z}_{protocol}/seed0/trace.csv      seed 0 only: the actions replayed through the simulator, in the
-                                                 layout of ``tclflex evaluate --trace-out``
+    OUT/zone{Z}_{protocol}/seed0/trace.parquet  seed 0 only: the actions replayed through the simulator, hour by
+                                                 hour, in the layout of ``tclflex evaluate --trace-out``
+                                                 (``files.read_trace`` reads it; ``--trace-format csv``: trace.csv)
     OUT/summary.json, OUT/summary.csv            mean and std over seeds of the score and each objective,
                                                  with the no-storage row beside
     OUT/table.txt                                the printed table
@@ -46,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from tclflex.app.files import write_actions_csv, write_trace_csv
+from tclflex.app.files import write_actions_csv, write_trace
 from tclflex.control.parameters import PARAMETER_NAMES
 from tclflex.core import cost
 from tclflex.core.errors import ConfigError
@@ -73,6 +74,7 @@ class Job:
     seed: int
     hours: str | None  # START:END of the protocol's data, or None for the default period
     method: str = "scheme"
+    trace_format: str = "parquet"  # seed 0's trace: trace.parquet or trace.csv
 
     @property
     def key(self) -> str:
@@ -85,17 +87,19 @@ def _data(zone: str) -> DistrictData:
     return load_zone(int(zone)) if zone.isdigit() else load_folder(zone)
 
 
-def write_replay(folder: Path, district: Any, hours: slice, actions: Any, score: float) -> None:
-    """Replay a pass's actions through the simulator and write ``actions.csv`` and ``trace.csv``; the replay must
+def write_replay(
+    folder: Path, district: Any, hours: slice, actions: Any, score: float, trace_format: str = "parquet"
+) -> None:
+    """Replay a pass's actions through the simulator and write ``actions.csv`` and the trace; the replay must
     score what the pass scored (else RuntimeError: the pass and the simulator disagree)."""
     if not district.has_tank.any():
-        log.info(f"{folder}: the district has no tank: no actions.csv or trace.csv to write")
+        log.info(f"{folder}: the district has no tank: no actions.csv or trace to write")
         return
     evaluation, trajectory = evaluate_actions(district, actions, hours, protocol="replay", record=True)
     if abs(evaluation.score - score) > 1e-9 * max(1.0, abs(score)):
         raise RuntimeError(f"replayed actions score {evaluation.score!r}, the pass scored {score!r}")
     write_actions_csv(folder / "actions.csv", district, actions)
-    write_trace_csv(folder / "trace.csv", district, trajectory)
+    write_trace(folder / f"trace.{trace_format}", district, trajectory)
 
 
 def run_job(
@@ -137,7 +141,7 @@ def run_job(
             for d, row in enumerate(run.parameter_error):
                 writer.writerow([d, *(f"{v:.6g}" for v in row)])
         if job.seed == 0:
-            write_replay(folder, district, hours, run.actions, run.evaluation.score)
+            write_replay(folder, district, hours, run.actions, run.evaluation.score, job.trace_format)
         write_atomic(folder / "result.json", json.dumps(result, indent=2))
         write_complete(folder, pass_identity(job, config))
     return result
@@ -169,7 +173,7 @@ def _run_rl_job(
         folder = out / job.key
         folder.mkdir(parents=True, exist_ok=True)
         if job.seed == 0:
-            write_replay(folder, district, hours, run.actions, run.evaluation.score)
+            write_replay(folder, district, hours, run.actions, run.evaluation.score, job.trace_format)
         write_atomic(folder / "result.json", json.dumps(result, indent=2))
         write_complete(folder, pass_identity(job, config))
     return result
@@ -184,9 +188,14 @@ def _config_from_dict(method: str, values: dict[str, Any]) -> Any:
 
 
 def jobs_for(
-    zones: Sequence[str], protocols: Sequence[str], seeds: int, hours: str | None, method: str = "scheme"
+    zones: Sequence[str],
+    protocols: Sequence[str],
+    seeds: int,
+    hours: str | None,
+    method: str = "scheme",
+    trace_format: str = "parquet",
 ) -> list[Job]:
-    return [Job(z, p, s, hours, method) for z in zones for p in protocols for s in range(seeds)]
+    return [Job(z, p, s, hours, method, trace_format) for z in zones for p in protocols for s in range(seeds)]
 
 
 def _options(jobs: Sequence[Job]) -> dict[str, Any]:

@@ -99,8 +99,9 @@ def write_actions_csv(path: str | Path, district: District, actions: FloatArray)
     np.savetxt(Path(path), np.column_stack(cols), delimiter=",", header=",".join(names), comments="", fmt="%.17g")
 
 
-def write_trace_csv(path: str | Path, district: District, trajectory: Trajectory) -> None:
-    """Write a recorded trajectory (scenario 0) as a trace CSV."""
+def _trace_columns(district: District, trajectory: Trajectory) -> tuple[list[str], list[FloatArray]]:
+    """The trace's columns (scenario 0): hour, the district's and every building's net load, each tank's state of
+    charge (the cooling tank of every building, the hot-water tank where there is one)."""
     if trajectory.soc_kwh is None or trajectory.building_net_kwh is None:
         raise ValueError("the trajectory was not recorded (simulate(..., record=True))")
     n = trajectory.district_net_kwh.shape[1]
@@ -110,12 +111,54 @@ def write_trace_csv(path: str | Path, district: District, trajectory: Trajectory
         trajectory.district_net_kwh[0],
         *trajectory.building_net_kwh[0].T,
     ]
-    soc = trajectory.soc_kwh[0] / district.capacity_kwh  # (N, B, 2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        soc = np.where(district.capacity_kwh > 0, trajectory.soc_kwh[0] / district.capacity_kwh, 0.0)  # (N, B, 2)
     for b in range(district.n_buildings):
         for k in range(2):
             if k == 0 or district.has_tank[b, k]:
                 names.append(f"building_{b + 1}_{TANK_NAMES[k]}_soc")
                 cols.append(soc[:, b, k])
+    return names, cols
+
+
+def write_trace(path: str | Path, district: District, trajectory: Trajectory) -> Path:
+    """Write a recorded trajectory (scenario 0): Parquet where ``path`` ends in ``.parquet`` (float64 columns, the
+    hour an integer, zstd; a zone's year is 1.4 MB against the CSV's 2.5 MB, with every digit kept), else CSV
+    (10 significant digits). Read it back with :func:`read_trace`."""
+    path = Path(path)
+    names, cols = _trace_columns(district, trajectory)
+    if path.suffix == ".parquet":
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        arrays = [pa.array(cols[0].astype(np.int64))] + [pa.array(c) for c in cols[1:]]
+        tmp = path.with_suffix(".parquet.tmp")
+        pq.write_table(pa.table(arrays, names=names), tmp, compression="zstd")
+        tmp.replace(path)
+        return path
     table = np.column_stack(cols)
     fmt = ["%d"] + ["%.10g"] * (table.shape[1] - 1)
-    np.savetxt(Path(path), table, delimiter=",", header=",".join(names), comments="", fmt=fmt)
+    np.savetxt(path, table, delimiter=",", header=",".join(names), comments="", fmt=fmt)
+    return path
+
+
+def read_trace(path: str | Path) -> dict[str, FloatArray]:
+    """A trace (``tclflex evaluate --trace-out``, a run's ``trace.parquet`` or ``trace.csv``), or any of the run's
+    CSV tables (``learning_curve.csv``, ``parameter_error.csv``), as named columns of floats."""
+    path = Path(path)
+    try:
+        if path.suffix == ".parquet":
+            import pyarrow.parquet as pq
+
+            table = pq.read_table(path)
+            return {name: np.asarray(table.column(name).to_numpy(), dtype=np.float64) for name in table.column_names}
+        with path.open() as handle:
+            names = next(csv.reader(handle))
+        values = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except FileNotFoundError:
+        raise ActionsError(f"{path}: file not found") from None
+    except (OSError, ValueError, StopIteration) as exc:
+        raise ActionsError(f"{path}: not a readable trace ({type(exc).__name__})") from None
+    if values.size == 0:
+        values = np.zeros((0, len(names)))
+    return {name: values[:, k] for k, name in enumerate(names)}

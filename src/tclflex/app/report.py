@@ -6,7 +6,6 @@ the same numbers); the figures read the passes' files under ``OUT/runs``.
 from __future__ import annotations
 
 import base64
-import csv
 import html
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -16,6 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tclflex.app.files import read_trace
 from tclflex.core import cost
 from tclflex.core.types import FloatArray
 from tclflex.data import load_zone
@@ -119,14 +119,6 @@ def _save(fig: Any, path: Path) -> Path:
     fig.savefig(path, dpi=110, bbox_inches="tight")
     _pyplot().close(fig)
     return path
-
-
-def read_trace(path: Path) -> dict[str, FloatArray]:
-    """A trace CSV (``tclflex evaluate --trace-out`` layout) as columns."""
-    with path.open() as handle:
-        names = next(csv.reader(handle))
-    table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    return {name: table[:, k] for k, name in enumerate(names)}
 
 
 def _protocol_label(protocol: str, hours: str | None) -> str:
@@ -243,7 +235,8 @@ def zone_traces(results: dict[str, Any], out: Path, zone: str, protocol: str) ->
         net[label] = trajectory.district_net_kwh[0]
     ours_trace = None
     for m in results["methods"]:
-        path = out / "runs" / m["name"] / f"zone{zone}_{protocol}" / "seed0" / "trace.csv"
+        seed0 = out / "runs" / m["name"] / f"zone{zone}_{protocol}" / "seed0"
+        path = next((seed0 / f"trace.{ext}" for ext in ("parquet", "csv") if (seed0 / f"trace.{ext}").is_file()), seed0)
         if m["name"] in NET_LOAD and path.is_file():
             trace = read_trace(path)
             net[m["label"]] = trace["district_net_kwh"]
@@ -417,6 +410,6 @@ def write_report(out: Path, results: dict[str, Any]) -> None:
     doc.h(2, "Files")
     doc.p("results.json holds every number above; passes.csv one row per pass; table_iii.csv and table_ii.csv the "
           "tables; runs/ each method's passes (result.json, learning_curve.csv, parameter_error.csv, and for seed 0 "
-          "actions.csv and trace.csv).")  # fmt: skip
+          "actions.csv and trace.parquet).")  # fmt: skip
     write_atomic(out / "report.md", doc.markdown(out))
     write_atomic(out / "report.html", doc.html())

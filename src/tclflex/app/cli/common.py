@@ -67,7 +67,7 @@ def _run_jobs(args: argparse.Namespace, config: Any, method: str, label: str) ->
         data = load_folder(zone) if args.data is not None else load_zone(int(zone))
         if args.hours is not None:
             protocol_period(data, args.protocol, args.hours)
-    jobs = experiment.jobs_for(zones, [args.protocol], args.seeds, args.hours, method)
+    jobs = experiment.jobs_for(zones, [args.protocol], args.seeds, args.hours, method, args.trace_format)
     out = Path(args.out) if args.out else None
     rerun_stale = getattr(args, "rerun_stale", False)
     todo = experiment.prepare_out(out, config, jobs, args.resume, rerun_stale=rerun_stale) if out is not None else jobs
@@ -132,3 +132,6 @@ def _add_pass_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--jobs", type=int, help="worker processes (default: one per core, at most one per pass)")
     parser.add_argument("--json", action="store_true", help="machine-readable output (one object per seed)")
+    parser.add_argument("--trace-format", choices=["parquet", "csv"], default="parquet",
+                        help="seed 0's per-hour trace in --out: trace.parquet (tclflex.app.files.read_trace reads "
+                        "either) or trace.csv")  # fmt: skip

@@ -16,7 +16,7 @@ from tclflex.app.cli.common import (
     format_table,
     log,
 )
-from tclflex.app.files import read_actions_csv, write_trace_csv
+from tclflex.app.files import read_actions_csv, write_trace
 from tclflex.data import ZONES
 from tclflex.data.protocol import PROTOCOLS
 from tclflex.sim import District, Trajectory
@@ -47,7 +47,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         log.warning(note)
     if args.trace_out is not None:
         for evaluation, district, trajectory in runs:
-            write_trace_csv(_trace_path(Path(args.trace_out), evaluation.zone, len(runs) > 1), district, trajectory)
+            write_trace(_trace_path(Path(args.trace_out), evaluation.zone, len(runs) > 1), district, trajectory)
     evaluations = [r[0] for r in runs]
     if args.json:
         extra = [{"actions_out_of_range": out_of_range[e.zone]} if e.zone in out_of_range else {} for e in evaluations]
@@ -109,7 +109,11 @@ def add_parsers(sub: Any) -> None:
         metavar="START:END",
         help="hours of the protocol's data to simulate, end excluded (default: all but the last)",
     )
-    ev.add_argument("--trace-out", metavar="FILE.csv", help="write the hourly trace (one file per zone)")
+    ev.add_argument(
+        "--trace-out",
+        metavar="FILE",
+        help="write the hourly trace (one file per zone): Parquet for FILE.parquet, else CSV",
+    )
     ev.add_argument("--json", action="store_true", help="machine-readable output")
     ev.set_defaults(func=_cmd_evaluate)
 
