@@ -109,7 +109,7 @@ def _add_district_options(parser: argparse.ArgumentParser, default_zone: str) ->
     where.add_argument(
         "--zone", choices=[*map(str, ZONES), "all"], default=default_zone, help=f"default {default_zone}"
     )
-    where.add_argument("--data", metavar="DIR", help="a district folder of your own")
+    where.add_argument("--data", metavar="DIR", help="a district folder of your own (docs/tutorials/own-district.md)")
     parser.add_argument("--protocol", choices=PROTOCOLS, default="full-year", help="default full-year")
     parser.add_argument("--hours", metavar="START:END", help="hours of the protocol's data (default: all but the last)")
 

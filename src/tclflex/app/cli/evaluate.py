@@ -99,7 +99,7 @@ def add_parsers(sub: Any) -> None:
         default="all",
         help="a bundled 2020 climate zone, or all four (default all)",
     )
-    where.add_argument("--data", metavar="DIR", help="a district folder of your own (see the README)")
+    where.add_argument("--data", metavar="DIR", help="a district folder of your own (docs/tutorials/own-district.md)")
     what = ev.add_mutually_exclusive_group()
     what.add_argument("--policy", choices=POLICIES, default="none", help="a baseline policy (default none)")
     what.add_argument("--actions", metavar="FILE.csv", help="actions, one row per simulated hour")
