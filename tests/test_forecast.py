@@ -486,3 +486,25 @@ def test_an_ensemble_forecasts_its_members_mean(
         assemble_ensemble([tiny_weights, mixed], tmp_path / "mix")
     with pytest.raises(ConfigError, match="tclflex forecast train"):
         weight_sets(tmp_path)
+
+
+def test_forecast_evaluate_scores_a_district_folder(
+    tiny_weights: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``tclflex forecast evaluate --data DIR --weights W --json``: Table II rows on the folder's even months; its
+    persistence and yesterday rows are those of the bundled zone the folder copies, computed here directly."""
+    import json
+
+    from helpers import extract_zone
+    from tclflex.app.cli import main
+    from tclflex.forecast.workflow import all_series
+
+    folder = extract_zone(3, tmp_path / "district")
+    argv = ["forecast", "evaluate", "--data", str(folder), "--weights", str(tiny_weights), "--json"]
+    assert main(argv) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert {"seq2seq", "persistence", "yesterday"} <= set(rows)
+    direct = score(all_series((3,)), {"persistence": baseline("persistence"), "yesterday": baseline("yesterday")})
+    for method in ("persistence", "yesterday"):
+        assert rows[method] == direct[method]
+    assert rows["seq2seq"]["total_load_kwh"]["rmse"]["n"] == 9

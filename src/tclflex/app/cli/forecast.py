@@ -87,7 +87,17 @@ def _cmd_forecast_evaluate(args: argparse.Namespace) -> int:
         models = shipped_models()
     shipped = shipped_boosted_dir()
     boosted = Path(args.boosted) if args.boosted else (shipped if (shipped / MODEL_FILE).is_file() else None)
-    scores = score(all_series(ZONES), table_ii_predictors(models, boosted))
+    if args.data is not None:
+        from tclflex.data import load_folder
+        from tclflex.forecast.features import zone_series
+        from tclflex.forecast.learned import zone_index
+
+        data = load_folder(args.data)
+        series = [zone_series(data, zone_index(data))]  # its own training months' statistics
+        log.info(f"Table II on {data.name}'s even months ({data.n_buildings} buildings)")
+    else:
+        series = all_series(ZONES)
+    scores = score(series, table_ii_predictors(models, boosted))
     print(json.dumps(scores, indent=2) if args.json else format_table(scores))
     return 0
 
@@ -137,6 +147,11 @@ def add_parsers(sub: Any) -> None:
     en.set_defaults(func=_cmd_forecast_ensemble)
     fe = fc_sub.add_parser("evaluate", help="Table II on the even months, with persistence and yesterday")
     fe.add_argument("--weights", metavar="DIR", help="weights to score (default: the package's own, both losses)")
+    fe.add_argument(
+        "--data",
+        metavar="DIR",
+        help="score on a district folder of your own, on its even months (default: the four zones)",
+    )
     fe.add_argument("--json", action="store_true", help="per target: rmse and mape with mean and std")
     fe.add_argument(
         "--boosted",
