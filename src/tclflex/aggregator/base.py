@@ -119,23 +119,22 @@ class HourObservation:
             self._lazy[name] = value
         return value
 
-    @property
-    def past_net_kwh(self) -> FloatArray:
-        value = self._get("past_net_kwh")
+    def _required(self, name: str) -> FloatArray:
+        value = self._get(name)
         assert value is not None
         return value
+
+    @property
+    def past_net_kwh(self) -> FloatArray:
+        return self._required("past_net_kwh")
 
     @property
     def forecast_net_kwh(self) -> FloatArray:
-        value = self._get("forecast_net_kwh")
-        assert value is not None
-        return value
+        return self._required("forecast_net_kwh")
 
     @property
     def soc_fraction(self) -> FloatArray:
-        value = self._get("soc_fraction")
-        assert value is not None
-        return value
+        return self._required("soc_fraction")
 
     @property
     def flexibility_kwh(self) -> FloatArray | None:

@@ -16,12 +16,14 @@ Trace CSV: ``hour`` (the hour of the protocol's data), ``district_net_kwh``, ``b
 from __future__ import annotations
 
 import csv
+import io
 import math
 from pathlib import Path
 
 import numpy as np
 
 from tclflex.core.errors import ActionsError
+from tclflex.core.io import read_text
 from tclflex.core.types import FloatArray
 from tclflex.sim import District, Trajectory
 from tclflex.sim.district import TANK_NAMES
@@ -35,15 +37,7 @@ def action_column(building: int, tank: int) -> str:
 def read_actions_csv(path: str | Path, district: District, n_hours: int) -> tuple[FloatArray, list[str]]:
     """(N, B, 2) actions for N = ``n_hours`` simulated hours, and the warnings to show the user."""
     p = Path(path)
-    try:
-        with p.open(newline="", encoding="utf-8-sig") as handle:
-            rows = list(csv.reader(handle))
-    except FileNotFoundError:
-        raise ActionsError(f"{p}: file not found") from None
-    except OSError as exc:
-        raise ActionsError(f"{p}: cannot be read ({exc.strerror or exc})") from None
-    except UnicodeDecodeError:
-        raise ActionsError(f"{p}: not a text file (an actions CSV is text)") from None
+    rows = list(csv.reader(io.StringIO(read_text(p, ActionsError, "an actions CSV", encoding="utf-8-sig"))))
     if not rows:
         raise ActionsError(f"{p}: empty file (a header row is needed)")
     header = [h.strip() for h in rows[0]]

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
 
 from tclflex.core.errors import ConfigError
+from tclflex.core.io import read_text
 
 T = TypeVar("T")
 
@@ -23,14 +24,7 @@ T = TypeVar("T")
 def read_table(path: str | Path) -> dict[str, Any]:
     """The nested keys of a TOML (``.toml``) or YAML (``.yaml``/``.yml``) file."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: file not found") from None
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot be read ({exc.strerror or exc})") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"{p}: not a text file (a configuration is TOML or YAML text)") from None
+    text = read_text(p, ConfigError, "a configuration, TOML or YAML,")
     if p.suffix == ".toml":
         try:
             values = tomllib.loads(text)

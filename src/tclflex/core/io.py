@@ -6,7 +6,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from tclflex.core.errors import ConfigError
+from tclflex.core.errors import ConfigError, TclflexError
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -15,6 +15,19 @@ def write_atomic(path: Path, text: str) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
+
+
+def read_text(path: Path, error: type[TclflexError], kind: str, encoding: str = "utf-8") -> str:
+    """The text of ``path``; ``error`` with one line naming the file where it is missing, unreadable or not text
+    (``kind``: what the file should be, e.g. "an actions CSV")."""
+    try:
+        return Path(path).read_text(encoding=encoding)
+    except FileNotFoundError:
+        raise error(f"{path}: file not found") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError:
+        raise error(f"{path}: not a text file ({kind} is text)") from None
 
 
 def _probe_writable(folder: Path, what: str) -> None:
