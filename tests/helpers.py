@@ -41,3 +41,22 @@ def changed_after(data: DistrictData, t: int, rng: np.random.Generator) -> Distr
         name=data.name, buildings=data.buildings, month=data.month, hour=data.hour, day_type=data.day_type,
         daylight_savings=data.daylight_savings, weather=weather, series=series,
     )  # fmt: skip
+
+
+def tiny_folder(folder: Path, zone: int = 1, n_buildings: int = 3, days: int = 40, start_day: int = 0) -> Path:
+    """A small district folder cut from a bundled zone: its first ``n_buildings`` buildings and ``days`` days
+    from ``start_day`` (the same files and columns, fewer rows)."""
+    import json
+
+    extract_zone(zone, folder)
+    attributes = json.loads((folder / "attributes.json").read_text())
+    kept = dict(list(attributes.items())[:n_buildings])
+    for name, attrs in attributes.items():
+        if name not in kept:
+            (folder / attrs["File_Name"]).unlink()
+    (folder / "attributes.json").write_text(json.dumps(kept, indent=1))
+    rows = slice(1 + 24 * start_day, 1 + 24 * (start_day + days))
+    for path in [folder / "weather.csv", *(folder / a["File_Name"] for a in kept.values())]:
+        lines = path.read_text().splitlines()
+        path.write_text("\n".join([lines[0], *lines[rows]]) + "\n")
+    return folder

@@ -268,22 +268,26 @@ def test_numbers_that_go_bad_in_a_pass_stop_it_with_the_hour(tmp_path: Path) -> 
         run_closed_loop(buildings, hours, NanAt5(context))
 
 
-def test_bad_caches_weights_and_actions_end_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_bad_caches_weights_and_actions_end_in_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     """A damaged forecast cache is deleted and rebuilt; a weights file that is not one, and a boosted model of bad
     gzip or JSON, end in one line; out-of-range actions are counted and reported."""
+    from tclflex.core.cache import load_array
     from tclflex.core.errors import ConfigError
     from tclflex.forecast.boosted import ABOUT_FILE, MODEL_FILE, BoostedTotalLoad, shipped_boosted_dir
-    from tclflex.forecast.learned import _read_cache
     from tclflex.forecast.train import load_weights
 
-    cache = tmp_path / "c.npy"
+    monkeypatch.setenv("TCLFLEX_CACHE_DIR", str(tmp_path))
+    cache = tmp_path / "forecasts" / "c.npy"
+    cache.parent.mkdir()
     for content in (np.zeros((4, 2, 12, 4)), np.full((4, 2, 12, 4), np.nan), np.ones((3, 2, 12, 4))):
         np.save(cache, content)
-        assert _read_cache(cache, (4, 2, 12, 4)) is None and not cache.exists()
+        assert load_array("forecasts", "c", (4, 2, 12, 4)) is None and not cache.exists()
     cache.write_bytes(b"\x93NUMPY garbage")
-    assert _read_cache(cache, (4, 2, 12, 4)) is None and not cache.exists()
+    assert load_array("forecasts", "c", (4, 2, 12, 4)) is None and not cache.exists()
     np.save(cache, np.ones((4, 2, 12, 4)))
-    assert _read_cache(cache, (4, 2, 12, 4)) is not None
+    assert load_array("forecasts", "c", (4, 2, 12, 4)) is not None
     import pickle
 
     weights = tmp_path / "load.pt"

@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 
 from tclflex.app.files import write_actions_csv, write_trace
+from tclflex.app.provenance import provenance
 from tclflex.control.parameters import PARAMETER_NAMES
 from tclflex.core import cost
 from tclflex.core.errors import ConfigError
@@ -142,6 +143,7 @@ def run_job(
                 writer.writerow([d, *(f"{v:.6g}" for v in row)])
         if job.seed == 0:
             write_replay(folder, district, hours, run.actions, run.evaluation.score, job.trace_format)
+        result["made"] = provenance()
         write_atomic(folder / "result.json", json.dumps(result, indent=2))
         write_complete(folder, pass_identity(job, config))
     return result
@@ -174,6 +176,7 @@ def _run_rl_job(
         folder.mkdir(parents=True, exist_ok=True)
         if job.seed == 0:
             write_replay(folder, district, hours, run.actions, run.evaluation.score, job.trace_format)
+        result["made"] = provenance()
         write_atomic(folder / "result.json", json.dumps(result, indent=2))
         write_complete(folder, pass_identity(job, config))
     return result

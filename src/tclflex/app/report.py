@@ -362,7 +362,9 @@ def write_report(out: Path, results: dict[str, Any]) -> None:
         stale.unlink()
     doc = Doc()
     doc.h(1, "tclflex: reproducing Chen et al. (2020)")
-    doc.p(f"Made by `{meta['command']}` on {meta['finished']} ({meta['machine']}). Zones {', '.join(meta['zones'])}; "
+    doc.p(f"Made by `{meta['command']}` on {meta['finished']} ({meta['machine']}) at commit "
+          f"{meta.get('commit') or 'unknown (not a git checkout)'}; the passes it reads were made at "
+          f"{meta.get('passes_made_at') or 'unrecorded commits'}. Zones {', '.join(meta['zones'])}; "
           f"protocols {', '.join(meta['protocols'])}; {meta['seeds']} seed(s) per learning method"
           + (f"; hours {meta['hours']} of the protocol's data" if meta["hours"] else "")
           + f". This run took {meta['seconds_this_run']:.0f} s; the passes on disk took "

@@ -23,7 +23,6 @@ import csv
 import json
 import logging
 import os
-import platform
 import shutil
 import time
 from collections.abc import Sequence
@@ -34,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from tclflex.app import experiment
+from tclflex.app.provenance import describe_commits, machine, provenance, source_commit
 from tclflex.core import cost
 from tclflex.core.errors import ConfigError
 from tclflex.core.io import write_atomic
@@ -232,7 +232,8 @@ def _warm_forecast_cache(zones: Sequence[str]) -> None:
 
 def _deterministic(method: Method, plan: Plan) -> list[dict[str, Any]]:
     return [
-        experiment.baseline_row(zone, protocol, plan.hours, method.kind) | {"seed": 0, "seconds": 0.0}
+        experiment.baseline_row(zone, protocol, plan.hours, method.kind)
+        | {"seed": 0, "seconds": 0.0, "made": provenance()}
         for zone in plan.zones
         for protocol in plan.protocols
     ]
@@ -247,7 +248,7 @@ def _oracle_job(zone: str, protocol: str, hours_option: str | None, folder: str)
     path = Path(folder)
     path.mkdir(parents=True, exist_ok=True)
     experiment.write_replay(path, district, hours, plan.actions, plan.evaluation.score)
-    result = plan.to_json() | {"seed": 0, "hours_option": hours_option}
+    result = plan.to_json() | {"seed": 0, "hours_option": hours_option, "made": provenance()}
     write_atomic(path / "result.json", json.dumps(result, indent=2))
     return result
 
@@ -333,19 +334,33 @@ def _table_ii(plan: Plan, out: Path) -> dict[str, Any]:
     return result
 
 
-def _machine() -> str:
-    return f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()}"
+def select_methods(plan: Plan, names: Sequence[str] | None) -> frozenset[str]:
+    """The names of the methods to run (every one when ``names`` is None); an unknown name is a ConfigError."""
+    known = [m.name for m in plan.methods]
+    if names is None:
+        return frozenset(known)
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise ConfigError(f"--methods: unknown method(s) {', '.join(unknown)}; the methods are {', '.join(known)}")
+    return frozenset(names)
 
 
 def reproduce(
-    out: Path, *, quick: bool = False, workers: int | None = None, report_only: bool = False
+    out: Path,
+    *,
+    quick: bool = False,
+    workers: int | None = None,
+    report_only: bool = False,
+    methods: Sequence[str] | None = None,
 ) -> dict[str, Any]:
     """Run (or finish) every method of the plan and write the report; returns the collected results.
-    ``report_only``: run nothing, write the report from the passes on disk (rows with fewer seeds say so)."""
+    ``report_only``: run nothing, write the report from the passes on disk (rows with fewer seeds say so).
+    ``methods``: run only these (by name); the others' passes on disk are read as with ``report_only``."""
     from tclflex.app.report import write_report
 
     _check_installed()
     plan = make_plan(quick)
+    selected = select_methods(plan, methods)
     n_workers = workers if workers is not None else (os.cpu_count() or 1)
     if n_workers < 1:
         raise ConfigError(f"--jobs must be at least 1, got {n_workers}")
@@ -355,25 +370,32 @@ def reproduce(
     with progress_bar(len(plan.methods), "method", "reproduce") as bar:
         for method in plan.methods:
             bar.set_postfix_str(method.label)
+            read_only = report_only or method.name not in selected
             if method.kind in ("none", "rbc"):
                 passes[method.name] = _deterministic(method, plan)
             elif method.kind == "oracle":
-                passes[method.name] = _oracle(method, plan, out, n_workers, report_only)
+                passes[method.name] = _oracle(method, plan, out, n_workers, read_only)
             else:
-                found = _run_learning(method, plan, out, n_workers, report_only)
+                found = _run_learning(method, plan, out, n_workers, read_only)
                 passes[method.name] = [r | {"seed": job.seed, "protocol": job.protocol} for job, r in found]
             bar.update(1)
     table_ii = _table_ii(plan, out)
     rows = [row for m in plan.methods for row in summarise(m, passes[m.name])]
+    command = "tclflex reproduce" + (" --quick" if quick else "") + (" --report-only" if report_only else "")
+    if methods is not None:
+        command += " --methods " + ",".join(methods)
+    made = [p.get("made") for m in plan.methods if m.kind not in ("none", "rbc") for p in passes[m.name]]
     results = {
         "meta": {
-            "command": "tclflex reproduce" + (" --quick" if quick else "") + (" --report-only" if report_only else ""),
+            "command": command,
             "quick": quick,
             "zones": list(plan.zones),
             "protocols": list(plan.protocols),
             "seeds": plan.seeds,
             "hours": plan.hours,
-            "machine": _machine(),
+            "machine": machine(),
+            "commit": source_commit(),
+            "passes_made_at": describe_commits(made),
             "seconds_this_run": time.perf_counter() - t0,
             "finished": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
             "pass_seconds_total": float(sum(p.get("seconds", 0.0) for v in passes.values() for p in v)),
@@ -382,7 +404,8 @@ def reproduce(
                      "config": m.config.to_dict() if m.config is not None else None} for m in plan.methods],
         "table_ii": table_ii,
         "table_iii": rows,
-        "passes": [{"method": name, **{k: p[k] for k in ("zone", "protocol", "seed", "hours", "score", "metrics")}}
+        "passes": [{"method": name, **{k: p[k] for k in ("zone", "protocol", "seed", "hours", "score", "metrics")},
+                    "made": p.get("made")}
                    for name, items in passes.items() for p in items],
         "paper": {"table_iii_test_split": PAPER_TABLE_III, "challenge_winner_full_year": CHALLENGE_WINNER_FULL_YEAR,
                   "figure_4_mean": PAPER_FIGURE_4_MEAN},

@@ -2,23 +2,22 @@
 
 Forecasts do not depend on the control (they predict the no-storage loads), so all of a district's forecasts
 are computed at once, in large batches, on the zone's full data (a test-split hour keeps its real look-back,
-across the odd months it follows), and cached on disk under ``$XDG_CACHE_HOME/tclflex`` (``~/.cache/tclflex``)
-keyed by the weights and the data. At hour t: lead 0 is the actual hour t (the convention of the simple
-forecasters); leads 1..12 come from the models; the net demand past lead 12 is NaN, so the aggregator's
-filter truncates there; the outdoor temperature is the data's own forecast (the latest 6/12 h prediction
-columns published by hour t, ``features.weather_forecast``), not the actual weather.
+across the odd months it follows), and cached on disk (``tclflex.core.cache``: the user cache folder, bounded,
+``tclflex cache info|clear``) keyed by the weights and the data. At hour t: lead 0 is the actual hour t (the
+convention of the simple forecasters); leads 1..12 come from the models; the net demand past lead 12 is NaN, so
+the aggregator's filter truncates there; the outdoor temperature is the data's own forecast (the latest 6/12 h
+prediction columns published by hour t, ``features.weather_forecast``), not the actual weather.
 """
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import logging
-import os
 from pathlib import Path
 
 import numpy as np
 
+from tclflex.core.cache import load_array, store_array
 from tclflex.core.errors import ConfigError
 from tclflex.core.types import FloatArray
 from tclflex.data import DistrictData, schema
@@ -28,10 +27,7 @@ from tclflex.forecast.weights import shipped_weights_dir
 
 log = logging.getLogger(__name__)
 
-
-def _cache_dir() -> Path:
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "tclflex" / "forecasts"
+CACHE_KIND = "forecasts"
 
 
 def _fingerprint(weights_dir: Path, data: DistrictData, stats: BuildingStats, boosted_dir: Path | None = None) -> str:
@@ -49,27 +45,6 @@ def _fingerprint(weights_dir: Path, data: DistrictData, stats: BuildingStats, bo
         digest.update(np.ascontiguousarray(arr).tobytes())
     digest.update(repr([(b.name, b.pv_installed_kw) for b in data.buildings]).encode())
     return digest.hexdigest()[:24]
-
-
-def _read_cache(path: Path, shape: tuple[int, ...]) -> FloatArray | None:
-    """The cached forecasts, or None (the file deleted, to be rebuilt) where it is unreadable, of another shape or
-    type, not finite, or all zeros."""
-    try:
-        values = np.load(path, allow_pickle=False)
-        good = (
-            values.shape == shape
-            and values.dtype.kind == "f"
-            and bool(np.isfinite(values).all())
-            and bool(np.any(values != 0))
-        )
-    except (OSError, ValueError, EOFError):
-        good = False
-    if good:
-        return np.asarray(values)
-    log.warning(f"{path}: a damaged forecast cache; deleted, the forecasts are computed again")
-    with contextlib.suppress(OSError):
-        path.unlink()
-    return None
 
 
 def zone_index(data: DistrictData) -> int:
@@ -92,12 +67,11 @@ def predict_all_hours(
     wdir = weights_dir or shipped_weights_dir()
     stats = stats if stats is not None else building_stats(full_data, zone_index(full_data))
     trees = BoostedTotalLoad.load(boosted_dir) if boosted_dir is not None else None  # checked before the cache
-    cache = _cache_dir() / f"{_fingerprint(wdir, full_data, stats, boosted_dir)}.npy"
+    key = _fingerprint(wdir, full_data, stats, boosted_dir)
     shape = (full_data.n_hours, full_data.n_buildings, 12, 4)
-    if cache.is_file():
-        cached = _read_cache(cache, shape)
-        if cached is not None:
-            return cached
+    cached = load_array(CACHE_KIND, key, shape)
+    if cached is not None:
+        return cached
     series = zone_series(full_data, zone_index(full_data), stats)
     predictor = seq2seq_predictor(wdir)
     if trees is not None:
@@ -106,13 +80,7 @@ def predict_all_hours(
     t = np.repeat(np.arange(h), b)
     bb = np.tile(np.arange(b), h)
     out = predictor(series, t, bb).reshape(h, b, 12, 4)
-    try:
-        cache.parent.mkdir(parents=True, exist_ok=True)
-        tmp = cache.with_suffix(".tmp.npy")
-        np.save(tmp, out)
-        os.replace(tmp, cache)
-    except OSError:
-        pass  # a read-only home: no cache, the forecasts are recomputed next time
+    store_array(CACHE_KIND, key, out)
     return out
 
 

@@ -1,5 +1,5 @@
 """The command line: ``tclflex evaluate``, ``run``, ``baseline``, ``forecast``, ``oracle``, ``reproduce``, ``data``,
-``scale``.
+``cache``, ``scale``.
 
 Every error on bad input is one line on stderr and exit code 2; nothing is written when one occurs.
 """
@@ -14,7 +14,7 @@ import threading
 from collections.abc import Sequence
 from pathlib import Path
 
-from tclflex.app.cli import evaluate, forecast, paper, run, scale
+from tclflex.app.cli import data, evaluate, forecast, paper, run, scale
 from tclflex.core.errors import ConfigError, TclflexError
 from tclflex.core.io import check_output_dir, check_output_file
 from tclflex.core.processes import Interrupted, install_signal_handlers
@@ -34,6 +34,9 @@ EXAMPLES: dict[str, str] = {
     "forecast boost": "tclflex forecast boost --out weights/boosted --max-minutes 5",
     "reproduce": "tclflex reproduce --quick --out results/reproduce-quick",
     "data synth": "tclflex data synth --buildings 10000 --seed 0 --out districts/n10k",
+    "data check": "tclflex data check my_district",
+    "cache info": "tclflex cache info",
+    "cache clear": "tclflex cache clear",
     "scale": "tclflex scale --district districts/n10k --backend processes --shards 2 --hours 4344:4512",
 }
 
@@ -78,7 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tclflex", description=__doc__)
     parser.add_argument("--version", action="version", version=f"tclflex {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    for commands in (evaluate, run, forecast, paper, scale):
+    for commands in (evaluate, run, forecast, paper, data, scale):
         commands.add_parsers(sub)
     _add_verbosity(parser)
     return parser

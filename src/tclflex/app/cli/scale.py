@@ -1,4 +1,4 @@
-"""``tclflex data synth`` and ``tclflex scale``: synthetic districts and the scheme on shards."""
+"""``tclflex scale``: the scheme on a synthetic district's shards."""
 
 from __future__ import annotations
 
@@ -7,41 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from tclflex.app.cli.common import (
-    log,
-)
 from tclflex.core.errors import ConfigError
-
-
-def _cmd_data_synth(args: argparse.Namespace) -> int:
-    from tclflex.scale import synth
-
-    try:
-        zones = tuple(int(z) for z in args.zones.split(","))
-    except ValueError:
-        raise ConfigError(f"--zones must be a comma-separated list of zones, got {args.zones!r}") from None
-    if args.export_csv and args.buildings > 200:
-        raise ConfigError("--export-csv is for small districts (at most 200 buildings)")
-
-    from tclflex.core.progress import progress_bar
-
-    with progress_bar(8760, "h", "sizing devices") as bar:
-        shown = [0]
-
-        def progress(done: int, total: int) -> None:
-            bar.total = total
-            bar.update(done - shown[0])
-            shown[0] = done
-            if done == total or done % (24 * 30 * 3) < 24 * 7:
-                log.info(f"sizing devices: hour {done}/{total}")
-
-        district = synth.generate(args.buildings, args.seed, zones, progress=progress)
-    out = synth.save(district, args.out)
-    print(f"wrote {out / synth.SPEC_FILE} and {out / synth.META_FILE}: {json.dumps(district.summary())}")
-    if args.export_csv:
-        for folder in synth.export_csv(district, args.export_csv):
-            print(f"wrote {folder} (the --data DIR layout)")
-    return 0
 
 
 def _cmd_scale(args: argparse.Namespace) -> int:
@@ -86,23 +52,6 @@ def _cmd_scale(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: Any) -> None:
     """The parsers of this module\'s subcommands."""
-    data = sub.add_parser("data", help="make datasets: synthetic districts of many buildings")
-    data_sub = data.add_subparsers(dest="data_command", required=True)
-    sy = data_sub.add_parser(
-        "synth",
-        help="a synthetic district of N buildings made from the 36 real ones, reproducible from a seed",
-        description="Draw N buildings from the bundled zones' 36 (scaled, shifted and perturbed loads, varied tanks "
-        "and PV), size their devices on the year and store them compactly (the base series once plus a few numbers "
-        "per building) in --out, for tclflex scale.",
-    )
-    sy.add_argument("--buildings", type=int, required=True, help="N, the number of buildings")
-    sy.add_argument("--seed", type=int, default=0, help="default 0")
-    sy.add_argument("--zones", default="1,2,3,4", help="the base buildings' zones (default 1,2,3,4)")
-    sy.add_argument("--out", metavar="DIR", required=True, help="where to write district.npz and district.json")
-    sy.add_argument("--export-csv", metavar="DIR",
-                    help="also write the --data DIR layout, one folder per zone (small N only)")  # fmt: skip
-    sy.set_defaults(func=_cmd_data_synth)
-
     sc = sub.add_parser(
         "scale",
         help="the control scheme on a synthetic district, the building layer in shards on a backend",
