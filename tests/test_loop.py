@@ -141,7 +141,7 @@ def test_forecasters_as_specs_and_a_users_model(monkeypatch: pytest.MonkeyPatch)
             out[:, 3:] = np.nan
             return out
 
-    register_model("three-hours", lambda data, full, blend: ThreeHours(data), composable=True)
+    register_model("three-hours", lambda data, full, spec: ThreeHours(data), composable=True)
     with pytest.raises(ConfigError, match="three-hours"):
         RunConfig(forecaster="three-hours+monthly")
     assert RunConfig(forecaster="three-hours+yesterday").forecaster == "three-hours+yesterday"

@@ -232,13 +232,18 @@ def _data_fingerprint(zone: str) -> str:
 
 
 @functools.lru_cache(maxsize=4)
-def _weights_fingerprint(forecaster: str) -> str | None:
-    """The shipped forecaster weights a learned forecaster reads (every file of the weights folder), or None."""
+def _weights_fingerprint(config: Any) -> str | None:
+    """The forecaster weights a learned forecaster reads (every file of the weights folder: the shipped one, or
+    the configuration's ``forecast_weights``), or None."""
+    forecaster = str(getattr(config, "forecaster", ""))
     if "seq2seq" not in forecaster and "gbm" not in forecaster:
         return None
     from tclflex.forecast.weights import shipped_weights_dir
 
-    root = shipped_weights_dir().resolve()
+    own = str(getattr(config, "forecast_weights", ""))
+    root = (Path(own) if own else shipped_weights_dir()).resolve()
+    if not root.is_dir():
+        raise ConfigError(f"forecast_weights {own}: not a folder (make one with tclflex forecast train --out)")
     digest = hashlib.sha256()
     for path in sorted(root.rglob("*")):
         if path.is_file():
@@ -261,7 +266,7 @@ def pass_identity(job: Job, config: Any) -> dict[str, Any]:
         "protocol": job.protocol,
         "hours": [period.start, period.stop],
         "seed": job.seed,
-        "weights": _weights_fingerprint(str(getattr(config, "forecaster", ""))),
+        "weights": _weights_fingerprint(config),
     }
 
 

@@ -4,8 +4,9 @@ fingerprint).
 It lives under the platform's user cache folder (``platformdirs.user_cache_dir("tclflex")``: ``~/.cache/tclflex``
 on Linux, honouring ``XDG_CACHE_HOME``), or under ``TCLFLEX_CACHE_DIR`` when that is set. It is bounded: after
 each write the least recently used entries are removed until the whole cache is at most ``TCLFLEX_CACHE_MAX_MB``
-megabytes (default 1024; 0 switches caching off). An entry that does not read back as a finite array of the expected shape is deleted
-and recomputed, never trusted. ``tclflex cache info`` shows it and ``tclflex cache clear`` empties it.
+megabytes (default 1024; 0 switches caching off). An entry that does not read back as a finite array of the
+expected shape is deleted and recomputed, never trusted. ``tclflex cache info`` shows it and ``tclflex cache
+clear`` empties it.
 """
 
 from __future__ import annotations

@@ -176,7 +176,7 @@ def _training_rows(series: list[ZoneSeries], config: BoostConfig) -> dict[str, A
         n_b = s.data.n_buildings
         tt, bb = np.repeat(t, n_b), np.tile(np.arange(n_b), len(t))
         scale = load_scale_kwh(s, bb)
-        peak = s.targets[s.month % 2 == 1, :, TOTAL].max(axis=0)[bb] / scale
+        peak = s.targets[s.train_mask, :, TOTAL].max(axis=0)[bb] / scale
         for lead in range(1, HORIZON_H + 1):
             y = s.targets[tt + lead, bb, TOTAL] / scale
             scored = y > MAPE_FLOOR * peak

@@ -163,7 +163,7 @@ def score(series_list: list[ZoneSeries], predictors: dict[str, Predictor]) -> di
         tt = np.repeat(t, n_b)
         bb = np.tile(np.arange(n_b), len(t))
         actual = _actual(s, tt[:, None] + np.arange(1, 13)[None, :], bb)
-        even = s.month % 2 == 0
+        even = ~s.train_mask  # the held-out hours
         for method, fn in predictors.items():
             pred = fn(s, tt, bb)
             for k, name in enumerate(TARGET_NAMES):
@@ -210,6 +210,10 @@ def format_table(scores: dict[str, Any]) -> str:
             )
         paper = PAPER_TABLE_II[name]
         lines.append(f"{names[name]:<18} {'paper':<20} {paper['rmse']:>18} {paper['mape']:>18}")
-    lines.append("(even months, 12 h horizon, mean +- std over buildings; solar over the 4 zones; MAPE over hours")
+    lines.append(
+        "(held-out months - the even ones by default -, 12 h horizon, mean +- std over buildings; solar over "
+        "the districts;"
+    )
+    lines.append(" MAPE over hours")
     lines.append(" whose actual exceeds 5 % of the series' maximum)")
     return "\n".join(lines)

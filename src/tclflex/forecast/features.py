@@ -113,6 +113,8 @@ class ZoneSeries:
 
     Attributes:
         zone: the zone's index (0-based) for the one-hot climate zone feature.
+        train_mask: (H,) the hours of the training period (the paper's: the odd months); the other hours are
+            held out (Table II scores them).
         building: (H, B, 8) building state; stats and static: the historical statistics and (B, S) attributes;
         weather: (H, 4) actual weather; time: (H, 6) time features; month: (H,).
         targets: (H, B, 3) the load targets; solar: (H,) the zone's generation per kW.
@@ -120,6 +122,7 @@ class ZoneSeries:
     """
 
     zone: int
+    train_mask: NDArray[np.bool_]
     building: FloatArray
     stats: BuildingStats
     static: FloatArray
@@ -133,6 +136,13 @@ class ZoneSeries:
 
 
 N_ZONES = 4
+#: The paper's training months (its test split is the even ones).
+ODD_MONTHS: tuple[int, ...] = (1, 3, 5, 7, 9, 11)
+
+
+def training_mask(data: DistrictData, train_months: tuple[int, ...] = ODD_MONTHS) -> NDArray[np.bool_]:
+    """(H,) whether each hour of the data lies in one of ``train_months`` (1..12)."""
+    return np.isin(data.month, np.asarray(train_months, dtype=np.int64))
 
 
 @dataclass(frozen=True)
@@ -166,10 +176,10 @@ def _building_state(data: DistrictData) -> FloatArray:
     )
 
 
-def building_stats(data: DistrictData, zone_index: int) -> BuildingStats:
+def building_stats(data: DistrictData, zone_index: int, train_months: tuple[int, ...] = ODD_MONTHS) -> BuildingStats:
     """The statistics of the district's training months (its history, in the paper's protocol)."""
     state = _building_state(data)
-    train = data.month % 2 == 1
+    train = training_mask(data, train_months)
     hist = state[train]
     scale = data.n_hours / max(int(train.sum()), 1)  # annual figures estimated from the training months
     b = data.buildings
@@ -186,15 +196,21 @@ def building_stats(data: DistrictData, zone_index: int) -> BuildingStats:
     return BuildingStats(static, hist.mean(axis=0), np.maximum(hist.std(axis=0), 1e-6))
 
 
-def zone_series(data: DistrictData, zone_index: int, stats: BuildingStats | None = None) -> ZoneSeries:
+def zone_series(
+    data: DistrictData,
+    zone_index: int,
+    stats: BuildingStats | None = None,
+    train_months: tuple[int, ...] = ODD_MONTHS,
+) -> ZoneSeries:
     """Assemble the series of one district (zone_index in 0..3 for the one-hot climate zone); ``stats``
-    defaults to the district's own training months."""
+    defaults to the district's own training months (``train_months``, the paper's odd months by default)."""
     building = _building_state(data)
-    stats = stats if stats is not None else building_stats(data, zone_index)
+    stats = stats if stats is not None else building_stats(data, zone_index, train_months)
     total, cooling, dhw = building[..., 0], building[..., 6], building[..., 7]
     solar = data.building_series(schema.SOLAR_PER_KW)
     return ZoneSeries(
         zone=zone_index,
+        train_mask=training_mask(data, train_months),
         building=building,
         stats=stats,
         static=stats.static,
@@ -211,15 +227,14 @@ def zone_series(data: DistrictData, zone_index: int, stats: BuildingStats | None
 def origins(series: ZoneSeries, lookback: int, horizon: int, split: str) -> IntArray:
     """Forecast origins t with a full look-back and horizon inside the data.
 
-    ``train``: every hour of the look-back and the targets in odd months; ``test``: the targets in even months
-    (the look-back may reach into the odd months: the past is allowed); ``all``: any.
+    ``train``: every hour of the look-back and the targets in the training period (the odd months by default);
+    ``test``: the targets outside it (the look-back may reach into it: the past is allowed); ``all``: any.
     """
     h = len(series.month)
     t = np.arange(lookback - 1, h - horizon)
-    odd = series.month % 2 == 1
     if split == "all":
         return t
-    windows = np.lib.stride_tricks.sliding_window_view(odd, lookback + horizon)  # row j covers j..j+L+H-1
+    windows = np.lib.stride_tricks.sliding_window_view(series.train_mask, lookback + horizon)  # row j covers j..j+L+H-1
     span = windows[t - lookback + 1]
     if split == "train":
         return t[span.all(axis=1)]

@@ -22,7 +22,7 @@ from tclflex.core.errors import ConfigError
 from tclflex.core.types import FloatArray
 from tclflex.data import DistrictData, schema
 from tclflex.forecast.base import no_storage_net_kwh, window
-from tclflex.forecast.features import BuildingStats, building_stats, weather_forecast, zone_series
+from tclflex.forecast.features import ODD_MONTHS, BuildingStats, building_stats, weather_forecast, zone_series
 from tclflex.forecast.weights import shipped_weights_dir
 
 log = logging.getLogger(__name__)
@@ -47,6 +47,22 @@ def _fingerprint(weights_dir: Path, data: DistrictData, stats: BuildingStats, bo
     return digest.hexdigest()[:24]
 
 
+def check_trained_on(weights_dir: Path, data: DistrictData) -> tuple[int, ...]:
+    """The training months of a weights folder (the odd ones for weights that record none, as the shipped ones);
+    a warning when the folder records the districts it was trained on and ``data`` is none of them."""
+    from tclflex.data import data_fingerprint
+    from tclflex.forecast.train import trained_on
+
+    districts = trained_on(weights_dir)
+    if not districts:
+        return ODD_MONTHS
+    if data_fingerprint(data) not in {d.get("fingerprint") for d in districts}:
+        names = ", ".join(str(d.get("name")) for d in districts)
+        log.warning(f"{weights_dir}: trained on {names}, not on district {data.name}; its forecasts there may be "
+                    f"poor (tclflex forecast train --data DIR trains on a district)")  # fmt: skip
+    return tuple(int(m) for m in districts[0].get("train_months", ODD_MONTHS))
+
+
 def zone_index(data: DistrictData) -> int:
     """The climate zone's 0-based index for the one-hot feature (a folder's district counts as zone 1)."""
     return int(data.name) - 1 if data.name.isdigit() and 1 <= int(data.name) <= 4 else 0
@@ -65,14 +81,15 @@ def predict_all_hours(
     from tclflex.forecast.evaluation import seq2seq_predictor, total_load_blend
 
     wdir = weights_dir or shipped_weights_dir()
-    stats = stats if stats is not None else building_stats(full_data, zone_index(full_data))
+    months = check_trained_on(wdir, full_data)
+    stats = stats if stats is not None else building_stats(full_data, zone_index(full_data), months)
     trees = BoostedTotalLoad.load(boosted_dir) if boosted_dir is not None else None  # checked before the cache
     key = _fingerprint(wdir, full_data, stats, boosted_dir)
     shape = (full_data.n_hours, full_data.n_buildings, 12, 4)
     cached = load_array(CACHE_KIND, key, shape)
     if cached is not None:
         return cached
-    series = zone_series(full_data, zone_index(full_data), stats)
+    series = zone_series(full_data, zone_index(full_data), stats, months)
     predictor = seq2seq_predictor(wdir)
     if trees is not None:
         predictor = total_load_blend(predictor, trees.predict)

@@ -87,9 +87,9 @@ class LinearLeadModels:
         data = series.data
         last = data.n_hours - 1 - HORIZON_H
         t = np.arange(FIRST_ORIGIN, last + 1)
-        t = t[(series.month[t] % 2 == 1) & (series.month[t + HORIZON_H] % 2 == 1)]
+        t = t[series.train_mask[t] & series.train_mask[t + HORIZON_H]]
         temperature = weather_forecast(data, t, HORIZON_H)[..., 0]
-        train = series.month % 2 == 1
+        train = series.train_mask
         self._series = series
         self._target = target
         self.coefficients: dict[tuple[int, int], FloatArray] = {}  # (building, lead) -> w; absent: no load

@@ -11,6 +11,7 @@ up in the full data). A configuration names a forecaster by its spec's name, ``m
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal, get_args
@@ -25,8 +26,8 @@ Filler = Literal["", "yesterday", "weekly"]
 BLENDS: tuple[str, ...] = get_args(Blend)
 FILLERS: tuple[str, ...] = get_args(Filler)
 
-ModelFactory = Callable[[DistrictData, DistrictData, str], Forecaster]
-"""(the district's data, the full data it was taken from, the blend) -> the model's forecaster."""
+ModelFactory = Callable[[DistrictData, DistrictData, "ForecasterSpec"], Forecaster]
+"""(the district's data, the full data it was taken from, the spec: its blend, its weights) -> the forecaster."""
 
 
 @dataclass(frozen=True)
@@ -53,19 +54,21 @@ class ForecasterSpec:
         model: a registered model (``model_names()``).
         blend: ``gbm``: the model's total-load forecast averaged with the shipped boosted trees' (beyond the paper).
         filler: what fills the net demand and loads past the model's horizon: ``yesterday`` or ``weekly``.
+        weights: a learned model's weights folder (``tclflex forecast train --out``); empty: the shipped ones.
     """
 
     model: str
     blend: Blend = ""
     filler: Filler = ""
+    weights: str = ""
 
     def __post_init__(self) -> None:
         if self.model not in _MODELS:
             raise ConfigError(f"forecasting model must be one of {', '.join(model_names())}; got {self.model!r}")
         if self.blend not in BLENDS or self.filler not in FILLERS:
             raise ConfigError(f"forecaster {self.name!r}: blend must be one of {BLENDS}, filler one of {FILLERS}")
-        if (self.blend or self.filler) and not _MODELS[self.model].composable:
-            raise ConfigError(f"forecaster {self.name!r}: {self.model} takes no blend or filler")
+        if (self.blend or self.filler or self.weights) and not _MODELS[self.model].composable:
+            raise ConfigError(f"forecaster {self.name!r}: {self.model} takes no blend, filler or weights")
 
     @property
     def name(self) -> str:
@@ -100,13 +103,16 @@ def forecaster_names() -> tuple[str, ...]:
 
 
 def make_forecaster(
-    spec: ForecasterSpec | str, data: DistrictData, full_data: DistrictData | None = None
+    spec: ForecasterSpec | str, data: DistrictData, full_data: DistrictData | None = None, *, weights: str = ""
 ) -> Forecaster:
     """The forecaster a spec (or its name) describes over the district's data; ``full_data`` is the data the
-    district was taken from (the zone's year): the learned models' features and the ``weekly`` filler read it."""
+    district was taken from (the zone's year): the learned models' features and the ``weekly`` filler read it;
+    ``weights`` (a learned model's weights folder) overrides the spec's."""
     spec = ForecasterSpec.parse(spec) if isinstance(spec, str) else spec
+    if weights:
+        spec = dataclasses.replace(spec, weights=weights)
     full = full_data if full_data is not None else data
-    forecaster = _MODELS[spec.model].factory(data, full, spec.blend)
+    forecaster = _MODELS[spec.model].factory(data, full, spec)
     if spec.filler == "weekly":
         return LaggedBeyondHorizon(forecaster, data, full, WEEKLY_LAGS_H)
     if spec.filler == "yesterday":
@@ -115,20 +121,23 @@ def make_forecaster(
 
 
 def _data_model(name: str) -> ModelFactory:
-    def factory(data: DistrictData, full: DistrictData, blend: str) -> Forecaster:
+    def factory(data: DistrictData, full: DistrictData, spec: ForecasterSpec) -> Forecaster:
         return FORECASTERS[name](data)
 
     return factory
 
 
 def _learned_model(name: str) -> ModelFactory:
-    def factory(data: DistrictData, full: DistrictData, blend: str) -> Forecaster:
+    def factory(data: DistrictData, full: DistrictData, spec: ForecasterSpec) -> Forecaster:
+        from pathlib import Path
+
         from tclflex.forecast.boosted import shipped_boosted_dir
         from tclflex.forecast.learned import Seq2SeqForecaster
         from tclflex.forecast.weights import shipped_weights_dir
 
-        boosted = shipped_boosted_dir() if blend == "gbm" else None
-        return Seq2SeqForecaster(data, full, shipped_weights_dir(name), boosted_dir=boosted)
+        boosted = shipped_boosted_dir() if spec.blend == "gbm" else None
+        weights = Path(spec.weights) if spec.weights else shipped_weights_dir(name)
+        return Seq2SeqForecaster(data, full, weights, boosted_dir=boosted)
 
     return factory
 

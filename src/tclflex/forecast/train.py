@@ -55,9 +55,13 @@ class TrainConfig:
     """What to train (the model hyper-parameters are ``seq2seq.ModelConfig``'s).
 
     Attributes:
-        zones: the bundled zones whose odd months train the models.
+        zones: the bundled zones whose training months train the models (when ``data`` is empty).
+        data: a district folder (the ``--data DIR`` layout) to train on instead of the bundled zones.
+        train_months: the months (1..12) that train; the others are held out (the paper's: the odd months).
         seed: seeds torch and the batch order.
-        max_minutes: a wall-clock budget per model; training stops after the epoch that passes it.
+        max_minutes: a wall-clock budget for the whole training (both models): the solar model gets at most a
+            quarter of it, the load model the rest; no epoch starts that the last one's duration says would end
+            past it (the first epoch of each model always runs).
         max_train_windows: use at most this many training windows (random subset; 0 = all), for quick runs.
         threads: torch threads.
         init_from: a folder of weights (load.pt, solar.pt) to start from instead of a random initialisation
@@ -66,8 +70,10 @@ class TrainConfig:
     """
 
     zones: tuple[int, ...] = (1, 2, 3, 4)
+    data: str = ""
+    train_months: tuple[int, ...] = (1, 3, 5, 7, 9, 11)
     seed: int = 0
-    max_minutes: float = 25.0
+    max_minutes: float = 50.0
     max_train_windows: int = 0
     threads: int = 2
     init_from: str = ""
@@ -86,7 +92,7 @@ class Normaliser:
 
     @staticmethod
     def fit(series: list[ZoneSeries]) -> Normaliser:
-        rows = np.concatenate([np.column_stack([s.weather, s.time])[s.month % 2 == 1] for s in series])
+        rows = np.concatenate([np.column_stack([s.weather, s.time])[s.train_mask] for s in series])
         static = np.concatenate([s.static for s in series])
         return Normaliser(
             weather_mean=rows.mean(axis=0).tolist(),
@@ -154,7 +160,7 @@ def _windows(series: list[ZoneSeries], kind: str, split: str, lookback: int, hor
         if split in ("train", "val"):
             day = day_of_month(s.data)[t]
             t = t[(day >= 26) == (split == "val")]
-        train_months = s.month % 2 == 1
+        train_months = s.train_mask
         if kind == "load":
             tt = np.repeat(t, s.data.n_buildings)
             bb = np.tile(np.arange(s.data.n_buildings), len(t))
@@ -212,9 +218,12 @@ def fit_model(
     model_config: Any,
     config: TrainConfig,
     init_state: dict[str, Any] | None = None,
+    deadline_s: float | None = None,
 ) -> tuple[Any, dict[str, Any]]:
     """Train one model (``load`` or ``solar``) with Adam on ``model_config.loss``, early-stopped on the validation
-    windows; from ``init_state`` (a state dict) if given."""
+    windows; from ``init_state`` (a state dict) if given; by ``deadline_s`` (a ``time.perf_counter()`` time;
+    default ``config.max_minutes`` from now): no epoch starts that the last one's duration says would end past it."""
+    deadline = time.perf_counter() + 60 * config.max_minutes if deadline_s is None else deadline_s
     import torch
 
     from tclflex.forecast.seq2seq import LoadModel, SolarModel
@@ -275,7 +284,8 @@ def fit_model(
                 stale += 1
             bar.update(1)
             bar.set_postfix({f"val_{loss_name}": f"{val_loss:.4f}"})
-            if stale >= model_config.patience or minutes > config.max_minutes:
+            epoch_s = 60 * (minutes - (history[-2]["minutes"] if len(history) > 1 else 0.0))
+            if stale >= model_config.patience or time.perf_counter() + epoch_s > deadline:
                 break
     assert best_state is not None
     model.load_state_dict(best_state)
@@ -387,6 +397,23 @@ def load_weights(path: Path) -> tuple[Any, Any, Normaliser, dict[str, Any]]:
                           "train`") from None  # fmt: skip
     model.eval()
     return model, config, Normaliser(**blob["normaliser"]), blob
+
+
+def trained_on(weights_dir: Path) -> list[dict[str, Any]]:
+    """The districts a weights folder records it was trained on (its ``metrics.json``, written by ``tclflex
+    forecast train``: name, fingerprint, buildings, hours, train_months; the first member's for an ensemble), or
+    [] for weights that record none (the shipped ones, made before the record)."""
+    import json
+
+    sets = weight_sets(weights_dir)
+    for metrics in ([sets[0] / "metrics.json"] if sets else []) + [weights_dir / "metrics.json"]:
+        try:
+            districts = json.loads(metrics.read_text()).get("districts", [])
+        except (OSError, ValueError, AttributeError):
+            continue
+        if isinstance(districts, list) and districts:
+            return [d for d in districts if isinstance(d, dict)]
+    return []
 
 
 def assemble_ensemble(members: list[Path], out_dir: Path) -> str:

@@ -12,7 +12,7 @@ from tclflex.core.errors import ConfigError
 from tclflex.data import load_zone
 from tclflex.forecast.boosted import BoostedTotalLoad
 from tclflex.forecast.evaluation import format_table, score, table_ii_predictors
-from tclflex.forecast.features import LOAD_TARGETS, ZoneSeries, zone_series
+from tclflex.forecast.features import LOAD_TARGETS, ZoneSeries, training_mask, zone_series
 from tclflex.forecast.targets import model_name
 from tclflex.forecast.train import (
     Normaliser,
@@ -41,38 +41,75 @@ def all_series(zones: tuple[int, ...]) -> list[ZoneSeries]:
     return [zone_series(load_zone(z), z - 1) for z in zones]
 
 
+def training_series(config: TrainConfig) -> tuple[list[ZoneSeries], list[dict[str, Any]]]:
+    """The series a training reads (the district folder ``config.data``, else the bundled ``config.zones``), each
+    with its training months, and a record of each district: name, fingerprint, buildings, hours, months."""
+    from tclflex.data import data_fingerprint, load_folder
+    from tclflex.forecast.learned import zone_index
+
+    months = tuple(config.train_months)
+    if not months or any(m not in range(1, 13) for m in months) or len(set(months)) != len(months):
+        raise ConfigError(f"training months must be distinct months in 1..12, got {list(months)}")
+    if len(months) == 12:
+        raise ConfigError("training months: leave at least one month out (the held-out period scores the models)")
+    datasets = [load_folder(config.data)] if config.data else [load_zone(z) for z in config.zones]
+    for d in datasets:
+        mask = training_mask(d, months)
+        if not mask.any() or mask.all():
+            where = "in" if not mask.any() else "outside"
+            raise ConfigError(f"district {d.name}: its data has no hours {where} the training months "
+                              f"{list(months)}")  # fmt: skip
+    series = [zone_series(d, zone_index(d), train_months=months) for d in datasets]
+    about = [{"name": d.name, "fingerprint": data_fingerprint(d), "buildings": d.n_buildings, "hours": d.n_hours,
+              "train_months": list(months)} for d in datasets]  # fmt: skip
+    return series, about
+
+
 def train_forecasters(out_dir: Path, config: TrainConfig) -> dict[str, Any]:
-    """Train the load and solar models on the odd months, score them (Table II), write weights and metrics."""
+    """Train the load and solar models on the training months of the zones or of a district folder (from
+    ``config.init_from``'s weights, with their normaliser, when given: fine-tuning), score them on the held-out
+    months (Table II), write weights and metrics (with the data's fingerprint and the training months)."""
+    import time
+
     import torch
 
     from tclflex.forecast.seq2seq import ModelConfig
 
+    t0 = time.perf_counter()
+    deadline = t0 + 60 * config.max_minutes
     torch.set_num_threads(config.threads)
-    series = all_series(config.zones)
-    norm = Normaliser.fit(series)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    series, districts = training_series(config)
     load_config = ModelConfig(**config.load)
     plan = [("solar", ModelConfig(**config.solar)), ("load", load_config)]
     init_states: dict[str, Any] = {}
     start_dir = one_weight_set(Path(config.init_from)) if config.init_from else None
+    norm = None
     for kind, model_config in plan:  # every setting and starting point checked before any training
         target_weights(model_config, len(LOAD_TARGETS) if kind == "load" else 1)
         if start_dir is not None:
             path = start_dir / f"{kind}.pt"
             init_model, init_config, init_norm, _ = load_weights(path)
             architecture = ("hidden", "attention", "lookback_h", "horizon_h")
-            if init_norm != norm or any(getattr(init_config, a) != getattr(model_config, a) for a in architecture):
+            if (norm is not None and init_norm != norm) or any(
+                getattr(init_config, a) != getattr(model_config, a) for a in architecture
+            ):
                 raise ConfigError(f"{path}: not this training's architecture or normaliser; cannot start from it")
+            norm = init_norm  # a fine-tuned model sees its inputs scaled as it learned them
             init_states[kind] = init_model.state_dict()
+    norm = norm if norm is not None else Normaliser.fit(series)
+    out_dir.mkdir(parents=True, exist_ok=True)
     infos = {}
     for kind, model_config in plan:
         start = f"from {config.init_from}" if config.init_from else "from scratch"
         log.info(f"training the {kind} model ({model_config.hidden} hidden units, {model_config.loss} loss, {start})")
-        model, info = fit_model(kind, series, norm, model_config, config, init_states.get(kind))
-        save_weights(out_dir / f"{kind}.pt", kind, model, model_config, norm, info)
+        now = time.perf_counter()
+        until = now + (deadline - now) / 4 if kind == "solar" else deadline  # the solar model: a quarter at most
+        model, info = fit_model(kind, series, norm, model_config, config, init_states.get(kind), deadline_s=until)
+        save_weights(out_dir / f"{kind}.pt", kind, model, model_config, norm, info | {"districts": districts})
         infos[kind] = info
-    log.info("scoring on the even months")
-    about = {"config": asdict(config), "training": infos}
+    log.info(f"training took {(time.perf_counter() - t0) / 60:.1f} min; scoring on the held-out months")
+    about = {"config": asdict(config), "districts": districts, "training": infos,
+             "minutes": (time.perf_counter() - t0) / 60}  # fmt: skip
     return write_table_ii(out_dir, model_name(load_config.loss), series, about)
 
 

@@ -55,7 +55,9 @@ class RunConfig:
     """A run of the paper's distributed control scheme (the defaults are the paper's).
 
     Attributes:
-        forecaster: where forecasts come from (``oracle``, ``persistence``, ``yesterday``).
+        forecaster: where forecasts come from (``oracle``, ``persistence``, ``yesterday``, the learned models).
+        forecast_weights: a weights folder of ``tclflex forecast train`` for the learned models (``seq2seq...``)
+            instead of the shipped ones, e.g. models trained on the run's own district; empty: the shipped ones.
         horizon_h: T, the QP's horizon and the filter's half-width (2T + 1 taps).
         es_enabled: train the aggregator's policy online with the evolution strategy.
         es_same_day_offline: evaluate the N perturbations of an update on the same day, in parallel scenarios of
@@ -79,6 +81,7 @@ class RunConfig:
     """
 
     forecaster: str = "oracle"
+    forecast_weights: str = ""
     horizon_h: int = 12
     es_enabled: bool = True
     es_same_day_offline: bool = False
@@ -91,7 +94,9 @@ class RunConfig:
     buildings: BuildingsConfig = field(default_factory=BuildingsConfig)
 
     def __post_init__(self) -> None:
-        ForecasterSpec.parse(self.forecaster)  # a registered model with the options it takes
+        spec = ForecasterSpec.parse(self.forecaster)  # a registered model with the options it takes
+        if self.forecast_weights:
+            dataclasses.replace(spec, weights=self.forecast_weights)  # a learned model, which reads weights
         check_number("horizon_h", self.horizon_h, low=1, high=168, unit="h")
         check_number("mpc_horizon_h", self.mpc_horizon_h, low=1, high=24 * 28, unit="h")
         if self.apportion not in ("fixed", "flexibility"):

@@ -44,12 +44,13 @@ class SameDayRollouts:
         layout: PolicyLayout,
         controller_config: ControllerConfig,
         es_config: es.ESConfig,
+        forecast_weights: str = "",
     ) -> None:
         self.district = district
         self.layout = layout
         self.es_config = es_config
         self.controller_config = controller_config
-        self.forecaster = make_forecaster(forecaster, district.data, full_data)
+        self.forecaster = make_forecaster(forecaster, district.data, full_data, weights=forecast_weights)
         self.idle_net = no_storage_net_kwh(district.data)
         n = district.n_hours
         self.rbc_net = simulate(district, rbc_actions(district.data.hour[:n], district.n_buildings)).district_net_kwh[0]

@@ -106,7 +106,7 @@ def run_scheme(
     aggregator = make_aggregator(
         config, context, es_rng, controllers.config, training_data, district=district, hours=hours
     )
-    forecaster = make_forecaster(config.forecaster, district.data, training_data)
+    forecaster = make_forecaster(config.forecaster, district.data, training_data, weights=config.forecast_weights)
     rbc_net = simulate(district, rbc_actions(district.data.hour[hours], n_build), start=hours.start).district_net_kwh[0]
     buildings = LocalBuildings(district, controllers, forecaster, hours)
     trace = run_closed_loop(buildings, hours, aggregator, reference_net_kwh=rbc_net, score_days=True, progress=progress)

@@ -117,7 +117,13 @@ def make_aggregator(
         if training_data is None:
             raise ConfigError("es_same_day_offline needs the zone's full data (training_data)")
         evaluator = SameDayRollouts(
-            training_district(training_data), config.forecaster, training_data, layout, controller_config, config.es
+            training_district(training_data),
+            config.forecaster,
+            training_data,
+            layout,
+            controller_config,
+            config.es,
+            config.forecast_weights,
         )
     es_config = config.es if config.es_enabled else None
     if config.aggregator == "filter":

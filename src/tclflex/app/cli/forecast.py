@@ -11,27 +11,47 @@ from tclflex.app.cli.common import (
     _floats,
     log,
 )
+from tclflex.core.errors import ConfigError
 from tclflex.data import ZONES
 from tclflex.forecast.boosted import BoostConfig
-from tclflex.forecast.targets import LOSSES
+from tclflex.forecast.targets import LOSSES, model_name
+
+#: The training budget [min] on a district folder, and on the four zones (the shipped models': 25 a model).
+DISTRICT_MINUTES, ZONES_MINUTES = 20.0, 50.0
+#: Adam's step size when training starts from weights (fine-tuning), unless --learning-rate is given.
+FINE_TUNE_LEARNING_RATE = 3e-4
 
 
 def _cmd_forecast_train(args: argparse.Namespace) -> int:
     from tclflex.forecast.train import TrainConfig
+    from tclflex.forecast.weights import shipped_weights_dir
     from tclflex.forecast.workflow import train_forecasters
 
     out = Path(args.out)
+    init = args.init or ("shipped" if args.data else "scratch")
+    if args.init_from and args.init == "shipped":
+        raise ConfigError("--init shipped and --init-from DIR name two starting points; give one")
+    init_from = args.init_from or (str(shipped_weights_dir(model_name(args.loss))) if init == "shipped" else "")
     quick: dict[str, Any] = {"max_epochs": args.max_epochs} if args.max_epochs else {}
-    if args.learning_rate is not None:
-        quick["learning_rate"] = args.learning_rate
+    if args.learning_rate is not None or init_from:
+        quick["learning_rate"] = args.learning_rate if args.learning_rate is not None else FINE_TUNE_LEARNING_RATE
     load_only: dict[str, Any] = {"recurrent_dropout": args.load_dropout} if args.load_dropout is not None else {}
     if args.load_target_weights:
         load_only["target_weights"] = _floats("--load-target-weights", args.load_target_weights)
+    months = None
+    if args.train_months:
+        values = _floats("--train-months", args.train_months)
+        if any(v != int(v) for v in values):
+            raise ConfigError(f"--train-months must be whole months 1..12, got {args.train_months!r}")
+        months = tuple(int(v) for v in values)
+    default_minutes = DISTRICT_MINUTES if args.data else ZONES_MINUTES
     config = TrainConfig(
-        max_minutes=args.max_minutes,
+        data=str(args.data or ""),
+        **({"train_months": months} if months is not None else {}),
+        max_minutes=args.max_minutes if args.max_minutes is not None else default_minutes,
         max_train_windows=args.max_windows,
         seed=args.seed,
-        init_from=args.init_from or "",
+        init_from=init_from,
         load={**quick, "loss": args.loss, **load_only},
         solar={"hidden": 32, "recurrent_dropout": 0.5, **quick, "loss": args.loss},
     )
@@ -90,11 +110,14 @@ def _cmd_forecast_evaluate(args: argparse.Namespace) -> int:
     if args.data is not None:
         from tclflex.data import load_folder
         from tclflex.forecast.features import zone_series
-        from tclflex.forecast.learned import zone_index
+        from tclflex.forecast.learned import check_trained_on, zone_index
+        from tclflex.forecast.weights import shipped_weights_dir
 
         data = load_folder(args.data)
-        series = [zone_series(data, zone_index(data))]  # its own training months' statistics
-        log.info(f"Table II on {data.name}'s even months ({data.n_buildings} buildings)")
+        months = check_trained_on(Path(args.weights) if args.weights else shipped_weights_dir(), data)
+        series = [zone_series(data, zone_index(data), train_months=months)]  # its own training months' statistics
+        held_out = sorted(set(range(1, 13)) - set(months))
+        log.info(f"Table II on {data.name}'s held-out months {held_out} ({data.n_buildings} buildings)")
     else:
         series = all_series(ZONES)
     scores = score(series, table_ii_predictors(models, boosted))
@@ -106,14 +129,32 @@ def add_parsers(sub: Any) -> None:
     """The parsers of this module\'s subcommands."""
     fc = sub.add_parser("forecast", help="train or score the seq2seq forecasters (Table II)")
     fc_sub = fc.add_subparsers(dest="forecast_command", required=True)
-    tr = fc_sub.add_parser("train", help="train the load and solar models on the odd months of the four zones")
+    tr = fc_sub.add_parser(
+        "train",
+        help="train the load and solar models on the odd months of the four zones, or of a district of your own",
+        description="Train the seq2seq load and solar models (Adam, early-stopped on the last days of each training "
+        "month) on the training months of the four zones, or with --data of a district folder (by default "
+        "fine-tuning the shipped weights), within a wall-clock budget; score them on the held-out months (Table II) "
+        "and write the weights with their configuration, the districts' fingerprints and the training months.",
+    )
+    tr.add_argument("--data", metavar="DIR", help="train on a district folder of the --data DIR layout")
+    tr.add_argument(
+        "--init",
+        choices=["shipped", "scratch"],
+        help="start from the shipped weights of the same loss (fine-tuning; Adam's step 3e-4 unless --learning-rate) "
+        "or from a random initialisation (default: shipped with --data, scratch on the zones)",
+    )
+    tr.add_argument("--train-months", metavar="M,M,...",
+                    help="the months (1..12) that train; the others are held out (default 1,3,5,7,9,11)")  # fmt: skip
     tr.add_argument(
         "--out",
         metavar="DIR",
         default="weights",
         help="where to write the weights (default weights/ here; the package's own are never written)",
     )
-    tr.add_argument("--max-minutes", type=float, default=25.0, help="wall-clock budget per model (default 25)")
+    tr.add_argument("--max-minutes", type=float,
+                    help=f"wall-clock budget of the whole training, both models (default {DISTRICT_MINUTES:g} with "
+                    f"--data, {ZONES_MINUTES:g} on the zones)")  # fmt: skip
     tr.add_argument("--max-epochs", type=int, help="at most this many epochs (default: the paper's 50)")
     tr.add_argument("--max-windows", type=int, default=0, help="train on a random subset of windows (0: all)")
     tr.add_argument(

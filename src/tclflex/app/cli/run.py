@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 from tclflex.app.cli.common import (
@@ -22,6 +23,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         config = config.replace(forecaster=args.forecaster)
     if args.aggregator is not None:
         config = config.replace(aggregator=args.aggregator)
+    if args.weights is not None:
+        config = config.replace(forecast_weights=str(Path(args.weights).resolve()))
     label = f"{config.aggregator} ({config.forecaster})"
     return _run_jobs(args, config, "scheme", label)
 
@@ -63,6 +66,12 @@ def add_parsers(sub: Any) -> None:
         metavar="NAME|module:Class",
         help=f"overrides the configuration's (filter): one of {', '.join(AGGREGATORS)}, or an aggregator of your own "
         "(a class implementing tclflex.aggregator.base.Aggregator, built from an AggregatorContext)",
+    )
+    run.add_argument(
+        "--weights",
+        metavar="DIR",
+        help="the learned forecasters' weights (a folder of tclflex forecast train, e.g. trained on --data DIR) "
+        "instead of the shipped ones; sets the configuration's forecast_weights",
     )
     run.set_defaults(func=_cmd_run)
 
