@@ -38,7 +38,7 @@ def _cmd_forecast_train(args: argparse.Namespace) -> int:
     load_only: dict[str, Any] = {"recurrent_dropout": args.load_dropout} if args.load_dropout is not None else {}
     if args.load_target_weights:
         load_only["target_weights"] = _floats("--load-target-weights", args.load_target_weights)
-    months = None
+    months = TrainConfig().train_months
     if args.train_months:
         values = _floats("--train-months", args.train_months)
         if any(v != int(v) for v in values):
@@ -47,7 +47,7 @@ def _cmd_forecast_train(args: argparse.Namespace) -> int:
     default_minutes = DISTRICT_MINUTES if args.data else ZONES_MINUTES
     config = TrainConfig(
         data=str(args.data or ""),
-        **({"train_months": months} if months is not None else {}),
+        train_months=months,
         max_minutes=args.max_minutes if args.max_minutes is not None else default_minutes,
         max_train_windows=args.max_windows,
         seed=args.seed,
