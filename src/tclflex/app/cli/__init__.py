@@ -35,6 +35,7 @@ EXAMPLES: dict[str, str] = {
     "reproduce": "tclflex reproduce --quick --out results/reproduce-quick",
     "data synth": "tclflex data synth --buildings 10000 --seed 0 --out districts/n10k",
     "data check": "tclflex data check my_district",
+    "data import-citylearn": "tclflex data import-citylearn citylearn_dataset/schema.json --out my_district",
     "cache info": "tclflex cache info",
     "cache clear": "tclflex cache clear",
     "scale": "tclflex scale --district districts/n10k --backend processes --shards 2 --hours 4344:4512",

@@ -1,4 +1,5 @@
-"""``tclflex data synth|check`` and ``tclflex cache info|clear``: district folders and the forecast cache."""
+"""``tclflex data synth|check|import-citylearn`` and ``tclflex cache info|clear``: district folders and the
+forecast cache."""
 
 from __future__ import annotations
 
@@ -62,6 +63,23 @@ def _cmd_data_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_data_import(args: argparse.Namespace) -> int:
+    from tclflex.data import load_folder
+    from tclflex.data.citylearn import import_citylearn
+
+    report = import_citylearn(args.schema, args.out, drop_unmodelled=args.drop_unmodelled)
+    for note in report.notes:
+        log.info(f"note: {note}")
+    for what in report.dropped:
+        log.warning(f"left out (--drop-unmodelled): {what}")
+    data = load_folder(report.out)  # the folder loads as any --data DIR
+    print(
+        f"wrote {report.out}: {data.n_buildings} buildings, {data.n_hours} hours"
+        + (f"; left out: {len(report.dropped)} unmodelled part(s), listed in import.json" if report.dropped else "")
+    )
+    return 0
+
+
 def _cmd_cache(args: argparse.Namespace) -> int:
     from tclflex.core.cache import cache_info, clear_cache
 
@@ -102,6 +120,24 @@ def add_parsers(sub: Any) -> None:
     sy.add_argument("--export-csv", metavar="DIR",
                     help="also write the --data DIR layout, one folder per zone (small N only)")  # fmt: skip
     sy.set_defaults(func=_cmd_data_synth)
+
+    im = data_sub.add_parser(
+        "import-citylearn",
+        help="convert a CityLearn 2.x dataset (schema.json and its CSV files) into the --data DIR layout",
+        description="Read a CityLearn 2.x schema.json and the building and weather files it names (by column "
+        "position, as CityLearn does) and write a --data DIR folder: heat pumps, electric heaters, chilled- and "
+        "hot-water tanks (autosized ones keep their safety factor as the capacity in hours of peak demand) and PV. "
+        "What tclflex does not model (batteries, heating, EVs, indoor-temperature dynamics, power outages) stops "
+        "the import, or is left out with --drop-unmodelled and listed in OUT/import.json.",
+    )
+    im.add_argument("schema", metavar="SCHEMA.json", help="the dataset's schema.json (or its folder)")
+    im.add_argument("--out", metavar="DIR", required=True, help="a new or empty folder")
+    im.add_argument(
+        "--drop-unmodelled",
+        action="store_true",
+        help="leave out what tclflex does not model instead of stopping (recorded in import.json)",
+    )
+    im.set_defaults(func=_cmd_data_import)
 
     ck = data_sub.add_parser(
         "check",
