@@ -43,7 +43,7 @@ def test_weights_record_the_district_and_start_from_the_shipped_ones(district: P
     (record,) = metrics["districts"]
     data = load_folder(district)
     assert record == {"name": "tiny", "fingerprint": data_fingerprint(data), "buildings": 3, "hours": 960,
-                      "train_months": [1, 3, 5, 7, 9, 11]}  # fmt: skip
+                      "train_months": [1, 3, 5, 7, 9, 11], "zone_index": 1, "bundled": False}  # fmt: skip
     assert metrics["config"]["init_from"] == str(shipped_weights_dir("seq2seq"))
     assert metrics["config"]["load"]["learning_rate"] == 3e-4 and metrics["config"]["max_minutes"] == 20
     tuned, _, norm, blob = load_weights(weights / "load.pt")
@@ -124,3 +124,25 @@ def test_the_budget_stops_training_after_the_epoch_that_would_pass_it() -> None:
     _, info = fit_model("solar", series, Normaliser.fit(series), replace(tiny, max_epochs=3),
                         TrainConfig(max_train_windows=100))  # fmt: skip
     assert len(info["history"]) == 3
+
+
+def test_the_climate_zone_feature_of_a_new_district(tmp_path: Path) -> None:
+    """A bundled zone keeps its own one-hot; a folder gets the zone of the nearest climate (a copy of zone 3 is
+    zone 3); weights that never saw a zone (trained on zones 1-3) give it the nearest of the zones they saw."""
+    from helpers import extract_zone
+    from tclflex.forecast.features import climate
+    from tclflex.forecast.learned import zone_index
+
+    assert [zone_index(load_zone(z)) for z in (1, 2, 3, 4)] == [0, 1, 2, 3]
+    assert zone_index(load_folder(extract_zone(3, tmp_path / "copy"))) == 2
+    climates = {z: climate(load_zone(z)) for z in (1, 2, 3, 4)}
+    scale = np.std(list(climates.values()), axis=0)
+    by_hand = min((1, 2, 3), key=lambda z: float(np.sum(((climates[4] - climates[z]) / scale) ** 2)))
+    weights = tmp_path / "three"
+    weights.mkdir()
+    (weights / "load.pt").write_bytes(b"")
+    (weights / "solar.pt").write_bytes(b"")
+    record = [{"name": str(z), "fingerprint": data_fingerprint(load_zone(z)), "zone_index": z - 1, "bundled": True,
+               "train_months": [1, 3, 5, 7, 9, 11]} for z in (1, 2, 3)]  # fmt: skip
+    (weights / "metrics.json").write_text(json.dumps({"districts": record}))
+    assert zone_index(load_zone(4), weights) == by_hand - 1 and zone_index(load_zone(2), weights) == 1

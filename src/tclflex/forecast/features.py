@@ -176,6 +176,29 @@ def _building_state(data: DistrictData) -> FloatArray:
     )
 
 
+def climate(data: DistrictData, train_months: tuple[int, ...] = ODD_MONTHS) -> FloatArray:
+    """(4,) the district's climate over its training months: the mean and the standard deviation of the outdoor
+    temperature [degC], the mean humidity [%] and the mean global (diffuse + direct) radiation [W/m2]."""
+    mask = training_mask(data, train_months)
+    rows = data.weather[mask if mask.any() else slice(None)]
+    columns = [schema.WEATHER_COLUMNS.index(c) for c in WEATHER_BASE]
+    t, rh, diffuse, direct = (rows[:, c] for c in columns)
+    return np.array([t.mean(), t.std(), rh.mean(), (diffuse + direct).mean()])
+
+
+def nearest_climate_zone(data: DistrictData, candidates: tuple[int, ...] = (1, 2, 3, 4)) -> int:
+    """The bundled zone (1..4, among ``candidates``) whose climate is nearest the district's, each quantity of
+    :func:`climate` scaled by its spread over the four zones: what the one-hot climate-zone feature of the
+    learned models says about a district that is not one of the zones."""
+    from tclflex.data import load_zone
+
+    zones = np.array([climate(load_zone(z)) for z in (1, 2, 3, 4)])
+    scale = np.maximum(zones.std(axis=0), 1e-9)
+    own = climate(data)
+    distance = {z: float(np.sum(((own - zones[z - 1]) / scale) ** 2)) for z in candidates}
+    return min(distance, key=lambda z: distance[z])
+
+
 def building_stats(data: DistrictData, zone_index: int, train_months: tuple[int, ...] = ODD_MONTHS) -> BuildingStats:
     """The statistics of the district's training months (its history, in the paper's protocol)."""
     state = _building_state(data)

@@ -22,7 +22,14 @@ from tclflex.core.errors import ConfigError
 from tclflex.core.types import FloatArray
 from tclflex.data import DistrictData, schema
 from tclflex.forecast.base import no_storage_net_kwh, window
-from tclflex.forecast.features import ODD_MONTHS, BuildingStats, building_stats, weather_forecast, zone_series
+from tclflex.forecast.features import (
+    ODD_MONTHS,
+    BuildingStats,
+    building_stats,
+    nearest_climate_zone,
+    weather_forecast,
+    zone_series,
+)
 from tclflex.forecast.weights import shipped_weights_dir
 
 log = logging.getLogger(__name__)
@@ -63,9 +70,22 @@ def check_trained_on(weights_dir: Path, data: DistrictData) -> tuple[int, ...]:
     return tuple(int(m) for m in districts[0].get("train_months", ODD_MONTHS))
 
 
-def zone_index(data: DistrictData) -> int:
-    """The climate zone's 0-based index for the one-hot feature (a folder's district counts as zone 1)."""
-    return int(data.name) - 1 if data.name.isdigit() and 1 <= int(data.name) <= 4 else 0
+def zone_index(data: DistrictData, weights_dir: Path | None = None) -> int:
+    """The 0-based index of the one-hot climate-zone feature: for a district a weights folder records it was
+    trained on, the index it was trained with; for any other, the zone of the nearest climate
+    (``features.nearest_climate_zone``) among the bundled zones the weights were trained on (all four for the
+    shipped ones, and for weights trained on folders only): a bundled zone's own, unless the weights never saw it."""
+    from tclflex.data import ZONES, data_fingerprint
+    from tclflex.forecast.train import trained_on
+
+    districts = trained_on(weights_dir) if weights_dir is not None else []
+    if districts:
+        fingerprint = data_fingerprint(data)
+        for d in districts:
+            if d.get("fingerprint") == fingerprint and isinstance(d.get("zone_index"), int):
+                return int(d["zone_index"])
+    trained = tuple(int(d["zone_index"]) + 1 for d in districts if d.get("bundled") and "zone_index" in d)
+    return nearest_climate_zone(data, trained or ZONES) - 1
 
 
 def predict_all_hours(
@@ -82,14 +102,15 @@ def predict_all_hours(
 
     wdir = weights_dir or shipped_weights_dir()
     months = check_trained_on(wdir, full_data)
-    stats = stats if stats is not None else building_stats(full_data, zone_index(full_data), months)
+    index = zone_index(full_data, wdir)
+    stats = stats if stats is not None else building_stats(full_data, index, months)
     trees = BoostedTotalLoad.load(boosted_dir) if boosted_dir is not None else None  # checked before the cache
     key = _fingerprint(wdir, full_data, stats, boosted_dir)
     shape = (full_data.n_hours, full_data.n_buildings, 12, 4)
     cached = load_array(CACHE_KIND, key, shape)
     if cached is not None:
         return cached
-    series = zone_series(full_data, zone_index(full_data), stats, months)
+    series = zone_series(full_data, index, stats, months)
     predictor = seq2seq_predictor(wdir)
     if trees is not None:
         predictor = total_load_blend(predictor, trees.predict)

@@ -59,9 +59,12 @@ def training_series(config: TrainConfig) -> tuple[list[ZoneSeries], list[dict[st
             where = "in" if not mask.any() else "outside"
             raise ConfigError(f"district {d.name}: its data has no hours {where} the training months "
                               f"{list(months)}")  # fmt: skip
-    series = [zone_series(d, zone_index(d), train_months=months) for d in datasets]
+    init = Path(config.init_from) if config.init_from else None
+    indices = [zone_index(d, one_weight_set(init) if init is not None else None) for d in datasets]
+    series = [zone_series(d, k, train_months=months) for d, k in zip(datasets, indices, strict=True)]
     about = [{"name": d.name, "fingerprint": data_fingerprint(d), "buildings": d.n_buildings, "hours": d.n_hours,
-              "train_months": list(months)} for d in datasets]  # fmt: skip
+              "train_months": list(months), "zone_index": k, "bundled": not config.data}
+             for d, k in zip(datasets, indices, strict=True)]  # fmt: skip
     return series, about
 
 

@@ -22,6 +22,16 @@ DISTRICT_MINUTES, ZONES_MINUTES = 20.0, 50.0
 FINE_TUNE_LEARNING_RATE = 3e-4
 
 
+def _zones(text: str) -> tuple[int, ...]:
+    try:
+        zones = tuple(int(z) for z in text.split(","))
+    except ValueError:
+        zones = ()
+    if not zones or any(z not in ZONES for z in zones) or len(set(zones)) != len(zones):
+        raise ConfigError(f"--zones must be distinct zones among {', '.join(map(str, ZONES))}, got {text!r}")
+    return zones
+
+
 def _cmd_forecast_train(args: argparse.Namespace) -> int:
     from tclflex.forecast.train import TrainConfig
     from tclflex.forecast.weights import shipped_weights_dir
@@ -45,7 +55,10 @@ def _cmd_forecast_train(args: argparse.Namespace) -> int:
             raise ConfigError(f"--train-months must be whole months 1..12, got {args.train_months!r}")
         months = tuple(int(v) for v in values)
     default_minutes = DISTRICT_MINUTES if args.data else ZONES_MINUTES
+    if args.data and args.zones:
+        raise ConfigError("--data and --zones name two training sets; give one")
     config = TrainConfig(
+        zones=_zones(args.zones) if args.zones else TrainConfig().zones,
         data=str(args.data or ""),
         train_months=months,
         max_minutes=args.max_minutes if args.max_minutes is not None else default_minutes,
@@ -98,7 +111,6 @@ def _cmd_forecast_evaluate(args: argparse.Namespace) -> int:
     from tclflex.forecast.targets import model_name
     from tclflex.forecast.train import load_weights
     from tclflex.forecast.weights import weight_sets
-    from tclflex.forecast.workflow import all_series
 
     if args.weights:
         _, model_config, _, _ = load_weights(weight_sets(Path(args.weights))[0] / "load.pt")
@@ -107,19 +119,23 @@ def _cmd_forecast_evaluate(args: argparse.Namespace) -> int:
         models = shipped_models()
     shipped = shipped_boosted_dir()
     boosted = Path(args.boosted) if args.boosted else (shipped if (shipped / MODEL_FILE).is_file() else None)
-    if args.data is not None:
-        from tclflex.data import load_folder
-        from tclflex.forecast.features import zone_series
-        from tclflex.forecast.learned import check_trained_on, zone_index
-        from tclflex.forecast.weights import shipped_weights_dir
+    from tclflex.data import load_folder, load_zone
+    from tclflex.forecast.features import zone_series
+    from tclflex.forecast.learned import check_trained_on, zone_index
+    from tclflex.forecast.weights import shipped_weights_dir
 
-        data = load_folder(args.data)
-        months = check_trained_on(Path(args.weights) if args.weights else shipped_weights_dir(), data)
-        series = [zone_series(data, zone_index(data), train_months=months)]  # its own training months' statistics
+    weights = Path(args.weights) if args.weights else None
+    if args.data is not None and args.zones:
+        raise ConfigError("--data and --zones name two districts to score on; give one")
+    datasets = (
+        [load_folder(args.data)] if args.data is not None else [load_zone(z) for z in _zones(args.zones or "1,2,3,4")]
+    )
+    series = []
+    for data in datasets:  # each with its training months' statistics, scored on its held-out months
+        months = check_trained_on(weights or shipped_weights_dir(), data)
+        series.append(zone_series(data, zone_index(data, weights), train_months=months))
         held_out = sorted(set(range(1, 13)) - set(months))
-        log.info(f"Table II on {data.name}'s held-out months {held_out} ({data.n_buildings} buildings)")
-    else:
-        series = all_series(ZONES)
+        log.debug(f"Table II on {data.name}'s held-out months {held_out} ({data.n_buildings} buildings)")
     scores = score(series, table_ii_predictors(models, boosted))
     print(json.dumps(scores, indent=2) if args.json else format_table(scores))
     return 0
@@ -138,6 +154,7 @@ def add_parsers(sub: Any) -> None:
         "and write the weights with their configuration, the districts' fingerprints and the training months.",
     )
     tr.add_argument("--data", metavar="DIR", help="train on a district folder of the --data DIR layout")
+    tr.add_argument("--zones", metavar="Z,Z,...", help="the bundled zones to train on (default 1,2,3,4)")
     tr.add_argument(
         "--init",
         choices=["shipped", "scratch"],
@@ -193,6 +210,7 @@ def add_parsers(sub: Any) -> None:
         metavar="DIR",
         help="score on a district folder of your own, on its even months (default: the four zones)",
     )
+    fe.add_argument("--zones", metavar="Z,Z,...", help="score on these bundled zones (default 1,2,3,4)")
     fe.add_argument("--json", action="store_true", help="per target: rmse and mape with mean and std")
     fe.add_argument(
         "--boosted",
