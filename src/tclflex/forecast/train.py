@@ -62,7 +62,8 @@ class TrainConfig:
         max_minutes: a wall-clock budget for the whole training (both models): the solar model gets at most a
             quarter of it, the load model the rest; no epoch starts that the last one's duration says would end
             past it (the first epoch of each model always runs).
-        max_train_windows: use at most this many training windows (random subset; 0 = all), for quick runs.
+        max_train_windows: use at most this many training windows, and as many validation windows (random
+            subsets; 0 = all), for quick runs.
         threads: torch threads.
         init_from: a folder of weights (load.pt, solar.pt) to start from instead of a random initialisation
             (fine-tuning, e.g. with another loss); empty = random. Their architecture and normaliser must match.
@@ -238,6 +239,10 @@ def fit_model(
         keep = rng.choice(n_train, config.max_train_windows, replace=False)
         train = {k: v[keep] for k, v in train.items()}
         n_train = len(keep)
+    n_val = len(val["last"])
+    if config.max_train_windows and n_val > config.max_train_windows:  # a quick run validates on a subset too
+        keep = np.sort(rng.choice(n_val, config.max_train_windows, replace=False))
+        val = {k: v[keep] for k, v in val.items()}
     wf = train["weather_past"].shape[-1]
     n_lag = train["lags"].shape[-1]
     model = (
