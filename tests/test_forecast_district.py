@@ -146,3 +146,23 @@ def test_the_climate_zone_feature_of_a_new_district(tmp_path: Path) -> None:
                "train_months": [1, 3, 5, 7, 9, 11]} for z in (1, 2, 3)]  # fmt: skip
     (weights / "metrics.json").write_text(json.dumps({"districts": record}))
     assert zone_index(load_zone(4), weights) == by_hand - 1 and zone_index(load_zone(2), weights) == 1
+
+
+def test_reproduce_on_the_district_with_its_weights(district: Path, weights: Path, tmp_path: Path) -> None:
+    """``tclflex reproduce --quick --data DIR --weights W``: every method on the folder's first two weeks, named
+    by the folder, the learned rows reading W, Table II on the folder, no published rows beside it."""
+    out = tmp_path / "report"
+    argv = ["reproduce", "--quick", "--data", str(district), "--weights", str(weights), "--out", str(out), "-q"]
+    assert cli.main(argv) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["meta"]["zone_labels"] == ["tiny"] and results["table_ii"]["zones"] == ["tiny"]
+    assert {r["zone"] for r in results["table_iii"]} == {"tiny"} and all(
+        r["hours"] == 336 for r in results["table_iii"]
+    )
+    learned = [m for m in results["methods"] if m["config"] and m["config"].get("forecaster", "").startswith("seq2seq")]
+    assert learned and all(m["config"]["forecast_weights"] == str(weights.resolve()) for m in learned)
+    stored = json.loads((out / "runs" / "mpc_seq2seq_weekly" / "config.json").read_text())
+    assert stored["config"]["forecast_weights"] == str(weights.resolve())
+    report = (out / "report.md").read_text()
+    assert "| method | tiny | mean |" in report and "paper: Ours" not in report
+    assert (out / "runs" / "ours_oracle" / "zonetiny_full-year" / "seed0" / "complete.json").is_file()

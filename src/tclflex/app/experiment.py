@@ -79,12 +79,17 @@ class Job:
 
     @property
     def key(self) -> str:
-        name = self.zone if self.zone.isdigit() else Path(self.zone).name
-        return f"zone{name}_{self.protocol}/seed{self.seed}"
+        return f"zone{zone_label(self.zone)}_{self.protocol}/seed{self.seed}"
+
+
+def zone_label(zone: str) -> str:
+    """How a district is named in folders and tables: a bundled zone by its number, a folder by its name."""
+    return zone if zone.isdigit() else Path(zone).name
 
 
 @functools.lru_cache(maxsize=8)
-def _data(zone: str) -> DistrictData:
+def district_data(zone: str) -> DistrictData:
+    """The data of a job's district: a bundled zone ("1".."4") or a folder's path."""
     return load_zone(int(zone)) if zone.isdigit() else load_folder(zone)
 
 
@@ -107,7 +112,7 @@ def run_job(
     job: Job, config: Any, out: Path | None, progress: Callable[[int, int, float], None] | None
 ) -> dict[str, Any]:
     """Run one pass and write its folder; returns the result object of ``result.json``."""
-    data = _data(job.zone)
+    data = district_data(job.zone)
     district, hours = protocol_period(data, job.protocol, job.hours)
     if job.method != "scheme":
         return _run_rl_job(job, config, district, hours, out, progress)
@@ -228,7 +233,7 @@ def _sha256_file(path: Path) -> str:
 
 @functools.lru_cache(maxsize=8)
 def _data_fingerprint(zone: str) -> str:
-    return data_fingerprint(_data(zone))
+    return data_fingerprint(district_data(zone))
 
 
 @functools.lru_cache(maxsize=4)
@@ -256,7 +261,7 @@ def pass_identity(job: Job, config: Any) -> dict[str, Any]:
     data's content, the protocol and the hours it resolves to, the seed, and the forecaster weights it reads."""
     from tclflex import __version__
 
-    period = protocol_hours(_data(job.zone), job.protocol, job.hours)
+    period = protocol_hours(district_data(job.zone), job.protocol, job.hours)
     return {
         "tclflex": __version__,
         "method": job.method,
@@ -472,7 +477,7 @@ def stop_pool(pool: ProcessPoolExecutor) -> None:
 
 def baseline_row(zone: str, protocol: str, hours: str | None, policy: str) -> dict[str, Any]:
     """The evaluation of a baseline policy (``none`` or ``rbc``) on a zone or folder, protocol and period."""
-    district, period = protocol_period(_data(zone), protocol, hours)
+    district, period = protocol_period(district_data(zone), protocol, hours)
     evaluation, _ = evaluate_actions(district, policy_actions(district, policy, period), period, protocol=protocol)
     return evaluation.to_json()
 

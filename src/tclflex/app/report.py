@@ -15,10 +15,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tclflex.app.experiment import district_data
+from tclflex.app.experiment import zone_label as _label
 from tclflex.app.files import read_trace
 from tclflex.core import cost
 from tclflex.core.types import FloatArray
-from tclflex.data import load_zone
 from tclflex.sim.evaluate import evaluate_actions, policy_actions, protocol_period
 
 METRIC_LABELS = {
@@ -40,6 +41,11 @@ OURS = ("ours_seq2seq", "ours_oracle", "ours_flex_seq2seq", "ours_flex_oracle", 
 FIGURE_4 = ("perfect_foresight", "ours_seq2seq", "ours_flex_seq2seq", "flex_no_es_seq2seq", "mpc_seq2seq_weekly")
 NET_LOAD = ("perfect_foresight", "ours_seq2seq", "mpc_seq2seq_weekly")  # beside no storage and the RBC
 LEARNING = ("ours_seq2seq", "ours_flex_seq2seq", "flex_no_es_seq2seq")
+
+
+def _name(zone: str) -> str:
+    """A district in a table or a figure: "zone 1", or a folder's name."""
+    return f"zone {zone}" if zone.isdigit() else _label(zone)
 
 
 @dataclass
@@ -138,19 +144,19 @@ def table_iii_rows(results: dict[str, Any], protocol: str) -> tuple[list[str], l
     """Table III of one protocol: our rows (mean +- std over seeds) and the paper's beside them."""
     zones = results["meta"]["zones"]
     by = _rows_by(results)
-    header = ["method", *(f"zone {z}" for z in zones), "mean"]
+    header = ["method", *(_name(z) for z in zones), "mean"]
     rows = []
     for m in results["methods"]:
-        found = [by.get((m["name"], z, protocol)) for z in zones]
+        found = [by.get((m["name"], _label(z), protocol)) for z in zones]
         if not any(found):
             continue
         learning = m["kind"] not in ("oracle", "none", "rbc")
         cells = [_score_cell(r, results["meta"]["seeds"] if learning else 1) if r else "-" for r in found]
         means = [r["score_mean"] for r in found if r]
         rows.append([m["label"], *cells, f"{np.mean(means):.2f}" if len(means) == len(zones) else "-"])
+    if results["meta"]["hours"] is not None or not all(z.isdigit() for z in zones):
+        return header, rows  # the published figures are the four zones', over the whole protocol period
     zone_index = [int(z) - 1 for z in zones]
-    if results["meta"]["hours"] is not None:
-        return header, rows  # the published figures cover the whole protocol period, not a part of it
     if protocol == "test-split":
         labels = {"no_storage": "paper: No storage", "td3": "paper: TD3", "ppo": "paper: PPO",
                   "ours_seq2seq": "paper: Ours"}  # fmt: skip
@@ -188,7 +194,7 @@ def figure_4(results: dict[str, Any], protocol: str, path: Path) -> Path:
     width = 0.8 / len(methods)
     for ax, zone in zip(axes[0], zones, strict=True):
         for k, (name, label) in enumerate(methods):
-            row = by.get((name, zone, protocol))
+            row = by.get((name, _label(zone), protocol))
             if row is None:
                 continue
             values = [row["metrics_mean"][m] for m in cost.SCORE_METRICS]
@@ -196,7 +202,7 @@ def figure_4(results: dict[str, Any], protocol: str, path: Path) -> Path:
         paper = [results["paper"]["figure_4_mean"][m] for m in cost.SCORE_METRICS]
         ax.scatter(x, paper, marker="_", s=400, color="black", zorder=3, label="paper (mean of zones)")
         ax.set_xticks(x, [METRIC_LABELS[m] for m in cost.SCORE_METRICS], rotation=35, ha="right")
-        ax.set_title(f"zone {zone}")
+        ax.set_title(_name(zone))
         ax.axhline(100, color="grey", lw=0.8)
         ax.grid(axis="y", alpha=0.3)
     axes[0][0].set_ylabel("cost relative to the RBC (x 100)")
@@ -228,14 +234,14 @@ class ZoneTraces:
 
 
 def zone_traces(results: dict[str, Any], out: Path, zone: str, protocol: str) -> ZoneTraces:
-    district, hours = protocol_period(load_zone(int(zone)), protocol, results["meta"]["hours"])
+    district, hours = protocol_period(district_data(zone), protocol, results["meta"]["hours"])
     net = {}
     for policy, label in (("none", "no storage"), ("rbc", "RBC")):
         _, trajectory = evaluate_actions(district, policy_actions(district, policy, hours), hours, protocol=protocol)
         net[label] = trajectory.district_net_kwh[0]
     ours_trace = None
     for m in results["methods"]:
-        seed0 = out / "runs" / m["name"] / f"zone{zone}_{protocol}" / "seed0"
+        seed0 = out / "runs" / m["name"] / f"zone{_label(zone)}_{protocol}" / "seed0"
         path = next((seed0 / f"trace.{ext}" for ext in ("parquet", "csv") if (seed0 / f"trace.{ext}").is_file()), seed0)
         if m["name"] in NET_LOAD and path.is_file():
             trace = read_trace(path)
@@ -270,7 +276,7 @@ def figure_net_load(all_traces: Sequence[ZoneTraces], protocol: str, path: Path)
                 if label.startswith("Perfect foresight"):
                     style = ("-.", "black")
                 ax.plot(np.arange(n), values[i0 : i0 + n], ls=style[0], color=style[1], lw=1.1, label=label)
-            ax.set_title(f"zone {traces.zone}, {season}: 7 days from the first midnight of "
+            ax.set_title(f"{_name(traces.zone)}, {season}: 7 days from the first midnight of "
                          f"{MONTHS[int(traces.month[start]) - 1]} in the period", fontsize=9)  # fmt: skip
             ax.set_xlabel("hour of the week")
             ax.set_ylabel("district net load [kWh/h]")
@@ -305,7 +311,7 @@ def figure_soc(traces: ZoneTraces, protocol: str, path: Path, n_buildings: int =
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     axes[0].set_ylabel("state of charge [fraction of capacity]")
-    fig.suptitle(f"Tank state of charge under ours, zone {traces.zone}, {season} week ({protocol}; seed 0)")
+    fig.suptitle(f"Tank state of charge under ours, {_name(traces.zone)}, {season} week ({protocol}; seed 0)")
     fig.tight_layout()
     return _save(fig, path)
 
@@ -317,7 +323,7 @@ def figure_learning(results: dict[str, Any], out: Path, method: str, protocol: s
     fig, axes = plt.subplots(1, 2, figsize=(12, 3.6))
     drawn = False
     for zone in zones:
-        folder = out / "runs" / method / f"zone{zone}_{protocol}"
+        folder = out / "runs" / method / f"zone{_label(zone)}_{protocol}"
         curves = sorted(folder.glob("seed*/learning_curve.csv"))
         errors = sorted(folder.glob("seed*/parameter_error.csv"))
         if not curves:
@@ -325,13 +331,13 @@ def figure_learning(results: dict[str, Any], out: Path, method: str, protocol: s
         daily = np.mean([read_trace(c)["day_relative_cost"] for c in curves], axis=0)
         window = min(7, len(daily))
         smooth = np.convolve(daily, np.ones(window) / window, mode="valid")
-        axes[0].plot(np.arange(window - 1, len(daily)), smooth, lw=1.1, label=f"zone {zone}")
+        axes[0].plot(np.arange(window - 1, len(daily)), smooth, lw=1.1, label=_name(zone))
         if errors:
             tables = [read_trace(e) for e in errors]
             if len(tables[0]["day"]) > 0:
                 names = [k for k in tables[0] if k != "day"]
                 err = np.mean([[t[k] for k in names] for t in tables], axis=(0, 1))
-                axes[1].plot(tables[0]["day"], 100 * err, lw=1.1, label=f"zone {zone}")
+                axes[1].plot(tables[0]["day"], 100 * err, lw=1.1, label=_name(zone))
         drawn = True
     if not drawn:
         plt.close(fig)
@@ -364,7 +370,7 @@ def write_report(out: Path, results: dict[str, Any]) -> None:
     doc.h(1, "tclflex: reproducing Chen et al. (2020)")
     doc.p(f"Made by `{meta['command']}` on {meta['finished']} ({meta['machine']}) at commit "
           f"{meta.get('commit') or 'unknown (not a git checkout)'}; the passes it reads were made at "
-          f"{meta.get('passes_made_at') or 'unrecorded commits'}. Zones {', '.join(meta['zones'])}; "
+          f"{meta.get('passes_made_at') or 'unrecorded commits'}. Districts: {', '.join(map(_name, meta['zones']))}; "
           f"protocols {', '.join(meta['protocols'])}; {meta['seeds']} seed(s) per learning method"
           + (f"; hours {meta['hours']} of the protocol's data" if meta["hours"] else "")
           + f". This run took {meta['seconds_this_run']:.0f} s; the passes on disk took "
@@ -398,7 +404,7 @@ def write_report(out: Path, results: dict[str, Any]) -> None:
         if with_ours:
             doc.img(figure_soc(with_ours[0], protocol, figures / f"soc_week_{protocol}.png"),
                     f"Tank state of charge [fraction of capacity] of three buildings under ours, zone "
-                    f"{with_ours[0].zone} ({protocol}).")  # fmt: skip
+                    f"{_name(with_ours[0].zone)} ({protocol}).")  # fmt: skip
     doc.h(2, "Learning over the pass")
     for protocol in meta["protocols"]:
         for method in LEARNING:

@@ -26,7 +26,7 @@ import os
 import shutil
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +39,7 @@ from tclflex.core.errors import ConfigError
 from tclflex.core.io import write_atomic
 from tclflex.core.processes import die_with_parent
 from tclflex.core.progress import progress_bar
-from tclflex.data import ZONES, load_zone
+from tclflex.data import ZONES
 from tclflex.data.protocol import PROTOCOLS
 from tclflex.scheme.config import load_config
 from tclflex.sim.evaluate import protocol_period
@@ -90,9 +90,10 @@ class Plan:
     hours: str | None
     methods: tuple[Method, ...]
     quick: bool
+    weights: str = ""  # the learned forecasters' weights folder; empty: the shipped ones
 
 
-def default_methods(quick: bool) -> tuple[Method, ...]:
+def default_methods(quick: bool, weights: str = "") -> tuple[Method, ...]:
     from tclflex.baselines.rl import PPOConfig, RLConfig
 
     rl = RLConfig(ppo=PPOConfig(n_steps=96, batch_size=32, n_epochs=2)) if quick else RLConfig()
@@ -150,13 +151,32 @@ def default_methods(quick: bool) -> tuple[Method, ...]:
     ]
     if not quick:
         methods.insert(len(methods) - 1, Method("td3", "TD3", "td3", rl))  # before PPO
+    if weights:  # the learned forecasters read these weights
+        methods = [
+            replace(m, config=m.config.replace(forecast_weights=weights))
+            if m.kind == "scheme" and m.config.forecaster.startswith("seq2seq")
+            else m
+            for m in methods
+        ]
     return tuple(methods)
 
 
-def make_plan(quick: bool) -> Plan:
+def make_plan(quick: bool, data: str | None = None, weights: str = "") -> Plan:
+    """The four zones (``--quick``: zone 1's two summer weeks), or a district folder: its first two weeks with
+    ``--quick``, else both protocols (the full year only when it has no even months); ``weights``: the learned
+    forecasters' (a ``tclflex forecast train`` folder) instead of the shipped ones."""
+    if data is not None:
+        folder = str(Path(data).resolve())
+        district = experiment.district_data(folder)
+        if quick:
+            hours = f"0:{min(district.n_hours, 336)}"
+            return Plan((folder,), ("full-year",), 1, hours, default_methods(True, weights), True, weights)
+        even = int((district.month % 2 == 0).sum()) >= 2
+        protocols = PROTOCOLS if even else ("full-year",)
+        return Plan((folder,), protocols, 5, None, default_methods(False, weights), False, weights)
     if quick:
-        return Plan(("1",), ("full-year",), 1, QUICK_HOURS, default_methods(True), True)
-    return Plan(tuple(map(str, ZONES)), PROTOCOLS, 5, None, default_methods(False), False)
+        return Plan(("1",), ("full-year",), 1, QUICK_HOURS, default_methods(True, weights), True, weights)
+    return Plan(tuple(map(str, ZONES)), PROTOCOLS, 5, None, default_methods(False, weights), False, weights)
 
 
 def _check_installed() -> None:
@@ -226,7 +246,7 @@ def _warm_forecast_cache(zones: Sequence[str]) -> None:
 
     for zone in zones:
         t0 = time.perf_counter()
-        predict_all_hours(load_zone(int(zone)))
+        predict_all_hours(experiment.district_data(zone))
         log.info(f"learned forecasts of zone {zone} ready ({time.perf_counter() - t0:.1f} s)")
 
 
@@ -243,7 +263,7 @@ def _oracle_job(zone: str, protocol: str, hours_option: str | None, folder: str)
     from tclflex.baselines.oracle import perfect_foresight
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    district, hours = protocol_period(load_zone(int(zone)), protocol, hours_option)
+    district, hours = protocol_period(experiment.district_data(zone), protocol, hours_option)
     plan = perfect_foresight(district, hours, protocol=protocol)
     path = Path(folder)
     path.mkdir(parents=True, exist_ok=True)
@@ -258,7 +278,9 @@ def _oracle(method: Method, plan: Plan, out: Path, workers: int, report_only: bo
     from concurrent.futures import ProcessPoolExecutor
 
     cases = [
-        (z, p, str(out / "runs" / method.name / f"zone{z}_{p}" / "seed0")) for z in plan.zones for p in plan.protocols
+        (z, p, str(out / "runs" / method.name / f"zone{experiment.zone_label(z)}_{p}" / "seed0"))
+        for z in plan.zones
+        for p in plan.protocols
     ]
     found: dict[str, dict[str, Any]] = {}
     for _, _, folder in cases:
@@ -315,20 +337,39 @@ def _table_ii(plan: Plan, out: Path) -> dict[str, Any]:
     from tclflex.forecast.weights import weight_files
     from tclflex.forecast.workflow import all_series
 
-    models = shipped_models()
+    if plan.weights:
+        from tclflex.forecast.targets import model_name
+        from tclflex.forecast.train import load_weights
+        from tclflex.forecast.weights import weight_sets
+
+        _, model_config, _, _ = load_weights(weight_sets(Path(plan.weights))[0] / "load.pt")
+        models = {model_name(model_config.loss): Path(plan.weights)}
+    else:
+        models = shipped_models()
     boosted = shipped_boosted_dir() if (shipped_boosted_dir() / MODEL_FILE).is_file() else None
     files = [(name, f) for name, w in models.items() for f in weight_files(w)]
     files += [("boosted", boosted / MODEL_FILE)] if boosted is not None else []
     digest = hashlib.sha256(b"".join(name.encode() + f.read_bytes() for name, f in files)).hexdigest()[:16]
     path = out / "table_ii.json"
-    zones = [int(z) for z in plan.zones]
+    zones = [int(z) if z.isdigit() else experiment.zone_label(z) for z in plan.zones]
     if path.is_file():
         stored = json.loads(path.read_text())
         if stored.get("weights") == digest and stored.get("zones") == zones:
             return dict(stored)
     t0 = time.perf_counter()
     predictors = table_ii_predictors(models, boosted)
-    result = {"weights": digest, "zones": zones, "scores": score(all_series(tuple(zones)), predictors)}
+    if all(z.isdigit() for z in plan.zones):
+        series = all_series(tuple(int(z) for z in plan.zones))
+    else:
+        from tclflex.forecast.features import ODD_MONTHS, zone_series
+        from tclflex.forecast.learned import check_trained_on, zone_index
+
+        own = Path(plan.weights) if plan.weights else None
+        series = []
+        for d in map(experiment.district_data, plan.zones):
+            months = check_trained_on(own, d) if own is not None else ODD_MONTHS
+            series.append(zone_series(d, zone_index(d, own), train_months=months))
+    result = {"weights": digest, "zones": zones, "scores": score(series, predictors)}
     write_atomic(path, json.dumps(result, indent=2))
     log.info(f"Table II: forecasters scored on zones {zones} ({time.perf_counter() - t0:.1f} s)")
     return result
@@ -352,14 +393,17 @@ def reproduce(
     workers: int | None = None,
     report_only: bool = False,
     methods: Sequence[str] | None = None,
+    data: str | None = None,
+    weights: str = "",
 ) -> dict[str, Any]:
     """Run (or finish) every method of the plan and write the report; returns the collected results.
     ``report_only``: run nothing, write the report from the passes on disk (rows with fewer seeds say so).
-    ``methods``: run only these (by name); the others' passes on disk are read as with ``report_only``."""
+    ``methods``: run only these (by name); the others' passes on disk are read as with ``report_only``.
+    ``data``: a district folder instead of the four zones; ``weights``: the learned forecasters' (``make_plan``)."""
     from tclflex.app.report import write_report
 
     _check_installed()
-    plan = make_plan(quick)
+    plan = make_plan(quick, data, str(Path(weights).resolve()) if weights else "")
     selected = select_methods(plan, methods)
     n_workers = workers if workers is not None else (os.cpu_count() or 1)
     if n_workers < 1:
@@ -382,6 +426,10 @@ def reproduce(
     table_ii = _table_ii(plan, out)
     rows = [row for m in plan.methods for row in summarise(m, passes[m.name])]
     command = "tclflex reproduce" + (" --quick" if quick else "") + (" --report-only" if report_only else "")
+    if data is not None:
+        command += f" --data {data}"
+    if weights:
+        command += f" --weights {weights}"
     if methods is not None:
         command += " --methods " + ",".join(methods)
     made = [p.get("made") for m in plan.methods if m.kind not in ("none", "rbc") for p in passes[m.name]]
@@ -390,6 +438,7 @@ def reproduce(
             "command": command,
             "quick": quick,
             "zones": list(plan.zones),
+            "zone_labels": [experiment.zone_label(z) for z in plan.zones],
             "protocols": list(plan.protocols),
             "seeds": plan.seeds,
             "hours": plan.hours,

@@ -13,7 +13,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     default = "results/reproduce-quick" if args.quick else "results/reproduce"
     out = Path(args.out) if args.out else Path(default)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
-    results = reproduce(out, quick=args.quick, workers=args.jobs, report_only=args.report_only, methods=methods)
+    results = reproduce(out, quick=args.quick, workers=args.jobs, report_only=args.report_only, methods=methods,
+                        data=args.data, weights=args.weights or "")  # fmt: skip
     from tclflex.app.report import table_iii_rows
 
     for protocol in results["meta"]["protocols"]:
@@ -43,6 +44,16 @@ def add_parsers(sub: Any) -> None:
     rp.add_argument("--jobs", type=int, help="worker processes (default: one per core)")
     rp.add_argument("--report-only", action="store_true",
                     help="run nothing: write the report from the passes already in --out")  # fmt: skip
+    rp.add_argument(
+        "--data",
+        metavar="DIR",
+        help="a district folder of your own instead of the four zones (--quick: its first two weeks)",
+    )
+    rp.add_argument(
+        "--weights",
+        metavar="DIR",
+        help="the learned forecasters' weights (tclflex forecast train --out) instead of the shipped ones",
+    )
     rp.add_argument("--methods", metavar="NAME,...",
                     help="run only these methods (e.g. rbc,ours_oracle); the others' passes already in --out are "
                     "reported as they are (the names: the method column of table_iii.csv)")  # fmt: skip
