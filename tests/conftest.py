@@ -26,7 +26,16 @@ def zone1() -> District:
     return protocol_district(load_zone(1), "full-year")[0]
 
 
+pytest_plugins = ["pytester"]
+
+
 def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    if report.skipped:
+        _skipped.append(report.nodeid)
+
+
+def pytest_collectreport(report: pytest.CollectReport) -> None:
+    """A module skipped while collected (a module-level ``pytest.importorskip`` of a missing package) is a skip."""
     if report.skipped:
         _skipped.append(report.nodeid)
 
