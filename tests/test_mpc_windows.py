@@ -1,0 +1,160 @@
+"""The receding-horizon LP on many windows against CVXPY (random tank states and metered histories, a first
+planned hour below the last metered one, windows across the load-factor blocks of a run longer than 730 hours),
+and its fallback to the filter when HiGHS does not solve, through the closed loop."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+import pytest
+
+from tclflex.aggregator.filter import FilterAggregator
+from tclflex.aggregator.lp import quiet_highs
+from tclflex.aggregator.mpc import CostReference, MpcAggregator, RecedingHorizonPlanner
+from tclflex.aggregator.policy import PolicyLayout, initial_theta
+from tclflex.baselines import rbc_actions
+from tclflex.core import cost
+from tclflex.data import load_zone
+from tclflex.forecast.base import OracleForecaster, no_storage_net_kwh
+from tclflex.scheme.loop import LocalBuildings, run_closed_loop
+from tclflex.scheme.offline_es import training_district
+from tclflex.scheme.tracking import controllers_for
+from tclflex.sim import build_district, simulate
+
+WINDOW = 36
+N_RUN = 1000  # two load-factor blocks: hours 0-729 and 730-999
+
+
+@pytest.fixture(scope="module")
+def zone1() -> tuple[Any, CostReference]:
+    data = load_zone(1)
+    train = training_district(data)
+    rbc = simulate(train, rbc_actions(train.data.hour, train.n_buildings)).district_net_kwh[0]
+    return build_district(data), CostReference.from_rbc_load(rbc)
+
+
+def _batteries(district: Any, soc: np.ndarray, hour: int) -> tuple[Any, np.ndarray]:
+    controllers = controllers_for(district, learn=False)
+    fc = OracleForecaster(district.data)
+    b = district.n_buildings
+    vb = controllers.problem(soc, np.zeros((b, WINDOW)), fc.thermal_loads_kwh(hour, WINDOW),
+                             np.broadcast_to(fc.outdoor_temperature_c(hour, WINDOW), (b, WINDOW)))  # fmt: skip
+    return vb, fc.net_demand_kwh(hour, WINDOW).sum(axis=0)
+
+
+def _objective(e: Any, xs: Any, vb: Any, tanks: list[tuple[int, int]], idle: np.ndarray, realised: np.ndarray,
+               i: int, ref: CostReference) -> Any:  # fmt: skip
+    """The module docstring's window cost, written out: ramping from the last metered hour, net consumption, each
+    day's and the year's peak over their peaks so far, each load-factor block's linearised term, less the stored
+    energy's worth."""
+    run_hours = i + np.arange(WINDOW)
+    days, blocks = run_hours // cost.DAY_HOURS, run_hours // cost.LOAD_FACTOR_BLOCK_HOURS
+    n_days, n_blocks = -(-N_RUN // 24), -(-N_RUN // cost.LOAD_FACTOR_BLOCK_HOURS)
+    ramps = cp.hstack([e[0] - realised[-1], e[1:] - e[:-1]])
+    obj = cp.sum(cp.abs(ramps)) / (ref.ramping_per_h * N_RUN) + cp.sum(cp.pos(e)) / (ref.consumption_per_h * N_RUN)
+    for d in np.unique(days):
+        seen = realised[d * 24 : i]
+        peak = cp.max(e[np.flatnonzero(days == d)])
+        obj += (cp.maximum(peak, seen.max()) if seen.size else peak) / (n_days * ref.daily_peak)
+    obj += cp.maximum(cp.max(e), realised.max()) / ref.peak
+    for blk in np.unique(blocks):
+        start = blk * cost.LOAD_FACTOR_BLOCK_HOURS
+        length = min(cost.LOAD_FACTOR_BLOCK_HOURS, N_RUN - start)
+        seen, ahead = realised[start:i], idle[blocks == blk]
+        max0 = max(seen.max() if seen.size else -np.inf, ahead.max())
+        mean0 = np.concatenate([seen, ahead]).mean()
+        in_block = np.flatnonzero(blocks == blk)
+        peak = cp.max(e[in_block])
+        peak = cp.maximum(peak, seen.max()) if seen.size else peak
+        obj += (-cp.sum(e[in_block]) / (max0 * length) + mean0 / max0**2 * peak) / (
+            n_blocks * ref.one_minus_load_factor
+        )
+    worth = np.array([np.mean(1.0 / vb.efficiency[b, :, k]) for b, k in tanks])
+    return obj - cp.sum(cp.multiply(worth, xs[:, -1])) / (ref.consumption_per_h * N_RUN)
+
+
+CASES = [  # (run hour, seed, the last metered hour's excess over the first planned hour's no-storage demand)
+    (700, 1, 0.0), (712, 2, 60.0), (729, 3, -40.0), (745, 4, 80.0), (30, 5, 50.0),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("i", "seed", "jump"), CASES)
+def test_window_optimum_matches_cvxpy(zone1: tuple[Any, CostReference], i: int, seed: int, jump: float) -> None:
+    district, ref = zone1
+    rng = np.random.default_rng(seed)
+    soc = rng.uniform(0.0, 1.0, (district.n_buildings, 2))
+    hour = 4000 + 7 * seed  # the loads and weather of a summer window
+    vb, idle = _batteries(district, soc, hour)
+    realised = idle.mean() + np.cumsum(4 * rng.standard_normal(i)) * 0.3
+    realised[-1] = idle[0] + jump
+    planner = RecedingHorizonPlanner(N_RUN, ref, warm_start=False)
+    for e in realised:
+        planner.record(e)
+    u = planner.plan(i, vb, idle)
+    assert u is not None
+    tanks = [(b, k) for b in range(district.n_buildings) for k in range(2) if vb.has_tank[b, k]]
+    xs = cp.Variable((len(tanks), WINDOW))
+    constraints, e = [], idle.astype(object)
+    for j, (b, k) in enumerate(tanks):
+        uj = xs[j] - vb.decay[b, k] * cp.hstack([vb.x0_kwh[b, k], xs[j, :-1]])
+        constraints += [xs[j] >= 0, xs[j] <= vb.capacity_kwh[b, k], uj >= vb.u_low_kwh[b, :, k],
+                        uj <= np.maximum(vb.u_high_kwh[b, :, k], 0.0)]  # fmt: skip
+        e = e + cp.multiply(1.0 / vb.efficiency[b, :, k], uj)
+    e = cp.hstack([e[h] for h in range(WINDOW)])
+    objective = _objective(e, xs, vb, tanks, idle, realised, i, ref)
+    problem = cp.Problem(cp.Minimize(objective * N_RUN), constraints)
+    problem.solve(solver=cp.CLARABEL)
+    plan = np.zeros((len(tanks), WINDOW))
+    for j, (b, k) in enumerate(tanks):
+        x_now = vb.x0_kwh[b, k]
+        for h in range(WINDOW):
+            x_now = vb.decay[b, k] * x_now + u[b, h, k]
+            plan[j, h] = x_now
+    xs.value = plan
+    assert float(objective.value) == pytest.approx(float(problem.value) / N_RUN, rel=1e-5, abs=1e-8)
+
+
+def test_a_failing_lp_falls_back_to_the_filter(zone1: tuple[Any, CostReference]) -> None:
+    """HiGHS stopped at once (an iteration limit of 0) every hour: the loop runs the fallback filter's requests,
+    and the district's load is the filter's own run's, hour for hour."""
+    district, ref = zone1
+    hours = slice(4344, 4392)
+    n = hours.stop - hours.start
+    layout = PolicyLayout(12, district.n_buildings)
+    net = no_storage_net_kwh(district.data)
+    theta = initial_theta(layout, net[district.data.month % 2 == 1])
+    rbc = simulate(district, rbc_actions(district.data.hour[hours], district.n_buildings), start=hours.start)
+
+    def run(aggregator: Any) -> np.ndarray:
+        buildings = LocalBuildings(district, controllers_for(district, learn=False), OracleForecaster(district.data),
+                                   hours)  # fmt: skip
+        return run_closed_loop(buildings, hours, aggregator, reference_net_kwh=rbc.district_net_kwh[0]).district_net_kwh
+
+    planner = RecedingHorizonPlanner(n, ref, warm_start=True)
+    planner._highs = quiet_highs()  # the planner's solver, set up to stop before any iteration
+    planner._highs.setOptionValue("simplex_iteration_limit", 0)
+    mpc = MpcAggregator(planner, FilterAggregator(layout, theta, None, np.random.default_rng(0), flexibility=True), 24)
+    fallen = run(mpc)
+    alone = run(FilterAggregator(layout, theta, None, np.random.default_rng(0), flexibility=True))
+    assert planner.failures == n
+    np.testing.assert_array_equal(fallen, alone)
+
+
+def test_a_closed_loop_run_past_one_load_factor_block() -> None:
+    """770 hours of zone 1 (two load-factor blocks), oracle forecasts, buildings that know their models: every
+    hourly LP solves and the pass lands within a point and a half of the perfect-foresight bound of those hours."""
+    from tclflex.baselines.oracle import perfect_foresight
+    from tclflex.scheme import run_scheme, training_net_demand
+    from tclflex.scheme.config import load_config
+    from tclflex.sim.evaluate import protocol_period
+
+    data = load_zone(1)
+    district, hours = protocol_period(data, "full-year", "0:770")
+    config = load_config("mpc_weekly_true_parameters").replace(forecaster="oracle")
+    training = training_net_demand(no_storage_net_kwh(data), data.month)
+    run = run_scheme(district, hours, config, 0, training, training_data=data)
+    bound = perfect_foresight(district, hours).evaluation.score
+    assert run.lp_failures == 0
+    assert bound - 0.05 <= run.evaluation.score <= bound + 1.5, (run.evaluation.score, bound)
