@@ -17,9 +17,9 @@ import argparse
 import numpy as np
 
 from tclflex.data import load_zone, schema
-from tclflex.forecast.features import WEATHER_BASE, interpolated_weather_forecast, weather_forecast
 from tclflex.forecast.linear import HORIZON_H
 from tclflex.forecast.targets import MAPE_FLOOR
+from tclflex.forecast.weather import WEATHER_BASE, interpolated_weather_forecast, weather_forecast
 
 
 def main() -> None:

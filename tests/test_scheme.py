@@ -37,7 +37,9 @@ def _training(zone: int) -> np.ndarray:
 def test_calibration_figures(zone: int, forecaster: str) -> None:
     district, hours = protocol_district(load_zone(zone), "full-year")
     run = run_scheme(district, hours, FIXED.replace(forecaster=forecaster), 0, _training(zone))
-    assert run.evaluation.score == pytest.approx(CALIBRATION[forecaster][zone], abs=1.5)
+    # the figures are given to one decimal: tclflex lands within 0.05 of each (rounding) plus 0.01; a one-hour
+    # leak of the current hour's load into the aggregator moves them by 0.4-0.5
+    assert run.evaluation.score == pytest.approx(CALIBRATION[forecaster][zone], abs=0.06)
 
 
 def test_invariants_over_a_few_days(zone1: District) -> None:

@@ -27,6 +27,7 @@ from tclflex.core.errors import ConfigError
 from tclflex.core.physics import carnot_cop
 from tclflex.core.types import FloatArray
 from tclflex.data import DistrictData, schema
+from tclflex.forecast.weather import published_temperature_c
 
 
 def window(series: FloatArray, hour: int, horizon: int) -> FloatArray:
@@ -69,13 +70,22 @@ def no_storage_net_kwh(data: DistrictData) -> FloatArray:
     )
 
 
+#: How far ahead the simple forecasters read the data's published temperature predictions (its 24 h column).
+PUBLISHED_LEADS_H = 24
+
+
 class _FromData:
+    """The simple forecasters: net demand and loads looked up in the data at ``_source_hours``; the outdoor
+    temperature the data's own forecast of it, as published by hour t (past 24 h the 24 h prediction repeated)."""
+
     def __init__(self, data: DistrictData) -> None:
         self._net = no_storage_net_kwh(data)  # (H, B)
         self._loads = np.stack(
             [data.building_series(schema.COOLING_LOAD), data.building_series(schema.DHW_LOAD)], axis=-1
         )  # (H, B, 2)
         self._t_out = np.asarray(data.weather_series(schema.OUTDOOR_TEMPERATURE))
+        self._t_published: FloatArray | None = None  # computed on first use
+        self._data = data
 
     def _source_hours(self, hour: int, horizon: int) -> NDArray[np.int64]:
         raise NotImplementedError
@@ -89,14 +99,20 @@ class _FromData:
         return np.ascontiguousarray(np.moveaxis(self._loads[idx], 0, 1))
 
     def outdoor_temperature_c(self, hour: int, horizon: int) -> FloatArray:
-        return window(self._t_out, hour, horizon)
+        if self._t_published is None:
+            self._t_published = published_temperature_c(self._data, PUBLISHED_LEADS_H)
+        row = window(self._t_published, hour, 1)[0]
+        return np.asarray(row[np.minimum(np.arange(horizon), len(row) - 1)])
 
 
 class OracleForecaster(_FromData):
-    """Perfect foresight: the actual future values."""
+    """Perfect foresight: the actual future values (the outdoor temperature too)."""
 
     def _source_hours(self, hour: int, horizon: int) -> NDArray[np.int64]:
         return np.arange(hour, hour + horizon)
+
+    def outdoor_temperature_c(self, hour: int, horizon: int) -> FloatArray:
+        return window(self._t_out, hour, horizon)
 
 
 class PersistenceForecaster(_FromData):

@@ -37,7 +37,8 @@ from numpy.typing import NDArray
 
 from tclflex.core.errors import ConfigError
 from tclflex.core.types import FloatArray, IntArray
-from tclflex.forecast.features import ZoneSeries, origins, weather_forecast
+from tclflex.forecast.features import ZoneSeries, origins
+from tclflex.forecast.weather import weather_forecast
 
 log = logging.getLogger(__name__)
 

@@ -27,9 +27,9 @@ from tclflex.forecast.features import (
     BuildingStats,
     building_stats,
     nearest_climate_zone,
-    weather_forecast,
     zone_series,
 )
+from tclflex.forecast.weather import weather_forecast
 from tclflex.forecast.weights import shipped_weights_dir
 
 log = logging.getLogger(__name__)

@@ -18,8 +18,9 @@ import numpy as np
 
 from tclflex.core.types import FloatArray, IntArray
 from tclflex.data import DistrictData
-from tclflex.forecast.features import ZoneSeries, weather_forecast
+from tclflex.forecast.features import ZoneSeries
 from tclflex.forecast.targets import MAPE_FLOOR
+from tclflex.forecast.weather import weather_forecast
 
 HORIZON_H = 12
 LAGS_BEFORE_ORIGIN_H = (0, 1, 2)  # x[t - l]

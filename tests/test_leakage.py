@@ -1,0 +1,82 @@
+"""No forecaster or aggregator of the closed loop reads the future: the loop run on a district and on the same
+district with every series changed after hour t (weather and its forecasts, loads, PV; the devices sized as
+before) applies the same actions and meters the same district load at every hour up to t, and different ones after.
+
+The district: zone 1's first three buildings, 1 July to 9 August; t falls in August, so the training months the
+aggregators and forecasters take their statistics from (July, an odd month) are the same in both. The oracle
+forecaster and the oracle aggregator read the future by design and are not here."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from helpers import changed_after, tiny_folder
+from tclflex.data import load_folder
+from tclflex.forecast.base import no_storage_net_kwh
+from tclflex.scheme import run_scheme, training_net_demand
+from tclflex.scheme.config import load_config
+from tclflex.sim import District, build_district
+
+T = 24 * 31 + 30  # 2 August, 06:00 (the district starts on 1 July)
+HOURS = slice(T - 60, T + 40)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """One forecast cache for the module: each district's learned forecasts are computed once."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("TCLFLEX_CACHE_DIR", str(tmp_path_factory.mktemp("cache")))
+        yield
+
+
+@pytest.fixture(scope="module")
+def districts(tmp_path_factory: pytest.TempPathFactory) -> tuple[District, District]:
+    data = load_folder(tiny_folder(tmp_path_factory.mktemp("leak") / "district", 1, 3, 40, 181))
+    original = build_district(data)
+    changed_data = changed_after(data, T, np.random.default_rng(5))
+    rebuilt = build_district(changed_data)
+    sizing = ("nominal_power_kw", "capacity_kwh", "has_tank", "action_bound")
+    changed = dataclasses.replace(
+        rebuilt,
+        **{name: getattr(original, name) for name in sizing},
+        max_supply_kwh=original.nominal_power_kw[None] * rebuilt.efficiency,
+    )
+    assert not np.array_equal(changed.thermal_load_kwh[T + 1 :], original.thermal_load_kwh[T + 1 :])
+    return original, changed
+
+
+def _run(district: District, config_name: str, forecaster: str) -> tuple[np.ndarray, np.ndarray]:
+    config = load_config(config_name).replace(forecaster=forecaster)
+    training = training_net_demand(no_storage_net_kwh(district.data), district.data.month)
+    run = run_scheme(district, HOURS, config, 3, training, training_data=district.data)
+    return run.actions, run.district_net_kwh
+
+
+CASES = [
+    ("paper", "persistence"),
+    ("paper", "yesterday"),
+    ("paper", "seq2seq"),
+    ("paper", "seq2seq+yesterday"),
+    ("paper", "seq2seq-mape+gbm+weekly"),
+    ("flexibility", "seq2seq+weekly"),
+    ("flexibility_hourly_gain", "persistence"),
+    ("mpc_weekly", "seq2seq+weekly"),
+    ("mpc", "seq2seq+yesterday"),
+]
+
+
+@pytest.mark.parametrize(("config_name", "forecaster"), CASES)
+def test_nothing_after_t_changes_the_loop_up_to_t(
+    districts: tuple[District, District], config_name: str, forecaster: str
+) -> None:
+    original, changed = districts
+    actions_a, net_a = _run(original, config_name, forecaster)
+    actions_b, net_b = _run(changed, config_name, forecaster)
+    upto = T - HOURS.start + 1  # the run's hours up to and including t
+    np.testing.assert_array_equal(actions_a[:upto], actions_b[:upto])
+    np.testing.assert_array_equal(net_a[:upto], net_b[:upto])
+    assert not np.array_equal(net_a[upto:], net_b[upto:])
