@@ -37,7 +37,7 @@ docs-serve:
 	$(BIN)/mkdocs serve
 
 pytest:
-	$(BIN)/pytest -n 2 --dist loadfile
+	$(BIN)/pytest -n 2 --dist loadfile --durations=20
 
 bench: $(BIN)/python
 	$(BIN)/python benchmarks/bench_simulator.py
