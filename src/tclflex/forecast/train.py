@@ -62,8 +62,8 @@ class TrainConfig:
         max_minutes: a wall-clock budget for the whole training (both models): the solar model gets at most a
             quarter of it, the load model the rest; no epoch starts that the last one's duration says would end
             past it (the first epoch of each model always runs).
-        max_train_windows: use at most this many training windows, and as many validation windows (random
-            subsets; 0 = all), for quick runs.
+        max_train_windows: use at most this many training windows (a random subset; 0 = all), for quick runs.
+        max_val_windows: validate on at most this many windows (a random subset; 0 = all), for quick runs.
         threads: torch threads.
         init_from: a folder of weights (load.pt, solar.pt) to start from instead of a random initialisation
             (fine-tuning, e.g. with another loss); empty = random. Their architecture and normaliser must match.
@@ -76,6 +76,7 @@ class TrainConfig:
     seed: int = 0
     max_minutes: float = 50.0
     max_train_windows: int = 0
+    max_val_windows: int = 0
     threads: int = 2
     init_from: str = ""
     load: dict[str, Any] = field(default_factory=dict)
@@ -240,8 +241,8 @@ def fit_model(
         train = {k: v[keep] for k, v in train.items()}
         n_train = len(keep)
     n_val = len(val["last"])
-    if config.max_train_windows and n_val > config.max_train_windows:  # a quick run validates on a subset too
-        keep = np.sort(rng.choice(n_val, config.max_train_windows, replace=False))
+    if config.max_val_windows and n_val > config.max_val_windows:
+        keep = np.sort(rng.choice(n_val, config.max_val_windows, replace=False))
         val = {k: v[keep] for k, v in val.items()}
     wf = train["weather_past"].shape[-1]
     n_lag = train["lags"].shape[-1]

@@ -63,6 +63,7 @@ def _cmd_forecast_train(args: argparse.Namespace) -> int:
         train_months=months,
         max_minutes=args.max_minutes if args.max_minutes is not None else default_minutes,
         max_train_windows=args.max_windows,
+        max_val_windows=args.max_windows,
         seed=args.seed,
         init_from=init_from,
         load={**quick, "loss": args.loss, **load_only},
@@ -173,7 +174,8 @@ def add_parsers(sub: Any) -> None:
                     help=f"wall-clock budget of the whole training, both models (default {DISTRICT_MINUTES:g} with "
                     f"--data, {ZONES_MINUTES:g} on the zones)")  # fmt: skip
     tr.add_argument("--max-epochs", type=int, help="at most this many epochs (default: the paper's 50)")
-    tr.add_argument("--max-windows", type=int, default=0, help="train on a random subset of windows (0: all)")
+    tr.add_argument("--max-windows", type=int, default=0,
+                    help="train and validate on random subsets of this many windows (0: all)")  # fmt: skip
     tr.add_argument(
         "--seed", type=int, default=0, help="seeds torch (the initial weights, dropout) and the batch order"
     )
