@@ -26,8 +26,7 @@ from tclflex.app.experiment import jobs_for, run_job
 from tclflex.app.provenance import source_commit
 from tclflex.data import ZONES, load_zone
 from tclflex.forecast.evaluation import score, seq2seq_predictor
-from tclflex.forecast.features import zone_series
-from tclflex.forecast.learned import zone_index
+from tclflex.forecast.learned import district_series
 from tclflex.forecast.train import TrainConfig
 from tclflex.forecast.weights import shipped_weights_dir
 from tclflex.forecast.workflow import train_forecasters
@@ -38,8 +37,7 @@ TARGETS = ("total_load_kwh", "cooling_load_kwh", "dhw_load_kwh", "solar_w_per_kw
 
 def table_ii(zone: int, weights: Path) -> dict[str, float]:
     """Each target's MAPE [%] on the zone's even months."""
-    data = load_zone(zone)
-    series = [zone_series(data, zone_index(data, weights))]
+    series = [district_series(load_zone(zone), weights)]
     scores = score(series, {"seq2seq": seq2seq_predictor(weights)})["seq2seq"]
     return {t: 100 * scores[t]["mape"]["mean"] for t in TARGETS}
 

@@ -333,19 +333,12 @@ def _table_ii(plan: Plan, out: Path) -> dict[str, Any]:
     import hashlib
 
     from tclflex.forecast.boosted import MODEL_FILE, shipped_boosted_dir
-    from tclflex.forecast.evaluation import score, shipped_models, table_ii_predictors
+    from tclflex.forecast.evaluation import models_in, score, shipped_models, table_ii_predictors
+    from tclflex.forecast.learned import district_series
     from tclflex.forecast.weights import weight_files
-    from tclflex.forecast.workflow import all_series
 
-    if plan.weights:
-        from tclflex.forecast.targets import model_name
-        from tclflex.forecast.train import load_weights
-        from tclflex.forecast.weights import weight_sets
-
-        _, model_config, _, _ = load_weights(weight_sets(Path(plan.weights))[0] / "load.pt")
-        models = {model_name(model_config.loss): Path(plan.weights)}
-    else:
-        models = shipped_models()
+    own = Path(plan.weights) if plan.weights else None
+    models = models_in(own) if own is not None else shipped_models()
     boosted = shipped_boosted_dir() if (shipped_boosted_dir() / MODEL_FILE).is_file() else None
     files = [(name, f) for name, w in models.items() for f in weight_files(w)]
     files += [("boosted", boosted / MODEL_FILE)] if boosted is not None else []
@@ -358,17 +351,7 @@ def _table_ii(plan: Plan, out: Path) -> dict[str, Any]:
             return dict(stored)
     t0 = time.perf_counter()
     predictors = table_ii_predictors(models, boosted)
-    if all(z.isdigit() for z in plan.zones):
-        series = all_series(tuple(int(z) for z in plan.zones))
-    else:
-        from tclflex.forecast.features import ODD_MONTHS, zone_series
-        from tclflex.forecast.learned import check_trained_on, zone_index
-
-        own = Path(plan.weights) if plan.weights else None
-        series = []
-        for d in map(experiment.district_data, plan.zones):
-            months = check_trained_on(own, d) if own is not None else ODD_MONTHS
-            series.append(zone_series(d, zone_index(d, own), train_months=months))
+    series = [district_series(d, own) for d in map(experiment.district_data, plan.zones)]
     result = {"weights": digest, "zones": zones, "scores": score(series, predictors)}
     write_atomic(path, json.dumps(result, indent=2))
     log.info(f"Table II: forecasters scored on zones {zones} ({time.perf_counter() - t0:.1f} s)")

@@ -145,6 +145,14 @@ def shipped_models() -> dict[str, Path]:
     return {name: f for name, f in folders.items() if name == "seq2seq" or _holds_weights(f)}
 
 
+def models_in(weights_dir: Path) -> dict[str, Path]:
+    """A weights folder of ``tclflex forecast train`` as Table II's models: its one model, named by its loss."""
+    from tclflex.forecast.targets import model_name
+
+    _, model_config, _, _ = load_weights(weight_sets(weights_dir)[0] / "load.pt")
+    return {model_name(model_config.loss): weights_dir}
+
+
 def _holds_weights(folder: Path) -> bool:
     try:
         return bool(weight_sets(folder))

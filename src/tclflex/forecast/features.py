@@ -20,6 +20,7 @@ through rows <= t (a test changes every later row and checks it).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -142,13 +143,19 @@ def climate(data: DistrictData, train_months: tuple[int, ...] = ODD_MONTHS) -> F
     return np.array([t.mean(), t.std(), rh.mean(), (diffuse + direct).mean()])
 
 
+@functools.cache
+def _zone_climates() -> FloatArray:
+    """(4, 4) the bundled zones' :func:`climate`, computed once."""
+    from tclflex.data import load_zone
+
+    return np.array([climate(load_zone(z)) for z in (1, 2, 3, 4)])
+
+
 def nearest_climate_zone(data: DistrictData, candidates: tuple[int, ...] = (1, 2, 3, 4)) -> int:
     """The bundled zone (1..4, among ``candidates``) whose climate is nearest the district's, each quantity of
     :func:`climate` scaled by its spread over the four zones: what the one-hot climate-zone feature of the
     learned models says about a district that is not one of the zones."""
-    from tclflex.data import load_zone
-
-    zones = np.array([climate(load_zone(z)) for z in (1, 2, 3, 4)])
+    zones = _zone_climates()
     scale = np.maximum(zones.std(axis=0), 1e-9)
     own = climate(data)
     distance = {z: float(np.sum(((own - zones[z - 1]) / scale) ** 2)) for z in candidates}

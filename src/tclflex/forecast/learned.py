@@ -25,6 +25,7 @@ from tclflex.forecast.base import no_storage_net_kwh, window
 from tclflex.forecast.features import (
     ODD_MONTHS,
     BuildingStats,
+    ZoneSeries,
     building_stats,
     nearest_climate_zone,
     zone_series,
@@ -86,6 +87,13 @@ def zone_index(data: DistrictData, weights_dir: Path | None = None) -> int:
                 return int(d["zone_index"])
     trained = tuple(int(d["zone_index"]) + 1 for d in districts if d.get("bundled") and "zone_index" in d)
     return nearest_climate_zone(data, trained or ZONES) - 1
+
+
+def district_series(data: DistrictData, weights_dir: Path | None = None) -> ZoneSeries:
+    """A district's series as a weights folder's models read it (the shipped ones by default): the climate-zone
+    index and the training months the weights record (``zone_index``, ``check_trained_on``)."""
+    wdir = weights_dir or shipped_weights_dir()
+    return zone_series(data, zone_index(data, wdir), train_months=check_trained_on(wdir, data))
 
 
 def predict_all_hours(

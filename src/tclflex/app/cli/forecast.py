@@ -107,36 +107,22 @@ def _cmd_forecast_boost(args: argparse.Namespace) -> int:
 
 
 def _cmd_forecast_evaluate(args: argparse.Namespace) -> int:
-    from tclflex.forecast.boosted import MODEL_FILE, shipped_boosted_dir
-    from tclflex.forecast.evaluation import format_table, score, shipped_models, table_ii_predictors
-    from tclflex.forecast.targets import model_name
-    from tclflex.forecast.train import load_weights
-    from tclflex.forecast.weights import weight_sets
-
-    if args.weights:
-        _, model_config, _, _ = load_weights(weight_sets(Path(args.weights))[0] / "load.pt")
-        models = {model_name(model_config.loss): Path(args.weights)}
-    else:
-        models = shipped_models()
-    shipped = shipped_boosted_dir()
-    boosted = Path(args.boosted) if args.boosted else (shipped if (shipped / MODEL_FILE).is_file() else None)
     from tclflex.data import load_folder, load_zone
-    from tclflex.forecast.features import zone_series
-    from tclflex.forecast.learned import check_trained_on, zone_index
-    from tclflex.forecast.weights import shipped_weights_dir
+    from tclflex.forecast.boosted import MODEL_FILE, shipped_boosted_dir
+    from tclflex.forecast.evaluation import format_table, models_in, score, shipped_models, table_ii_predictors
+    from tclflex.forecast.learned import district_series
 
     weights = Path(args.weights) if args.weights else None
+    models = models_in(weights) if weights is not None else shipped_models()
+    shipped = shipped_boosted_dir()
+    boosted = Path(args.boosted) if args.boosted else (shipped if (shipped / MODEL_FILE).is_file() else None)
     if args.data is not None and args.zones:
         raise ConfigError("--data and --zones name two districts to score on; give one")
     datasets = (
         [load_folder(args.data)] if args.data is not None else [load_zone(z) for z in _zones(args.zones or "1,2,3,4")]
     )
-    series = []
-    for data in datasets:  # each with its training months' statistics, scored on its held-out months
-        months = check_trained_on(weights or shipped_weights_dir(), data)
-        series.append(zone_series(data, zone_index(data, weights), train_months=months))
-        held_out = sorted(set(range(1, 13)) - set(months))
-        log.debug(f"Table II on {data.name}'s held-out months {held_out} ({data.n_buildings} buildings)")
+    # each district with its training months' statistics, scored on its held-out months
+    series = [district_series(data, weights) for data in datasets]
     scores = score(series, table_ii_predictors(models, boosted))
     print(json.dumps(scores, indent=2) if args.json else format_table(scores))
     return 0
