@@ -27,7 +27,7 @@ from tclflex.app.provenance import source_commit
 from tclflex.data import ZONES, load_zone
 from tclflex.forecast.evaluation import score, seq2seq_predictor
 from tclflex.forecast.learned import district_series
-from tclflex.forecast.train import TrainConfig
+from tclflex.forecast.train import SOLAR_MODEL, TrainConfig
 from tclflex.forecast.weights import shipped_weights_dir
 from tclflex.forecast.workflow import train_forecasters
 from tclflex.scheme.config import load_config
@@ -62,7 +62,7 @@ def fold(zone: int, out: Path, train_minutes: float, tune_minutes: float, window
     t0 = time.perf_counter()
     if not (tuned / "load.pt").is_file():
         rate = {"learning_rate": 3e-4}
-        solar = {"hidden": 32, "recurrent_dropout": 0.5, "loss": "mse", **rate}
+        solar = {**SOLAR_MODEL, "loss": "mse", **rate}
         config = TrainConfig(zones=(zone,), init_from=str(minus), max_minutes=tune_minutes, seed=0,
                              max_train_windows=windows, load={"loss": "mse", **rate}, solar=solar)  # fmt: skip
         train_forecasters(tuned, config)

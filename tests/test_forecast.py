@@ -367,7 +367,8 @@ def test_forecast_train_options_reach_the_training(tmp_path: Path, monkeypatch: 
     assert config.load == {"loss": "mape", "learning_rate": 3e-4, "recurrent_dropout": 0.25,
                            "target_weights": (1.0, 0.0, 0.5)}  # fmt: skip
     assert cli.main(["forecast", "train", "--out", str(tmp_path), "--load-target-weights", "1,x"]) == 2
-    assert config.solar == {"hidden": 32, "recurrent_dropout": 0.5, "learning_rate": 3e-4, "loss": "mape"}
+    assert config.solar == {"hidden": 32, "recurrent_dropout": 0.5, "patience": 10, "learning_rate": 3e-4,
+                            "loss": "mape"}  # fmt: skip
     assert ModelConfig(**config.load).loss == "mape"
 
 

@@ -49,6 +49,13 @@ log = logging.getLogger(__name__)
 # trained on format 2's interpolated features are refused rather than fed features they never saw
 WEIGHTS_FORMAT = 3
 
+#: The solar model's overrides of ``seq2seq.ModelConfig``: the paper's 32 hidden units and recurrent dropout 0.5,
+#: and (beyond the paper) early stopping after 10 epochs without a validation gain rather than 2. A zone's solar
+#: validation set is small (744 windows on one zone's odd months) and noisy epoch to epoch: with 2, fine-tuning on
+#: a zone it had not seen stopped after 4 epochs, 8-14 % above the home-zone MAPE; with 10, within 4.4 % (one
+#: epoch of it takes about a second on one zone).
+SOLAR_MODEL: dict[str, Any] = {"hidden": 32, "recurrent_dropout": 0.5, "patience": 10}
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -80,7 +87,7 @@ class TrainConfig:
     threads: int = 2
     init_from: str = ""
     load: dict[str, Any] = field(default_factory=dict)
-    solar: dict[str, Any] = field(default_factory=lambda: {"hidden": 32, "recurrent_dropout": 0.5})
+    solar: dict[str, Any] = field(default_factory=lambda: dict(SOLAR_MODEL))
 
 
 @dataclass

@@ -33,7 +33,7 @@ def _zones(text: str) -> tuple[int, ...]:
 
 
 def _cmd_forecast_train(args: argparse.Namespace) -> int:
-    from tclflex.forecast.train import TrainConfig
+    from tclflex.forecast.train import SOLAR_MODEL, TrainConfig
     from tclflex.forecast.weights import shipped_weights_dir
     from tclflex.forecast.workflow import train_forecasters
 
@@ -67,7 +67,7 @@ def _cmd_forecast_train(args: argparse.Namespace) -> int:
         seed=args.seed,
         init_from=init_from,
         load={**quick, "loss": args.loss, **load_only},
-        solar={"hidden": 32, "recurrent_dropout": 0.5, **quick, "loss": args.loss},
+        solar={**SOLAR_MODEL, **quick, "loss": args.loss},
     )
     metrics = train_forecasters(out, config)
     print((out / "table_ii.txt").read_text().rstrip())
