@@ -7,7 +7,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test lint typecheck docs docs-serve pytest bench clean
+.PHONY: demo test lint typecheck docs docs-serve pytest bench mutation clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -44,5 +44,13 @@ bench: $(BIN)/python
 	$(BIN)/python benchmarks/bench_qp.py
 	$(BIN)/python benchmarks/bench_scheme.py
 
+# mutation testing of the core (pyproject's [tool.mutmut]; about half an hour on 2 cores): the scores per module
+# and the survivors that tests/mutation_equivalent.txt does not explain (exit 1 while there are any)
+mutation: $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e '.[dev,mutation]'
+	rm -rf mutants
+	$(BIN)/mutmut run
+	$(BIN)/python scripts/mutation_report.py
+
 clean:
-	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache .hypothesis
+	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache .hypothesis mutants

@@ -60,3 +60,41 @@ def test_score_is_mean_of_five() -> None:
 def test_too_short() -> None:
     with pytest.raises(TclflexError, match="at least 2 hours"):
         cost.raw_costs(np.array([1.0]))
+
+
+def test_two_hours_is_enough_and_integers_give_floats() -> None:
+    # the shortest series the cost takes, given as integers: the figures by hand, as float64
+    raw = cost.raw_costs(np.array([2, 5]))
+    assert {m: float(v) for m, v in raw.items()} == {
+        "ramping": 3.0, "1-load_factor": 1 - 3.5 / 5, "average_daily_peak": 5.0, "peak_demand": 5.0,
+        "net_electricity_consumption": 7.0, "quadratic": 29.0,
+    }  # fmt: skip
+    assert all(np.asarray(v).dtype == np.float64 for v in raw.values())
+
+
+def test_score_keeps_the_batch_axes() -> None:
+    relative = {m: np.array([1.0, 2.0 + i]) for i, m in enumerate(cost.SCORE_METRICS)}
+    np.testing.assert_allclose(cost.score(relative), [1.0, 4.0])  # (2 + 3 + 4 + 5 + 6) / 5 for the second
+
+
+@pytest.mark.parametrize(
+    ("day", "expected_lf"),
+    [
+        (np.array([0.0, -1.0, 0.0]), 0.0),  # a day whose maximum is 0: its load factor counts as 0, not 1 - 0/0
+        (np.array([0.5, 1.0, 0.0]), 0.5),  # a maximum of exactly 1: 1 - 0.5 / 1
+    ],
+)
+def test_daily_load_factor_at_a_maximum_of_zero_and_one(day: np.ndarray, expected_lf: float) -> None:
+    reference = np.array([1.0, 2.0, 1.0])  # ramping 2, 1 - LF 1 - (4/3)/2 = 1/3, peaks 2, net 4 (no previous day)
+    ours = [np.abs(np.diff(day)).sum(), expected_lf, day.max(), day.max(), np.clip(day, 0, None).sum()]
+    ref = [2.0, 1 / 3, 2.0, 2.0, 4.0]
+    expected = np.mean([o / r for o, r in zip(ours, ref, strict=True)])
+    assert cost.day_relative_cost(day, reference, None, None) == pytest.approx(expected, rel=1e-12)
+
+
+def test_score_against_is_a_hundred_times_the_mean_of_the_five_ratios() -> None:
+    rng = np.random.default_rng(5)
+    ours, rbc = rng.uniform(20, 80, 60), rng.uniform(20, 80, 60)
+    a, b = cost.raw_costs(ours), cost.raw_costs(rbc)
+    expected = 100 * np.mean([a[m] / b[m] for m in cost.SCORE_METRICS])
+    assert cost.score_against(ours, {m: float(v) for m, v in b.items()}) == pytest.approx(expected, rel=1e-12)

@@ -15,6 +15,7 @@ from tclflex.aggregator.base import DayOutcome
 from tclflex.aggregator.filter import FilterAggregator
 from tclflex.aggregator.policy import PolicyLayout, plan_shift
 from tclflex.core.cost import day_relative_cost
+from tclflex.core.errors import ConfigError
 
 
 def test_daily_cost_by_hand() -> None:
@@ -72,3 +73,42 @@ def test_the_online_days_run_theta_plus_sigma_eps_and_learn_from_their_costs() -
     f = -np.array(costs)  # returns: mean -0.7, population std 0.1
     step = 0.2 / (2 * 0.1) * ((f[0] - f.mean()) * eps_used[0] + (f[1] - f.mean()) * eps_used[1])
     np.testing.assert_allclose(aggregator.theta, theta0 + step, rtol=1e-12)
+
+
+def test_antithetic_days_come_in_pairs_eps_and_minus_eps() -> None:
+    config = es.ESConfig(sigma=0.5, population=4, antithetic=True)
+    state, rng, drawn = es.init(np.zeros(2)), np.random.default_rng(2), []
+    for day in range(4):
+        theta_d, eps = es.ask(state, config, rng)
+        np.testing.assert_array_equal(theta_d, state.theta + 0.5 * eps)
+        drawn.append(eps)
+        state = es.tell(state, config, eps, float(day))
+    fresh = np.random.default_rng(2)
+    first, second = fresh.standard_normal(2), fresh.standard_normal(2)
+    np.testing.assert_array_equal(np.stack(drawn), np.stack([first, -first, second, -second]))
+
+
+def test_tell_counts_updates_across_generations_and_refuses_a_non_finite_return() -> None:
+    config = es.ESConfig(population=2)
+    state = es.init(np.zeros(1))
+    for day in range(3):  # one whole generation, then the first day of the next
+        state = es.tell(state, config, np.array([1.0]), float(day))
+    assert state.updates == 1 and len(state.returns) == 1
+    with pytest.raises(ConfigError, match=r"^the daily return must be finite, got nan$"):
+        es.tell(state, config, np.array([1.0]), float("nan"))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"learning_rate": 0.0}, r"^es\.learning_rate must be a finite number > 0, got 0\.0$"),
+        ({"learning_rate": -0.1}, r"^es\.learning_rate must be a finite number > 0, got -0\.1$"),
+        ({"sigma": 0.0}, r"^es\.sigma must be a finite number > 0, got 0\.0$"),
+        ({"sigma": -1.0}, r"^es\.sigma must be a finite number > 0, got -1\.0$"),
+        ({"population": 1}, r"^the ES population must be at least 2 \(and even when antithetic\)$"),
+        ({"population": 3, "antithetic": True}, r"^the ES population must be at least 2 \(and even when antithetic\)$"),
+    ],
+)
+def test_es_config_refuses_what_cannot_learn(kwargs: dict[str, Any], message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        es.ESConfig(**kwargs)
