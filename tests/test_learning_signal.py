@@ -75,6 +75,13 @@ def test_the_online_days_run_theta_plus_sigma_eps_and_learn_from_their_costs() -
     np.testing.assert_allclose(aggregator.theta, theta0 + step, rtol=1e-12)
 
 
+def test_init_holds_a_float_copy_of_theta() -> None:
+    given = np.array([1, 2])
+    state = es.init(given)
+    given[0] = 5
+    assert state.theta.dtype == np.float64 and state.theta.tolist() == [1.0, 2.0]
+
+
 def test_antithetic_days_come_in_pairs_eps_and_minus_eps() -> None:
     config = es.ESConfig(sigma=0.5, population=4, antithetic=True)
     state, rng, drawn = es.init(np.zeros(2)), np.random.default_rng(2), []

@@ -16,6 +16,7 @@ def test_cop_by_hand_and_held_at_its_limit() -> None:
     np.testing.assert_allclose(cop, [0.2 * (8 + KELVIN) / 22, 0.2 * (8 + KELVIN) / 27, COP_LIMIT, COP_LIMIT,
                                      COP_LIMIT], rtol=1e-14)  # fmt: skip
     assert carnot_cop(10.5, 0.2, 8.0) == pytest.approx(COP_LIMIT)  # 0.2 * 281.15 / 2.5 = 22.5 > 20
+    assert carnot_cop(70.0, 0.2, 8.0) == pytest.approx(0.2 * (8 + KELVIN) / 62, rel=1e-14)  # below 1, not held
 
 
 def test_gradient_matches_finite_differences_and_is_zero_where_held() -> None:
@@ -34,6 +35,6 @@ def test_gradient_matches_finite_differences_and_is_zero_where_held() -> None:
     np.testing.assert_array_equal(d_eta[~free], 0.0)
     np.testing.assert_array_equal(d_target[~free], 0.0)
     # by hand at one point: d/d eta = (T + K) / (T_out - T); d/dT = eta (T_out + K) / (T_out - T)^2
-    g_eta, g_target = carnot_cop_gradient([30], [0.2], [8])
-    assert g_eta[0] == pytest.approx((8 + KELVIN) / 22, rel=1e-14)
-    assert g_target[0] == pytest.approx(0.2 * (30 + KELVIN) / 22**2, rel=1e-14)
+    g_eta, g_target = carnot_cop_gradient([30, 70], [0.2, 0.2], [8, 8])  # the second: a COP below 1, not held
+    np.testing.assert_allclose(g_eta, [(8 + KELVIN) / 22, (8 + KELVIN) / 62], rtol=1e-14)
+    np.testing.assert_allclose(g_target, [0.2 * (30 + KELVIN) / 22**2, 0.2 * (70 + KELVIN) / 62**2], rtol=1e-14)

@@ -84,8 +84,9 @@ def test_hand_computed_solutions() -> None:
     sol = solve(one_tank([1.0, -0.5], lo=-100, hi=100, x0=50, cap=100), "active-set")
     m, eps = 0.25, 1e-6
     np.testing.assert_allclose(sol.u_kwh[0, :, 0], np.array([1.0, -0.5]) * m / (m * m + eps), rtol=1e-12)
-    # the device bound: asking for 10 kWh of electricity (40 kWh thermal) with 8 kWh of headroom
-    sol = solve(one_tank([10.0], lo=-5, hi=8, x0=0, cap=100), "active-set")
+    # the device bound: asking for 10 kWh of electricity (40 kWh thermal) with 8 kWh of headroom; the default
+    # solver is the active-set one
+    sol = solve(one_tank([10.0], lo=-5, hi=8, x0=0, cap=100))
     assert sol.u_kwh[0, 0, 0] == pytest.approx(8.0, abs=1e-12)
     # the tank bound: 30 kWh thermal asked, 20 kWh of room left in the tank
     sol = solve(one_tank([7.5], lo=-50, hi=50, x0=80, cap=100), "active-set")
