@@ -44,7 +44,7 @@ bench: $(BIN)/python
 	$(BIN)/python benchmarks/bench_qp.py
 	$(BIN)/python benchmarks/bench_scheme.py
 
-# mutation testing of the core (pyproject's [tool.mutmut]; about 7 minutes on 2 cores): the scores per module
+# mutation testing of the core (pyproject's [tool.mutmut]; about 17 minutes on 2 cores): the scores per module
 # and the survivors that tests/mutation_equivalent.txt does not explain (exit 1 while there are any)
 mutation: $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[dev,mutation]'
