@@ -121,6 +121,8 @@ def test_hourly_gain_by_hand(zone1: District) -> None:
     np.testing.assert_array_equal(start[:-24], initial_theta(PolicyLayout(2, 9), training))
     with pytest.raises(ConfigError, match="hourly_gain"):
         RunConfig(hourly_gain=True, es_same_day_offline=True)
+    with pytest.raises(ConfigError, match="es_hindsight and es_same_day_offline"):
+        RunConfig(es_hindsight=True, es_same_day_offline=True)
 
 
 def test_flexibility_apportioning_by_hand() -> None:

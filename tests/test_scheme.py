@@ -126,3 +126,61 @@ def test_same_day_offline_es(zone1: District) -> None:
     assert not np.allclose(a.omega, 1 / 25)  # one update per day, from 4 same-day rollouts
     with pytest.raises(ConfigError, match="training_data"):
         run_scheme(zone1, hours, config, 1, _training(1))
+
+
+def test_hindsight_replays_the_day_as_it_happened(zone1: District) -> None:
+    """The hindsight ES's replay of a day with the policy the online pass ran that day gives the online day
+    again, hour by hour (the same start states, forecasts, kappa and the previous hour's load), while theta and
+    kappa learn from day to day; each perturbation is theta + sigma eps."""
+    from tclflex.aggregator.base import AggregatorContext
+    from tclflex.aggregator.es import ESConfig
+    from tclflex.aggregator.filter import FilterAggregator
+    from tclflex.aggregator.policy import PolicyLayout, initial_theta_from_share
+    from tclflex.forecast.base import PersistenceForecaster
+    from tclflex.scheme.loop import LocalBuildings, run_closed_loop
+    from tclflex.scheme.offline_es import HindsightDays
+    from tclflex.scheme.parts import building_controllers
+    from tclflex.scheme.tracking import true_parameters
+    from tclflex.sim import simulate
+    from tclflex.sim.policies import rbc_actions
+
+    hours = slice(4000, 4000 + 24 * 3)
+    rng = np.random.default_rng(4)
+    controllers = building_controllers(zone1, BuildingsConfig(), 12, true_parameters(zone1), rng)
+    forecaster = PersistenceForecaster(zone1.data)
+    rbc = simulate(zone1, rbc_actions(zone1.data.hour[hours], zone1.n_buildings), start=hours.start)
+    rbc_net = rbc.district_net_kwh[0]
+    layout = PolicyLayout(12, zone1.n_buildings)
+    context = AggregatorContext(zone1.n_buildings, 12, hours.stop - hours.start, 1, _training(1))
+    assert context.training_share_kwh is not None
+    theta0 = initial_theta_from_share(layout, context.training_share_kwh)
+    es_config = ESConfig(learning_rate=0.01, sigma=0.01, population=4, antithetic=True)
+    replays: list[np.ndarray] = []
+    day_costs: list[float] = []
+
+    class Recording(HindsightDays):
+        def evaluate_day(self, state, rng, kappa):  # type: ignore[no-untyped-def]
+            again = self.replay([state.theta])
+            replays.append(again.district_net_kwh[0])
+            day_costs.append(float(again.daily_relative_cost[0, 0]))  # its ramp from the hour before the day too
+            twin = np.random.default_rng()
+            twin.bit_generator.state = rng.bit_generator.state
+            eps = twin.standard_normal(state.theta.shape)  # the first pair's eps, as the ES will draw it
+            pair = [state.theta + 0.01 * eps, state.theta - 0.01 * eps]
+            expected = -self.replay(pair).daily_relative_cost[:, 0]
+            new_state, returns = super().evaluate_day(state, rng, kappa)
+            np.testing.assert_allclose(returns[:2], expected, rtol=1e-12)
+            assert returns[0] != returns[1]
+            return new_state, returns
+
+    evaluator = Recording(zone1, hours, forecaster, rbc_net, layout, controllers.config, es_config,
+                          controllers.parameters)  # fmt: skip
+    aggregator = FilterAggregator(layout, theta0, es_config, np.random.default_rng(9), day_evaluator=evaluator)
+    buildings = LocalBuildings(zone1, controllers, forecaster, hours)
+    trace = run_closed_loop(buildings, hours, aggregator, reference_net_kwh=rbc_net)
+    np.testing.assert_allclose(np.concatenate(replays), trace.district_net_kwh[0], rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(day_costs, trace.daily_relative_cost[0], rtol=1e-9)
+    assert trace.policy_by_day is not None
+    assert not np.array_equal(trace.policy_by_day[0], theta0) and not np.array_equal(*trace.policy_by_day[:2])
+    kappa = trace.buildings.parameters_by_day if trace.buildings is not None else None
+    assert kappa is not None and not np.array_equal(kappa[0], kappa[1])  # the buildings learn kappa meanwhile

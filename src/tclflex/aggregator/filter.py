@@ -4,7 +4,7 @@ Each day the aggregator runs theta + sigma eps (a fresh eps, ``es.ask``) and, af
 day's return F_d = -(the day's cost relative to the RBC) (``es.tell``); every N days theta moves (Eq. (2)).
 Beyond the paper, a :class:`DayEvaluator` can take over the learning: the online pass then runs the unperturbed
 theta and, after each day, the evaluator moves theta from returns it measures itself (the same-day rollouts of
-``scheme.offline_es``).
+``scheme.offline_es``: on a training day, or the run's own day replayed in hindsight).
 """
 
 from __future__ import annotations
@@ -21,7 +21,11 @@ from tclflex.core.types import FloatArray
 
 
 class DayEvaluator(Protocol):
-    """Moves theta after each online day from returns it measures itself (``scheme.offline_es.SameDayRollouts``)."""
+    """Moves theta after each online day from returns it measures itself (``scheme.offline_es``)."""
+
+    def start_day(self, observation: HourObservation, previous_net_kwh: float | None) -> None:
+        """The first hour of a run day: its observation and the metered district load of the hour before."""
+        ...
 
     def evaluate_day(
         self, state: es.ESState, rng: np.random.Generator, kappa: ModelParameters
@@ -57,6 +61,7 @@ class FilterAggregator:
         self.needs_flexibility = flexibility
         self.day_evaluator = day_evaluator
         self._theta_day, self._eps_day = self.state.theta, np.zeros_like(self.state.theta)
+        self._last_net_kwh: float | None = None  # the district's metered load of the last hour (scenario 0)
 
     @property
     def theta(self) -> FloatArray:
@@ -66,6 +71,8 @@ class FilterAggregator:
     def start_hour(self, observation: HourObservation) -> None:
         """At the first hour of each run day: the day's theta, perturbed by a fresh eps with the online ES."""
         if observation.run_hour % 24 == 0:
+            if self.day_evaluator is not None:
+                self.day_evaluator.start_day(observation, self._last_net_kwh)
             if self.es_config is not None and self.day_evaluator is None:
                 self._theta_day, self._eps_day = es.ask(self.state, self.es_config, self.rng)
             else:
@@ -87,7 +94,7 @@ class FilterAggregator:
         return self.requests(observation)
 
     def record(self, district_net_kwh: FloatArray) -> None:
-        pass
+        self._last_net_kwh = float(district_net_kwh[0])
 
     def end_of_day(self, outcome: DayOutcome) -> None:
         if self.day_evaluator is not None:

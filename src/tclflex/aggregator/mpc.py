@@ -292,6 +292,7 @@ class MpcAggregator:
 
     def record(self, district_net_kwh: FloatArray) -> None:
         self.planner.record(float(district_net_kwh[0]))
+        self.fallback.record(district_net_kwh)
 
     def end_of_day(self, outcome: DayOutcome) -> None:
         self.fallback.end_of_day(outcome)

@@ -1,4 +1,4 @@
-"""Evolution-strategy rollouts on the same day in parallel scenarios, offline (a switch, off in the paper's setup).
+"""Evolution-strategy rollouts on the same day in parallel scenarios (switches, off in the paper's setup).
 
 The paper's ES perturbs the policy online, one perturbation per day, so the N returns of an update come from N
 different days and differ mostly by the days, not by the perturbations. With this switch the online pass runs
@@ -8,6 +8,12 @@ as N parallel scenarios of the simulator (common random numbers): the returns th
 perturbations. A "shadow" scenario runs the unperturbed policy through the training days one after the other;
 each day the N perturbed scenarios start from the shadow's tank states. Their building controllers use the
 online buildings' current kappa, frozen. The training district's days are used in a cycle.
+
+Beyond that, :class:`HindsightDays` evaluates the N perturbations on the run's own day, once it has ended: the day
+is replayed from the states it started from (the tanks' charge observed at its first hour, the district load of
+the hour before) with each perturbed policy, as N parallel scenarios of the run's district, with the forecasts the
+buildings made that day and the buildings' kappa as it stands at the day's end. Everything it reads was metered
+by the end of the day: no data of a later hour.
 """
 
 from __future__ import annotations
@@ -15,15 +21,16 @@ from __future__ import annotations
 import numpy as np
 
 from tclflex.aggregator import es
+from tclflex.aggregator.base import HourObservation
 from tclflex.aggregator.filter import ScenarioFilter
 from tclflex.aggregator.policy import PolicyLayout
 from tclflex.control.building import BuildingControllers, ControllerConfig
 from tclflex.control.parameters import ModelParameters
 from tclflex.core.types import FloatArray
 from tclflex.data import DistrictData
-from tclflex.forecast.base import no_storage_net_kwh
+from tclflex.forecast.base import Forecaster, no_storage_net_kwh
 from tclflex.forecast.registry import make_forecaster
-from tclflex.scheme.loop import LocalBuildings, run_closed_loop
+from tclflex.scheme.loop import LocalBuildings, Trace, run_closed_loop
 from tclflex.sim import District, build_district, simulate
 from tclflex.sim.policies import rbc_actions
 
@@ -31,6 +38,33 @@ from tclflex.sim.policies import rbc_actions
 def training_district(data: DistrictData) -> District:
     """The odd months of the data concatenated, a district of its own (devices autosized on those hours)."""
     return build_district(data.take_hours(np.flatnonzero(data.month % 2 == 1)))
+
+
+def frozen_controllers(
+    district: District, config: ControllerConfig, kappa: ModelParameters, n_scen: int
+) -> BuildingControllers:
+    """The district's controllers for ``n_scen`` scenarios at once, with ``kappa`` (B rows) and no learning."""
+    cfg = ControllerConfig(horizon_h=config.horizon_h, eps=config.eps, solver=config.solver, learn=False)
+    return BuildingControllers(
+        np.tile(district.nominal_power_kw, (n_scen, 1)),
+        np.tile(district.has_tank, (n_scen, 1)),
+        ModelParameters(np.tile(kappa.values, (n_scen, 1))),
+        cfg,
+    )
+
+
+def perturbations(
+    state: es.ESState, config: es.ESConfig, rng: np.random.Generator
+) -> tuple[list[FloatArray], list[FloatArray]]:
+    """The N perturbed policies theta + sigma eps of one update and their eps (in pairs where antithetic)."""
+    thetas, noise = [], []
+    probe = state
+    for _ in range(config.population):
+        theta, eps = es.ask(probe, config, rng)
+        noise.append(eps)
+        probe = es.ESState(probe.theta, (*probe.noise, eps), (*probe.returns, 0.0), probe.updates)
+        thetas.append(theta)
+    return thetas, noise
 
 
 class SameDayRollouts:
@@ -59,22 +93,13 @@ class SameDayRollouts:
         self.shadow_soc = np.zeros((district.n_buildings, 2))
         self.shadow_prev: float | None = None
 
+    def start_day(self, observation: HourObservation, previous_net_kwh: float | None) -> None:
+        """Nothing: the offline days start from the shadow scenario's states."""
+
     def _controllers(self, kappa: ModelParameters, n_scen: int) -> BuildingControllers:
-        d = self.district
-        cfg = ControllerConfig(
-            horizon_h=self.controller_config.horizon_h,
-            eps=self.controller_config.eps,
-            solver=self.controller_config.solver,
-            learn=False,
-        )
         values = kappa.values.copy()
-        values[:, [2, 5]] = d.capacity_kwh  # the buildings know the ratio to their own capacity, not this district's
-        return BuildingControllers(
-            np.tile(d.nominal_power_kw, (n_scen, 1)),
-            np.tile(d.has_tank, (n_scen, 1)),
-            ModelParameters(np.tile(values, (n_scen, 1))),
-            cfg,
-        )
+        values[:, [2, 5]] = self.district.capacity_kwh  # the ratio to their own capacity, not this district's
+        return frozen_controllers(self.district, self.controller_config, ModelParameters(values), n_scen)
 
     def evaluate_day(
         self, state: es.ESState, rng: np.random.Generator, kappa: ModelParameters
@@ -83,13 +108,8 @@ class SameDayRollouts:
         cfg = self.es_config
         d = self.district
         n_b = d.n_buildings
-        thetas, noise = [state.theta], []
-        probe = state
-        for _ in range(cfg.population):
-            theta, eps = es.ask(probe, cfg, rng)
-            noise.append(eps)
-            probe = es.ESState(probe.theta, (*probe.noise, eps), (*probe.returns, 0.0), probe.updates)
-            thetas.append(theta)
+        perturbed, noise = perturbations(state, cfg, rng)
+        thetas = [state.theta, *perturbed]
         n_scen = len(thetas)
         start = 24 * self.day
         before = (self.shadow_prev, float(self.rbc_net[start - 1])) if self.shadow_prev is not None else None
@@ -115,4 +135,85 @@ class SameDayRollouts:
         self.day += 1
         if self.day >= self.n_days:  # a new cycle through the training days starts from empty tanks
             self.day, self.shadow_soc, self.shadow_prev = 0, np.zeros((n_b, 2)), None
+        return state, returns
+
+
+class HindsightDays:
+    """The hindsight evaluator (see the module docstring): after each day of the run, its N perturbations replayed
+    on that day, from its start, in parallel scenarios; theta moves once a day (``es.tell`` on the N returns).
+
+    The replay is the day as it happened but for the policy: the same tank states at its start, the same
+    forecasts, the same kappa (the buildings update theirs at the end of each run day, so a day runs on the kappa
+    of the day before's end), the same district load before it; the unperturbed theta replayed gives the online
+    day again.
+
+    Args:
+        district: the run's district; hours: the run's hours.
+        forecaster: the run's forecaster (its forecasts for the day's hours are the ones the buildings made).
+        reference_net_kwh: (N,) the RBC's district load over the run's hours (the returns are relative to it).
+        initial_parameters: the buildings' kappa at the start of the run.
+        known_from_hour: the first hour whose no-storage demand the aggregator knows (the run's first).
+    """
+
+    def __init__(
+        self,
+        district: District,
+        hours: slice,
+        forecaster: Forecaster,
+        reference_net_kwh: FloatArray,
+        layout: PolicyLayout,
+        controller_config: ControllerConfig,
+        es_config: es.ESConfig,
+        initial_parameters: ModelParameters,
+        *,
+        flexibility: bool = False,
+        known_from_hour: int | None = None,
+    ) -> None:
+        self.district, self.start, self.stop = district, hours.start, hours.stop
+        self.forecaster = forecaster
+        self.reference_net_kwh = np.asarray(reference_net_kwh, dtype=np.float64)
+        self.layout, self.controller_config, self.es_config = layout, controller_config, es_config
+        self.flexibility = flexibility
+        self.known = hours.start if known_from_hour is None else known_from_hour
+        self._kappa = initial_parameters  # what the buildings run the current day on
+        self._day: tuple[int, FloatArray, float | None] | None = None  # the day's first run hour, its states
+
+    def start_day(self, observation: HourObservation, previous_net_kwh: float | None) -> None:
+        """The states the day starts from: the tanks' charge now (one scenario) and the last metered hour's load."""
+        soc_kwh = np.asarray(observation.soc_fraction)[0] * self.district.capacity_kwh
+        self._day = (observation.run_hour, soc_kwh, previous_net_kwh)
+
+    def replay(self, thetas: list[FloatArray]) -> Trace:
+        """The day begun at the last ``start_day``, replayed with each policy of ``thetas`` as a scenario."""
+        if self._day is None:
+            raise ValueError("a replay needs the day's start (start_day)")
+        first, soc_kwh, previous = self._day
+        n_scen = len(thetas)
+        begin = self.start + first
+        day = slice(begin, min(begin + 24, self.stop))
+        ref = self.reference_net_kwh[first : first + day.stop - day.start]
+        before = (previous, float(self.reference_net_kwh[first - 1])) if previous is not None and first > 0 else None
+        buildings = LocalBuildings(
+            self.district,
+            frozen_controllers(self.district, self.controller_config, self._kappa, n_scen),
+            self.forecaster,
+            day,
+            n_scenarios=n_scen,
+            initial_soc_kwh=np.tile(soc_kwh, (n_scen, 1, 1)),
+            known_from_hour=self.known,
+            meter=False,
+        )
+        policies = ScenarioFilter(self.layout, thetas, flexibility=self.flexibility)
+        return run_closed_loop(buildings, day, policies, reference_net_kwh=ref, before=before)
+
+    def evaluate_day(
+        self, state: es.ESState, rng: np.random.Generator, kappa: ModelParameters
+    ) -> tuple[es.ESState, FloatArray]:
+        """Replay the day just ended with N perturbations of theta; the updated state and the N returns.
+        ``kappa``: the buildings' parameters at the day's end (the next day's)."""
+        thetas, noise = perturbations(state, self.es_config, rng)
+        returns = -self.replay(thetas).daily_relative_cost[:, 0]
+        for eps, value in zip(noise, returns, strict=True):
+            state = es.tell(state, self.es_config, eps, float(value))
+        self._kappa, self._day = kappa, None
         return state, returns

@@ -43,6 +43,7 @@ class SchemeRun:
         daily_relative_cost: (D,) each day's cost relative to the RBC on that day (the return is its negative).
         score_so_far: (D,) the pass's score (x 100) over the hours up to the end of each day.
         theta: the aggregator's final policy (unperturbed).
+        policy_by_day: (D, P) its policy after each day's learning (the filter's; None for the other aggregators).
         omega: the final filter taps; phi: the final apportioning (on the simplex).
         parameter_error: (D', 7) mean relative error of kappa at each daily update (buildings that have it).
         clipped_energy_share: share of the tank energy asked for that the physics did not deliver.
@@ -68,6 +69,7 @@ class SchemeRun:
     time_split: dict[str, float] = field(default_factory=dict)
     lp_failures: int = 0
     lp_simplex_iterations: int = 0
+    policy_by_day: FloatArray | None = None
 
 
 def training_net_demand(full_data_net_kwh: FloatArray, month: NDArray[np.int64]) -> FloatArray:
@@ -103,11 +105,12 @@ def run_scheme(
     truth = true_parameters(district)
     controllers = building_controllers(district, config.buildings, config.horizon_h, truth, kappa_rng)
     context = AggregatorContext(n_build, config.horizon_h, n, 1, training_net_kwh)
-    aggregator = make_aggregator(
-        config, context, es_rng, controllers.config, training_data, district=district, hours=hours
-    )
     forecaster = make_forecaster(config.forecaster, district.data, training_data, weights=config.forecast_weights)
     rbc_net = simulate(district, rbc_actions(district.data.hour[hours], n_build), start=hours.start).district_net_kwh[0]
+    aggregator = make_aggregator(
+        config, context, es_rng, controllers.config, training_data, district=district, hours=hours,
+        forecaster=forecaster, reference_net_kwh=rbc_net, initial_parameters=controllers.parameters,
+    )  # fmt: skip
     buildings = LocalBuildings(district, controllers, forecaster, hours)
     trace = run_closed_loop(buildings, hours, aggregator, reference_net_kwh=rbc_net, score_days=True, progress=progress)
     net = trace.district_net_kwh[0]
@@ -143,4 +146,5 @@ def run_scheme(
         actions=applied,
         lp_failures=planner.failures if planner is not None else 0,
         lp_simplex_iterations=planner.simplex_iterations if planner is not None else 0,
+        policy_by_day=trace.policy_by_day,
     )

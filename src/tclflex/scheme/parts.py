@@ -20,8 +20,9 @@ from tclflex.control.parameters import AdagradConfig, ModelParameters
 from tclflex.core.errors import ConfigError
 from tclflex.core.types import FloatArray
 from tclflex.data import DistrictData
+from tclflex.forecast.base import Forecaster
 from tclflex.scheme.config import BuildingsConfig, RunConfig
-from tclflex.scheme.offline_es import SameDayRollouts, training_district
+from tclflex.scheme.offline_es import HindsightDays, SameDayRollouts, training_district
 from tclflex.scheme.tracking import controllers_for
 from tclflex.sim import District, simulate
 from tclflex.sim.evaluate import rbc_raw_costs
@@ -97,10 +98,15 @@ def make_aggregator(
     *,
     district: District | None = None,
     hours: slice | None = None,
+    forecaster: Forecaster | None = None,
+    reference_net_kwh: FloatArray | None = None,
+    initial_parameters: ModelParameters | None = None,
 ) -> Aggregator:
     """The aggregator ``config.aggregator`` names, with its ES (``rng``) and, for the ``mpc`` and the same-day
     rollouts, the district of the training months (``training_data``, the zone's full data); the ``oracle``
-    plans the run's ``hours`` of the ``district`` with perfect foresight."""
+    plans the run's ``hours`` of the ``district`` with perfect foresight; the hindsight ES replays the run's days
+    of the ``district`` with its ``forecaster`` and the buildings' kappa (from ``initial_parameters``) against the
+    RBC's load (``reference_net_kwh``)."""
     if ":" in config.aggregator:
         return user_aggregator(config.aggregator, context)
     if config.aggregator == "oracle":
@@ -112,7 +118,16 @@ def make_aggregator(
     theta = initial_theta_from_share(layout, context.training_share_kwh)
     if config.es_same_day_offline and config.apportion != "fixed":
         raise ConfigError("es_same_day_offline rollouts use the paper's fixed apportioning only")
-    evaluator = None
+    evaluator: SameDayRollouts | HindsightDays | None = None
+    if config.es_enabled and config.es_hindsight:
+        if district is None or hours is None or forecaster is None or reference_net_kwh is None:
+            raise ConfigError("es_hindsight needs the run's district, hours, forecaster and reference load")
+        if initial_parameters is None:
+            raise ConfigError("es_hindsight needs the buildings' initial kappa")
+        evaluator = HindsightDays(
+            district, hours, forecaster, reference_net_kwh, layout, controller_config, config.es,
+            initial_parameters, flexibility=config.apportion == "flexibility" or config.aggregator == "mpc",
+        )  # fmt: skip
     if config.es_enabled and config.es_same_day_offline:
         if training_data is None:
             raise ConfigError("es_same_day_offline needs the zone's full data (training_data)")
