@@ -65,7 +65,8 @@ class RunConfig:
             (``tclflex.scheme.offline_es``); off in the paper's setup.
         es_hindsight: beyond the paper: after each day of the run, evaluate the N perturbations of an update on
             that day, replayed from its start in parallel scenarios (``offline_es.HindsightDays``), while the
-            online pass runs the unperturbed policy; theta moves once a day.
+            online pass runs the unperturbed policy; theta moves every ``es_hindsight_days`` days.
+        es_hindsight_days: K, the days of replays (``es.population`` perturbations each) one hindsight update pools.
         apportion: ``fixed`` (the paper's time-invariant Phi, Eq. (1c)) or ``flexibility`` (beyond the paper: Phi
             weighted each hour by what each building's tanks can still absorb or release, ``plan_requests``).
         aggregator: ``filter`` (the paper's Eqs. (1a)-(1c)), ``mpc`` (beyond the paper: a receding-horizon LP
@@ -89,6 +90,7 @@ class RunConfig:
     es_enabled: bool = True
     es_same_day_offline: bool = False
     es_hindsight: bool = False
+    es_hindsight_days: int = 1
     apportion: Literal["fixed", "flexibility"] = "fixed"
     aggregator: str = "filter"
     mpc_horizon_h: int = 48
@@ -111,6 +113,7 @@ class RunConfig:
                               f"your own); got {self.aggregator!r}")  # fmt: skip
         if self.mpc_horizon_h < self.horizon_h:
             raise ConfigError(f"mpc_horizon_h must be at least horizon_h ({self.horizon_h}), got {self.mpc_horizon_h}")
+        check_number("es_hindsight_days", self.es_hindsight_days, low=1, high=366)
         if self.es_hindsight and self.es_same_day_offline:
             raise ConfigError("es_hindsight and es_same_day_offline are two ways to evaluate the ES; choose one")
         if self.hourly_gain and self.es_same_day_offline:

@@ -18,6 +18,8 @@ by the end of the day: no data of a later hour.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from tclflex.aggregator import es
@@ -26,6 +28,7 @@ from tclflex.aggregator.filter import ScenarioFilter
 from tclflex.aggregator.policy import PolicyLayout
 from tclflex.control.building import BuildingControllers, ControllerConfig
 from tclflex.control.parameters import ModelParameters
+from tclflex.core.errors import ConfigError
 from tclflex.core.types import FloatArray
 from tclflex.data import DistrictData
 from tclflex.forecast.base import Forecaster, no_storage_net_kwh
@@ -152,6 +155,8 @@ class HindsightDays:
         forecaster: the run's forecaster (its forecasts for the day's hours are the ones the buildings made).
         reference_net_kwh: (N,) the RBC's district load over the run's hours (the returns are relative to it).
         initial_parameters: the buildings' kappa at the start of the run.
+        days_per_update: K, the days whose replays one update pools (N perturbations a day, each day's returns
+            less their mean, so that the days' differences cancel): theta moves every K days.
         known_from_hour: the first hour whose no-storage demand the aggregator knows (the run's first).
     """
 
@@ -167,12 +172,16 @@ class HindsightDays:
         initial_parameters: ModelParameters,
         *,
         flexibility: bool = False,
+        days_per_update: int = 1,
         known_from_hour: int | None = None,
     ) -> None:
+        if days_per_update < 1:
+            raise ConfigError(f"the days pooled per update must be at least 1, got {days_per_update}")
         self.district, self.start, self.stop = district, hours.start, hours.stop
         self.forecaster = forecaster
         self.reference_net_kwh = np.asarray(reference_net_kwh, dtype=np.float64)
         self.layout, self.controller_config, self.es_config = layout, controller_config, es_config
+        self.pooled = replace(es_config, population=es_config.population * days_per_update)  # what an update pools
         self.flexibility = flexibility
         self.known = hours.start if known_from_hour is None else known_from_hour
         self._kappa = initial_parameters  # what the buildings run the current day on
@@ -213,7 +222,7 @@ class HindsightDays:
         ``kappa``: the buildings' parameters at the day's end (the next day's)."""
         thetas, noise = perturbations(state, self.es_config, rng)
         returns = -self.replay(thetas).daily_relative_cost[:, 0]
-        for eps, value in zip(noise, returns, strict=True):
-            state = es.tell(state, self.es_config, eps, float(value))
+        for eps, value in zip(noise, returns - returns.mean(), strict=True):  # the day's own baseline
+            state = es.tell(state, self.pooled, eps, float(value))
         self._kappa, self._day = kappa, None
         return state, returns
