@@ -123,11 +123,17 @@ def test_the_lagged_filler_leaves_a_full_forecast_alone(zone1) -> None:  # type:
         np.testing.assert_array_equal(wrapped.outdoor_temperature_c(hour, 24), inner.outdoor_temperature_c(hour, 24))
     with pytest.raises(ConfigError, match="lags must be positive"):
         LaggedBeyondHorizon(inner, data, data, (24, 0))
-    with pytest.raises(ConfigError, match="the data the district was taken from"):
-        from tclflex.data.protocol import protocol_data
+    LaggedBeyondHorizon(inner, data, data, (1,))  # a lag of one hour is a lag
+    from tclflex.data.protocol import protocol_data
 
-        test_split = protocol_data(data, "test-split")
-        LaggedBeyondHorizon(OracleForecaster(data), data, test_split, (24,))
+    test_split = protocol_data(data, "test-split")
+    with pytest.raises(ConfigError, match=r"^the lagged forecaster needs the data the district was taken from$"):
+        LaggedBeyondHorizon(OracleForecaster(test_split), test_split, test_split.take_hours(np.arange(100)), (24,))
+    last_source = int(test_split.hours_in_source.max())
+    short = data.take_hours(np.arange(last_source))  # one hour short of the test split's last source hour
+    with pytest.raises(ConfigError, match="the data the district was taken from"):
+        LaggedBeyondHorizon(OracleForecaster(test_split), test_split, short, (24,))
+    LaggedBeyondHorizon(OracleForecaster(test_split), test_split, data.take_hours(np.arange(last_source + 1)), (24,))
 
 
 def test_the_lagged_filler_at_the_run_ends(zone1) -> None:  # type: ignore[no-untyped-def]
@@ -143,6 +149,9 @@ def test_the_lagged_filler_at_the_run_ends(zone1) -> None:  # type: ignore[no-un
             return out
 
     wrapped = LaggedBeyondHorizon(LeadZero(data), data, data, (2,))
+    first = wrapped.net_demand_kwh(0, 4)  # leads 1, 2 from rows -1, 0 (-> 0), 3 from row -1 (-> 0)
+    np.testing.assert_array_equal(first[:, 1:], idle[[0, 0, 0]].T)
+    np.testing.assert_array_equal(wrapped.net_demand_kwh(-5, 4), first)  # an hour before the data: its first
     net = wrapped.net_demand_kwh(1, 5)  # leads 1, 2 from 2 h before (rows -1 -> 0 and 1), 3, 4 from 4 h before
     np.testing.assert_array_equal(net[:, 1:], idle[[0, 1, 0, 1]].T)
     last = data.n_hours - 1
@@ -211,3 +220,22 @@ def test_weekly_beyond_the_horizon_on_the_test_split() -> None:
     np.testing.assert_array_equal(again.thermal_loads_kwh(hour, 30)[:, 2:], loads[:, 2:])
     with pytest.raises(ConfigError, match="lags"):
         LaggedBeyondHorizon(TwoHours(test_split), test_split, full, ())
+
+
+def test_yesterday_beyond_the_horizon_in_a_splits_own_hours() -> None:
+    """On the test split with its own data as the history, the filler looks up the split's own hours (the day
+    before a month's first day is the previous even month's last day)."""
+    from tclflex.data.protocol import protocol_data
+
+    test_split = protocol_data(load_zone(1), "test-split")
+
+    class ThreeHours(OracleForecaster):
+        def net_demand_kwh(self, hour: int, horizon: int) -> np.ndarray:
+            out = super().net_demand_kwh(hour, horizon)
+            out[:, 3:] = np.nan
+            return out
+
+    hour = 28 * 24 + 5  # April 1st, 05:00 in the split's hours (after February's 28 days)
+    net = YesterdayBeyondHorizon(ThreeHours(test_split), test_split).net_demand_kwh(hour, 24)
+    idle = no_storage_net_kwh(test_split)
+    np.testing.assert_array_equal(net[:, 3:], idle[hour + 3 - 24 : hour].T)

@@ -144,9 +144,17 @@ def test_mpc_configuration_errors(zone1) -> None:  # type: ignore[no-untyped-def
     training = training_net_demand(no_storage_net_kwh(data), data.month)
     with pytest.raises(ConfigError, match="training_data"):
         run_scheme(district, slice(0, 24), RunConfig(es_enabled=False, aggregator="mpc"), 0, training)
-    with pytest.raises(ConfigError, match="seq2seq\\+yesterday"):
+    with pytest.raises(ConfigError, match=r"^the mpc aggregator needs 48 h of net-demand forecasts; seq2seq has "
+                       r"fewer \(use seq2seq\+yesterday or seq2seq\+weekly\)$"):  # fmt: skip
         run_scheme(district, slice(100, 124), RunConfig(forecaster="seq2seq", es_enabled=False, aggregator="mpc"),
                    0, training, training_data=data)  # fmt: skip
+    _, ref = district, zone1[2]
+    planner = RecedingHorizonPlanner(48, ref)
+    planner.record(1.0)
+    with pytest.raises(ConfigError, match=r"^plan\(5\) after 1 recorded hours$"):
+        planner.plan(5, *_batteries(district, np.zeros((district.n_buildings, 2))))
+    with pytest.raises(ConfigError, match=r"^a run needs at least 2 hours, got 1$"):
+        RecedingHorizonPlanner(1, ref)
 
 
 def test_window_lp_stays_feasible_when_a_forecast_exceeds_the_device(zone1) -> None:  # type: ignore[no-untyped-def]
@@ -179,11 +187,11 @@ def test_basis_carry_maps_by_meaning_and_fills_the_new_hour() -> None:
     )
     inf = np.inf
     fixed = _nonbasic_at_bounds(
-        np.array([_LOWER, _UPPER, _ZERO, _BASIC, _ZERO]),
-        np.array([-inf, 0.0, 1.0, -inf, -inf]),
-        np.array([5.0, inf, 2.0, inf, inf]),
-    )
-    np.testing.assert_array_equal(fixed, [_UPPER, _LOWER, _LOWER, _BASIC, _ZERO])
+        np.array([_LOWER, _UPPER, _ZERO, _BASIC, _ZERO, _UPPER, _LOWER, _BASIC]),
+        np.array([-inf, 0.0, 1.0, -inf, -inf, 0.0, 0.0, 0.0]),
+        np.array([5.0, inf, 2.0, inf, inf, 1.0, 1.0, 1.0]),
+    )  # a status the bounds allow is kept: at an upper or lower bound that is finite, basic
+    np.testing.assert_array_equal(fixed, [_UPPER, _LOWER, _LOWER, _BASIC, _ZERO, _UPPER, _LOWER, _BASIC])
 
 
 def test_mpc_pass_reports_its_lps_in_result_json(tmp_path) -> None:  # type: ignore[no-untyped-def]
@@ -198,3 +206,50 @@ def test_mpc_pass_reports_its_lps_in_result_json(tmp_path) -> None:  # type: ign
     assert mpc["mpc_lp"]["failed_hours"] == 0 and mpc["mpc_lp"]["simplex_iterations"] > 0
     assert json.loads((tmp_path / job.key / "result.json").read_text())["mpc_lp"] == mpc["mpc_lp"]
     assert "mpc_lp" not in run_job(job, RunConfig(es_enabled=False), None, None)
+
+
+def test_cost_reference_by_hand() -> None:
+    """The RBC's figures the LP divides by: per hour for the ramping and the consumption, per run for the rest."""
+    rbc = np.tile([1.0, 3.0], 24)  # 48 hours alternating 1 and 3 kWh
+    ref = CostReference.from_rbc_load(rbc)
+    assert ref.ramping_per_h == pytest.approx(47 * 2.0 / 48, rel=1e-12)
+    assert ref.consumption_per_h == pytest.approx(2.0, rel=1e-12)
+    assert ref.daily_peak == pytest.approx(3.0) and ref.peak == pytest.approx(3.0)
+    assert ref.one_minus_load_factor == pytest.approx(1 - 2.0 / 3.0, rel=1e-12)
+
+
+def test_lp_columns_and_rows_each_stand_for_one_thing(zone1) -> None:  # type: ignore[no-untyped-def]
+    """The warm start maps the last optimum by what each column and row stands for: every key unique, one per
+    column and row, at the run's first hour (day 0, block 0, no metered hour) and later."""
+    _, district, ref = zone1
+    planner = RecedingHorizonPlanner(24 * 40, ref)
+    for i in range(3):
+        assert planner.plan(i, *_batteries(district, np.full((district.n_buildings, 2), 0.2), HOUR + i)) is not None
+        assert planner._basis is not None
+        (cols, rows), col_status, row_status = planner._basis
+        assert np.unique(cols).size == cols.size == col_status.size == planner._highs.getNumCol()
+        assert np.unique(rows).size == rows.size == row_status.size == planner._highs.getNumRow()
+        planner.record(float(i))
+
+
+def test_a_district_without_tanks_plans_nothing(zone1) -> None:  # type: ignore[no-untyped-def]
+    from dataclasses import replace
+
+    _, district, ref = zone1
+    vb, idle = _batteries(district, np.zeros((district.n_buildings, 2)))
+    u = RecedingHorizonPlanner(240, ref).plan(0, replace(vb, has_tank=np.zeros_like(vb.has_tank)), idle)
+    assert u is not None and u.shape == (district.n_buildings, WINDOW, 2)
+    np.testing.assert_array_equal(u, 0.0)
+
+
+def test_the_mpc_fallback_learns_from_the_days(zone1) -> None:  # type: ignore[no-untyped-def]
+    """With the ES on, the mpc's fallback filter is told each day's return: its theta moves after N days."""
+    from tclflex.aggregator.es import ESConfig
+
+    data, district, _ = zone1
+    training = training_net_demand(no_storage_net_kwh(data), data.month)
+    hours = slice(4344, 4392)
+    base = RunConfig(aggregator="mpc", mpc_horizon_h=24, es=ESConfig(population=2))
+    learned = run_scheme(district, hours, base, 0, training, training_data=data)
+    kept = run_scheme(district, hours, base.replace(es_enabled=False), 0, training, training_data=data)
+    assert not np.array_equal(learned.theta, kept.theta)
