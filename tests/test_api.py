@@ -66,7 +66,7 @@ def test_messages_go_through_logging_and_quiet_silences_them(capsys: pytest.Capt
     results on standard output are the same either way."""
     from tclflex.app import cli
 
-    argv = ["run", "--zone", "1", "--hours", "0:48", "--seeds", "1"]
+    argv = ["run", "--zone", "1", "--hours", "0:48", "--seeds", "1", "--config", "paper", "--forecaster", "oracle"]
     assert cli.main(argv) == 0
     loud = capsys.readouterr()
     assert "zone1_full-year/seed0: score" in loud.err

@@ -168,6 +168,7 @@ def test_traces_in_parquet_and_csv_read_back_the_same(tmp_path: Path) -> None:
     for column in parquet:
         np.testing.assert_allclose(parquet[column], text[column], rtol=1e-9, atol=1e-9)
     out = tmp_path / "run"
-    argv = ["run", "--zone", "1", "--seeds", "1", "--hours", "0:48", "--trace-format", "csv", "--out", str(out)]
+    argv = ["run", "--zone", "1", "--seeds", "1", "--hours", "0:48", "--trace-format", "csv", "--out", str(out),
+            "--config", "paper", "--forecaster", "oracle"]  # fmt: skip
     assert main(argv) == 0
     np.testing.assert_allclose(read_trace(out / "zone1_full-year/seed0/trace.csv")["hour"], np.arange(48))

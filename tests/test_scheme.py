@@ -83,7 +83,8 @@ def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
 
 def test_cli_run_outputs_and_resume(tmp_path: Path) -> None:
     out = tmp_path / "out"
-    base = ["run", "--zone", "2", "--seeds", "2", "--hours", "0:72", "--out", str(out), "--jobs", "1"]
+    base = ["run", "--zone", "2", "--seeds", "2", "--hours", "0:72", "--out", str(out), "--jobs", "1",
+            "--config", "paper", "--forecaster", "oracle"]  # fmt: skip
     first = run_cli(*base, "--json")
     assert first.returncode == 0, first.stderr
     results = json.loads(first.stdout)
@@ -184,3 +185,22 @@ def test_hindsight_replays_the_day_as_it_happened(zone1: District) -> None:
     assert not np.array_equal(trace.policy_by_day[0], theta0) and not np.array_equal(*trace.policy_by_day[:2])
     kappa = trace.buildings.parameters_by_day if trace.buildings is not None else None
     assert kappa is not None and not np.array_equal(kappa[0], kappa[1])  # the buildings learn kappa meanwhile
+
+
+def test_tclflex_run_without_a_configuration_runs_the_best_one(tmp_path: Path) -> None:
+    """No --config: mpc_weekly (the receding-horizon LP with the learned seq2seq+weekly forecasts), written as the
+    run's resolved configuration; --config paper: the paper's scheme as published. --help names both."""
+    from tclflex.app.cli import main
+    from tclflex.scheme.config import load_config
+
+    for extra, name in (([], "mpc_weekly"), (["--config", "paper"], "paper")):
+        out = tmp_path / name
+        assert (
+            main(["run", "--zone", "1", "--seeds", "1", "--hours", "4344:4368", "--out", str(out), "-q", *extra]) == 0
+        )
+        written = json.loads((out / "config.json").read_text())["config"]
+        assert written == json.loads(json.dumps(load_config(name).to_dict()))
+    assert load_config("mpc_weekly").aggregator == "mpc" and load_config("mpc_weekly").forecaster == "seq2seq+weekly"
+    assert load_config("paper").aggregator == "filter" and load_config("paper").es_enabled
+    text = run_cli("run", "--help").stdout
+    assert "Without --config: mpc_weekly" in " ".join(text.split()) and "--config paper" in text

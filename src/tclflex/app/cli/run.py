@@ -14,11 +14,15 @@ from tclflex.core.errors import ConfigError
 from tclflex.forecast.registry import FORECASTER_NAMES
 from tclflex.scheme.config import AGGREGATORS, named_configs
 
+#: What ``tclflex run`` runs without ``--config``: the best online configuration measured (docs/results.md), the
+#: receding-horizon LP aggregator with the learned forecasters (a user has no oracle).
+DEFAULT_CONFIG = "mpc_weekly"
+
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from tclflex.scheme.config import RunConfig, load_config
+    from tclflex.scheme.config import load_config
 
-    config = load_config(args.config) if args.config else RunConfig()
+    config = load_config(args.config or DEFAULT_CONFIG)
     if args.forecaster is not None:
         config = config.replace(forecaster=args.forecaster)
     if args.aggregator is not None:
@@ -49,22 +53,28 @@ def add_parsers(sub: Any) -> None:
     """The parsers of this module\'s subcommands."""
     run = sub.add_parser(
         "run",
-        help="run the paper's distributed control scheme online over one pass",
-        description="Run the aggregator (filter + apportioning, trained by the evolution strategy) and the "
-        "building controllers (tracking QP, parameter learning) online over one pass, for each seed.",
+        help="run a district's aggregator and building controllers online over one pass (default: the best "
+        f"configuration measured, {DEFAULT_CONFIG}; --config paper: the paper's scheme)",
+        description="Run an aggregator and the building controllers (tracking QP, parameter learning) online over "
+        f"one pass, for each seed. Without --config: {DEFAULT_CONFIG}, the best online configuration measured (the "
+        "receding-horizon LP aggregator over 36 h with the learned seq2seq+weekly forecasts). --config paper: the "
+        "paper's scheme as published (the filter and apportioning trained by the evolution strategy, seq2seq "
+        "forecasts).",
     )
     _add_pass_options(run)
-    run.add_argument("--forecaster", choices=list(FORECASTER_NAMES), help="overrides the configuration's (oracle)")
+    run.add_argument("--forecaster", choices=list(FORECASTER_NAMES), help="overrides the configuration's (oracle: "
+                     "perfect foresight, for experiments)")  # fmt: skip
     run.add_argument(
         "--config",
         metavar="NAME|FILE",
         help=f"a named configuration ({', '.join(named_configs())}) or a TOML / YAML file (unknown keys are "
-        "errors); default: the paper's scheme with oracle forecasts",
+        f"errors; a file's missing keys take RunConfig's defaults); default: {DEFAULT_CONFIG}; paper: the paper's "
+        "scheme as published",
     )
     run.add_argument(
         "--aggregator",
         metavar="NAME|module:Class",
-        help=f"overrides the configuration's (filter): one of {', '.join(AGGREGATORS)}, or an aggregator of your own "
+        help=f"overrides the configuration's: one of {', '.join(AGGREGATORS)}, or an aggregator of your own "
         "(a class implementing tclflex.aggregator.base.Aggregator, built from an AggregatorContext)",
     )
     run.add_argument(
