@@ -1,6 +1,7 @@
 # The two set-up commands of the README:
-#   make demo   creates .venv, installs tclflex, runs the main job on the bundled data (no storage for all
-#               zones, then the paper's scheme on zone 1, one seed, written to results/demo)
+#   make demo   creates .venv, installs tclflex with its learned forecasters, runs the main job on the bundled
+#               data (no storage for all zones, then the best controller on zone 1, one seed, written to
+#               results/demo)
 #   make test   creates .venv, installs the development extras, runs lint (with the import contracts of
 #               pyproject.toml), type check, the docs site (mkdocs build --strict) and tests (two workers)
 PYTHON ?= python3
@@ -14,7 +15,7 @@ $(BIN)/python:
 	$(BIN)/python -m pip install --upgrade --quiet pip
 
 demo: $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e .
+	$(BIN)/python -m pip install --quiet -e '.[forecast]'
 	$(BIN)/tclflex evaluate --zone all --policy none --protocol full-year
 	$(BIN)/tclflex run --zone 1 --seeds 1 --out results/demo --resume
 

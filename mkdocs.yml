@@ -28,6 +28,7 @@ nav:
       - The building controllers: controllers.md
       - The simulator: simulator.md
       - Beyond the paper (perfect foresight, MPC): beyond-the-paper.md
+      - "Learning that pays: the hindsight ES": learning.md
   - Results and benchmarks:
       - "Results: Tables II and III (tclflex reproduce)": results.md
       - Model-free baselines: baselines.md

@@ -253,3 +253,22 @@ def test_the_mpc_fallback_learns_from_the_days(zone1) -> None:  # type: ignore[n
     learned = run_scheme(district, hours, base, 0, training, training_data=data)
     kept = run_scheme(district, hours, base.replace(es_enabled=False), 0, training, training_data=data)
     assert not np.array_equal(learned.theta, kept.theta)
+
+
+def test_keys_are_distinct_integers_over_a_run() -> None:
+    """What the warm start maps columns and rows by: one int64 per (kind, tank, hour) over a year's hours and a
+    district's tanks, the same hour a key apart from the next."""
+    from tclflex.aggregator.mpc import _keys
+
+    hours = np.arange(0, 8760 + 48, 7)
+    keys = np.concatenate([_keys(g, t, hours) for g in range(8) for t in (0, 1, 17, 199)])
+    assert keys.dtype == np.int64 and np.unique(keys).size == keys.size
+    np.testing.assert_array_equal(np.diff(_keys(3, 5, np.arange(10))), 1)
+
+
+def test_planner_counts_from_zero(zone1) -> None:  # type: ignore[no-untyped-def]
+    _, _, ref = zone1
+    planner = RecedingHorizonPlanner(30, ref)
+    assert (planner.n_days, planner.n_blocks, planner.failures, planner.simplex_iterations) == (2, 1, 0, 0)
+    assert planner.warm_start
+    assert RecedingHorizonPlanner(2, ref).n_days == 1  # the shortest run

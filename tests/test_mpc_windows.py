@@ -65,23 +65,35 @@ def _objective(e: Any, xs: Any, vb: Any, tanks: list[tuple[int, int]], idle: np.
         seen, ahead = realised[start:i], idle[blocks == blk]
         max0 = max(seen.max() if seen.size else -np.inf, ahead.max())
         mean0 = np.concatenate([seen, ahead]).mean()
+        if max0 <= 0:  # a block whose load so far and forecast never exceed 0: no load factor to linearise
+            continue
         in_block = np.flatnonzero(blocks == blk)
         peak = cp.max(e[in_block])
         peak = cp.maximum(peak, seen.max()) if seen.size else peak
-        obj += (-cp.sum(e[in_block]) / (max0 * length) + mean0 / max0**2 * peak) / (
+        obj += (-cp.sum(e[in_block]) / (max0 * length) + max(mean0, 0.0) / max0**2 * peak) / (
             n_blocks * ref.one_minus_load_factor
         )
     worth = np.array([np.mean(1.0 / vb.efficiency[b, :, k]) for b, k in tanks])
     return obj - cp.sum(cp.multiply(worth, xs[:, -1])) / (ref.consumption_per_h * N_RUN)
 
 
-CASES = [  # (run hour, seed, the last metered hour's excess over the first planned hour's no-storage demand)
-    (700, 1, 0.0), (712, 2, 60.0), (729, 3, -40.0), (745, 4, 80.0), (30, 5, 50.0),
+CASES = [  # (run hour, seed, the last metered hour's excess over the first planned hour's no-storage demand, history)
+    (700, 1, 0.0, "walk"), (712, 2, 60.0, "walk"), (729, 3, -40.0, "walk"), (745, 4, 80.0, "walk"),
+    (30, 5, 50.0, "walk"), (30, 6, 0.0, "low"), (745, 7, 0.0, "low"), (720, 8, 0.0, "negative"),
+    (720, 9, 0.0, "small"), (720, 10, 0.0, "zero"),
 ]  # fmt: skip
+# "walk": a random walk around the forecast's mean; "low": far below the forecasts, so that the peaks' terms are the
+# plan's own; "negative": the first block's metered hours and its forecast hours below 0 (its load-factor term is
+# left out) and the second block's as forecast; "small": the same with the first block's maximum 0.5 kWh (its term
+# kept, but not its peak's: the block's mean is negative); "zero": its maximum exactly 0 (left out).
 
 
-@pytest.mark.parametrize(("i", "seed", "jump"), CASES)
-def test_window_optimum_matches_cvxpy(zone1: tuple[Any, CostReference], i: int, seed: int, jump: float) -> None:
+@pytest.mark.parametrize(("i", "seed", "jump", "history"), CASES)
+def test_window_optimum_matches_cvxpy(
+    zone1: tuple[Any, CostReference], i: int, seed: int, jump: float, history: str
+) -> None:
+    """The plan reaches CVXPY's optimum of the module docstring's cost written out, and the LP's optimal value is
+    that optimum (every coefficient of the cost counts, not only where the optimum lies)."""
     district, ref = zone1
     rng = np.random.default_rng(seed)
     soc = rng.uniform(0.0, 1.0, (district.n_buildings, 2))
@@ -89,6 +101,15 @@ def test_window_optimum_matches_cvxpy(zone1: tuple[Any, CostReference], i: int, 
     vb, idle = _batteries(district, soc, hour)
     realised = idle.mean() + np.cumsum(4 * rng.standard_normal(i)) * 0.3
     realised[-1] = idle[0] + jump
+    if history == "low":
+        realised = 0.3 * idle.min() + rng.uniform(0.0, 1.0, i)
+    elif history in ("negative", "small", "zero"):
+        realised = -5.0 - rng.uniform(0.0, 10.0, i)
+        first = cost.LOAD_FACTOR_BLOCK_HOURS - i  # the window's hours in the first block
+        idle = idle.copy()
+        idle[:first] = -5.0 - np.abs(idle[:first])
+        if history != "negative":
+            idle[first - 1] = 0.5 if history == "small" else 0.0
     planner = RecedingHorizonPlanner(N_RUN, ref, warm_start=False)
     for e in realised:
         planner.record(e)
@@ -114,6 +135,7 @@ def test_window_optimum_matches_cvxpy(zone1: tuple[Any, CostReference], i: int, 
             plan[j, h] = x_now
     xs.value = plan
     assert float(objective.value) == pytest.approx(float(problem.value) / N_RUN, rel=1e-5, abs=1e-8)
+    assert planner.objective == pytest.approx(float(problem.value) / N_RUN, rel=1e-5, abs=1e-8)
 
 
 def test_a_failing_lp_falls_back_to_the_filter(zone1: tuple[Any, CostReference]) -> None:

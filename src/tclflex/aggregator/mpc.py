@@ -13,8 +13,9 @@ minimising, each divided by an estimate of the RBC's value over the run (the RBC
 hour or per day, scaled to the run), ramping sum |e_h - e_{h-1}| (from the last metered hour), net consumption
 sum max(e_h, 0), the increase of each day's peak over the day's peak so far, of the annual peak over the peak so
 far, the 1-load-factor term linearised as in ``oracle.py`` (the block's maximum over its maximum so far, its
-mean from the forecast), less the value of the energy left in the tanks at the window's end (each kWh_th
-saves 1 / eta kWh of later consumption). A building whose forecast load exceeds what its device supplies may
+mean from the forecast; the maximum's term left out where that mean is not positive, as it would reward a higher
+peak without bound), less the value of the energy left in the tanks at the window's end (each kWh_th saves
+1 / eta kWh of later consumption). A building whose forecast load exceeds what its device supplies may
 leave its tank idle in the plan, so the LP is always feasible; should HiGHS still fail, that hour's requests
 are the filter's (``plan_requests``, flexibility-weighted). Each building is then asked to shift, over the QP's
 horizon T <= H, the electricity the plan gives it (sum over its tanks of u_h / eta_h), which its QP tracks.
@@ -139,6 +140,7 @@ class RecedingHorizonPlanner:
         self.n_blocks = -(-n_hours // cost.LOAD_FACTOR_BLOCK_HOURS)
         self._realised: list[float] = []
         self.failures = 0  # hours whose LP did not solve
+        self.objective = float("nan")  # the last optimum's window cost (the module docstring's objective)
         self.simplex_iterations = 0  # over the run so far
         self.warm_start = warm_start
         self._basis: tuple[tuple[IntArray, IntArray], IntArray, IntArray] | None = None  # last optimum's
@@ -226,11 +228,14 @@ class RecedingHorizonPlanner:
             if seen.size:
                 col_lo[c_m + j] = seen.max()
             costs[c_e + hrs[block == blk]] -= lf_scale / (max0 * length)
-            costs[c_m + j] += lf_scale * mean0 / max0**2
+            # a block whose mean is not positive (more PV than load) would reward a higher peak: the epigraph M
+            # could then grow without bound, so its term is left out there (the LP stays bounded)
+            costs[c_m + j] += lf_scale * max(mean0, 0.0) / max0**2
         last = x_col.reshape(n_k, h_len)[:, -1]
         costs[last] -= np.mean(1.0 / eff, axis=1) / (ref.consumption_per_h * self.n_hours)  # stored energy's worth
 
-        lp = lp_rows.highs_lp(costs / np.abs(costs).max(), col_lo, col_hi)  # the same optimum, costs of order 1
+        scale = float(np.abs(costs).max())
+        lp = lp_rows.highs_lp(costs / scale, col_lo, col_hi)  # the same optimum, costs of order 1
         if not hasattr(self, "_highs"):
             self._highs = quiet_highs()
         h = self._highs
@@ -249,6 +254,7 @@ class RecedingHorizonPlanner:
             self.failures += 1
             self._basis = None
             return None
+        self.objective = float(h.getInfo().objective_function_value) * scale
         if self.warm_start:
             basis = h.getBasis()
             self._basis = (keys, _statuses(basis.col_status), _statuses(basis.row_status))
