@@ -272,3 +272,10 @@ def test_planner_counts_from_zero(zone1) -> None:  # type: ignore[no-untyped-def
     assert (planner.n_days, planner.n_blocks, planner.failures, planner.simplex_iterations) == (2, 1, 0, 0)
     assert planner.warm_start
     assert RecedingHorizonPlanner(2, ref).n_days == 1  # the shortest run
+
+
+def test_highspy_infinity_is_numpys() -> None:
+    """The LPs pass numpy's inf as HiGHS's infinite bound: highspy's kHighsInf is that value."""
+    import highspy
+
+    assert highspy.kHighsInf == np.inf

@@ -58,13 +58,13 @@ class SparseRows:
         rows, cols, vals = np.concatenate(self.rows), np.concatenate(self.cols), np.concatenate(self.vals)
         n_cols = len(costs)
         order = np.lexsort((rows, cols))
-        inf = highspy.kHighsInf
-        lp = highspy.HighsLp()
+        lp = highspy.HighsLp()  # an infinite bound is highspy.kHighsInf, which is float("inf")
         lp.num_col_, lp.num_row_ = n_cols, self.n_rows
         lp.col_cost_ = np.asarray(costs, dtype=np.float64)
-        lp.col_lower_, lp.col_upper_ = np.clip(col_lower, -inf, inf), np.clip(col_upper, -inf, inf)
-        lp.row_lower_ = np.clip(np.concatenate(self.lower), -inf, inf)
-        lp.row_upper_ = np.clip(np.concatenate(self.upper), -inf, inf)
+        lp.col_lower_ = np.asarray(col_lower, dtype=np.float64)
+        lp.col_upper_ = np.asarray(col_upper, dtype=np.float64)
+        lp.row_lower_ = np.concatenate(self.lower)
+        lp.row_upper_ = np.concatenate(self.upper)
         lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
         lp.a_matrix_.start_ = np.searchsorted(cols[order], np.arange(n_cols + 1)).astype(np.int32)
         lp.a_matrix_.index_ = rows[order].astype(np.int32)
