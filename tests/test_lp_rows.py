@@ -1,0 +1,103 @@
+"""The district-cost LP's rows (``aggregator.lp``) written out by hand on a tank and three hours, and the HiGHS
+instance that prints nothing: the pieces both the perfect-foresight plan and the MPC build their LPs from."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tclflex.aggregator.lp import bounds, district_cost_rows, quiet_highs
+
+INF = np.inf
+
+
+def _dense(rows, n_cols):  # type: ignore[no-untyped-def]
+    matrix = np.zeros((rows.n_rows, n_cols))
+    np.add.at(matrix, (np.concatenate(rows.rows), np.concatenate(rows.cols)), np.concatenate(rows.vals))
+    return matrix, np.concatenate(rows.lower), np.concatenate(rows.upper)
+
+
+def _case(x0, previous, ramp_from):  # type: ignore[no-untyped-def]
+    return district_cost_rows(
+        np.full((1, 3), 2.0),  # eta = 2
+        np.array([[-1.0, -1.0, -1.0]]),  # u_low
+        np.array([[3.0, 3.0, 3.0]]),  # u_high
+        np.array([0.5]),  # a
+        np.array([1.0, 2.0, 3.0]),  # idle
+        np.zeros(3, dtype=np.int64),
+        np.zeros(3, dtype=np.int64),
+        x0_kwh=x0,
+        previous_net_kwh=previous,
+        ramp_from=ramp_from,
+    )
+
+
+def test_rows_with_a_start_state_and_a_metered_hour_by_hand() -> None:
+    """x0 = 4, the last metered hour 10 kWh: balances, the district load, the ramps up and down from 10, and the
+    epigraphs, each coefficient and bound written out."""
+    rows, cols = _case(np.array([4.0]), 10.0, 0)
+    # columns: x 0-2, e 3-5, r 6-8, pos 9-11, the day's peak 12, the peak 13, the block's peak 14
+    assert (cols.e, cols.r, cols.pos, cols.d, cols.p, cols.m, cols.size) == (3, 6, 9, 12, 13, 14, 15)
+    matrix, lower, upper = _dense(rows, cols.size)
+    expected = np.zeros((24, 15))
+    expected[0, 0] = 1  # x0 - a * 4 in [u_low, u_high]: the 2 moves to the bounds
+    expected[1, [1, 0]] = [1, -0.5]
+    expected[2, [2, 1]] = [1, -0.5]
+    expected[3, [3, 0]] = [1, -0.5]  # e0 - (x0 - 2) / 2 = 1: the constant moves to the right-hand side
+    expected[4, [4, 1, 0]] = [1, -0.5, 0.25]
+    expected[5, [5, 2, 1]] = [1, -0.5, 0.25]
+    expected[6, [6, 3]] = [1, -1]  # r0 >= e0 - 10
+    expected[7, [7, 4, 3]] = [1, -1, 1]  # r1 >= e1 - e0
+    expected[8, [8, 5, 4]] = [1, -1, 1]
+    expected[9, [6, 3]] = [1, 1]  # r0 >= 10 - e0
+    expected[10, [7, 4, 3]] = [1, 1, -1]
+    expected[11, [8, 5, 4]] = [1, 1, -1]
+    for j, target in enumerate([[9, 10, 11], [12] * 3, [13] * 3, [14] * 3]):  # pos, d, P, M >= e
+        for h in range(3):
+            expected[12 + 3 * j + h, [target[h], 3 + h]] = [1, -1]
+    np.testing.assert_array_equal(matrix, expected)
+    np.testing.assert_array_equal(lower[:6], [1.0, -1.0, -1.0, 0.0, 2.0, 3.0])
+    np.testing.assert_array_equal(upper[:6], [5.0, 3.0, 3.0, 0.0, 2.0, 3.0])
+    np.testing.assert_array_equal(lower[6:12], [-10.0, 0, 0, 10.0, 0, 0])
+    np.testing.assert_array_equal(upper[6:], INF)
+    np.testing.assert_array_equal(lower[12:], 0.0)
+
+
+def test_rows_of_a_plan_with_nothing_before_it_by_hand() -> None:
+    """No start state (x[-1] = 0) and no metered hour: ramps from the second hour, their columns from ramp_from."""
+    rows, cols = _case(None, None, 1)
+    assert (cols.e, cols.r, cols.pos, cols.d, cols.size) == (3, 6, 8, 11, 14)
+    matrix, lower, _ = _dense(rows, cols.size)
+    assert matrix.shape == (22, 14)
+    np.testing.assert_array_equal(matrix[3, :6], [-0.5, 0, 0, 1, 0, 0])  # e0 - x0 / 2 = idle0
+    np.testing.assert_array_equal(lower[:6], [-1.0, -1.0, -1.0, 1.0, 2.0, 3.0])
+    ramp = np.zeros((4, 14))
+    ramp[0, [6, 4, 3]] = [1, -1, 1]  # r[1] (the first ramp column) >= e1 - e0
+    ramp[1, [7, 5, 4]] = [1, -1, 1]
+    ramp[2, [6, 4, 3]] = [1, 1, -1]
+    ramp[3, [7, 5, 4]] = [1, 1, -1]
+    np.testing.assert_array_equal(matrix[6:10], ramp)
+    np.testing.assert_array_equal(lower[6:10], 0.0)
+    np.testing.assert_array_equal(matrix[10:13, 8:11], np.eye(3))  # pos[h] >= e[h]
+    lo, hi = bounds(cols, np.array([7.0]))
+    np.testing.assert_array_equal(lo, [0, 0, 0, -INF, -INF, -INF, 0, 0, 0, 0, 0, -INF, -INF, -INF])
+    np.testing.assert_array_equal(hi, [7, 7, 7] + [INF] * 11)
+
+
+def test_highs_lp_solves_the_rows_and_prints_nothing(capfd: pytest.CaptureFixture[str]) -> None:
+    """The rows as a highspy LP, solved by a quiet single-threaded HiGHS: min pos sums (net consumption) with the
+    tank able to take 3 kWh_th an hour."""
+    import highspy
+
+    rows, cols = _case(np.array([0.0]), None, 1)
+    lo, hi = bounds(cols, np.array([10.0]))
+    costs = np.zeros(cols.size)
+    costs[cols.pos : cols.pos + 3] = 1.0
+    h = quiet_highs()
+    assert h.getOptionValue("output_flag")[1] is False and h.getOptionValue("threads")[1] == 1
+    h.passModel(rows.highs_lp(costs, lo, hi))
+    h.run()
+    assert h.getModelStatus() == highspy.HighsModelStatus.kOptimal
+    # discharging is impossible (empty tank, u >= -1 but x >= 0 at the start): the best is idle, 1 + 2 + 3 = 6
+    assert h.getInfo().objective_function_value == pytest.approx(6.0)
+    assert capfd.readouterr().out == ""
