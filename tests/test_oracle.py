@@ -111,3 +111,24 @@ def test_cli_oracle_bad_hours() -> None:
         capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert out.returncode == 2 and out.stderr.startswith("tclflex: error:") and "--hours" in out.stderr
+
+
+def test_a_district_with_more_pv_than_load_is_planned(tmp_path: Path) -> None:
+    """Where a block's mean net load is negative (PV beyond the load on average) the load factor's linearisation
+    would reward a higher peak without bound: the plan still solves, and beats no storage and the RBC."""
+    from helpers import tiny_folder
+    from tclflex.data import load_folder
+    from tclflex.sim import build_district
+
+    folder = tiny_folder(tmp_path / "sunny", 1, 3, 20, 181)
+    attributes = json.loads((folder / "attributes.json").read_text())
+    for building in attributes.values():
+        building["Solar_Power_Installed(kW)"] = 6 * building["Solar_Power_Installed(kW)"] + 150
+    (folder / "attributes.json").write_text(json.dumps(attributes))
+    district = build_district(load_folder(folder))
+    hours = slice(0, district.n_hours - 1)
+    assert no_storage_net_kwh(district.data).sum(axis=1).mean() < 0
+    plan = perfect_foresight(district, hours)
+    for policy in ("none", "rbc"):
+        other, _ = evaluate_actions(district, policy_actions(district, policy, hours), hours, protocol="full-year")
+        assert plan.evaluation.score < other.score

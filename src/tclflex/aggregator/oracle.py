@@ -137,7 +137,9 @@ def plan_perfect_foresight(
         c = base.copy()
         scale = 1.0 / (lay.n_blocks * reference["1-load_factor"])
         c[lay.e + t] -= scale / (max0[blocks] * block_len[blocks])  # - mean_j / M0_j
-        c[lay.m : lay.size] += scale * mean0 / max0**2  # + mean0_j max_j / M0_j^2
+        # + mean0_j max_j / M0_j^2; a block whose mean is not positive (more PV than load) would reward a higher
+        # peak, and its epigraph M_j would grow without bound: that term is left out there
+        c[lay.m : lay.size] += scale * np.maximum(mean0, 0.0) / max0**2
         x, objective = solver.solve(c / 5.0, district.name)
         soc = np.clip(x[: lay.e].reshape(n_tanks, n), 0.0, cap[:, None])
         balance = soc - keep[:, None] * np.concatenate([np.zeros((n_tanks, 1)), soc[:, :-1]], axis=1)
