@@ -157,7 +157,8 @@ def test_a_failing_lp_falls_back_to_the_filter(zone1: tuple[Any, CostReference])
     planner = RecedingHorizonPlanner(n, ref, warm_start=True)
     planner._highs = quiet_highs()  # the planner's solver, set up to stop before any iteration
     planner._highs.setOptionValue("simplex_iteration_limit", 0)
-    mpc = MpcAggregator(planner, FilterAggregator(layout, theta, None, np.random.default_rng(0), flexibility=True), 24)
+    fallback = FilterAggregator(layout, theta, None, np.random.default_rng(0), flexibility=True)
+    mpc = MpcAggregator(planner, fallback, 24, "oracle")
     fallen = run(mpc)
     alone = run(FilterAggregator(layout, theta, None, np.random.default_rng(0), flexibility=True))
     assert planner.failures == n

@@ -275,7 +275,7 @@ class MpcAggregator:
     needs_flexibility = True  # the fallback filter apportions by flexibility
 
     def __init__(
-        self, planner: RecedingHorizonPlanner, fallback: FilterAggregator, horizon_h: int, forecaster_name: str = ""
+        self, planner: RecedingHorizonPlanner, fallback: FilterAggregator, horizon_h: int, forecaster_name: str
     ) -> None:
         self.planner = planner
         self.fallback = fallback
