@@ -123,6 +123,10 @@ def test_hourly_gain_by_hand(zone1: District) -> None:
         RunConfig(hourly_gain=True, es_same_day_offline=True)
     with pytest.raises(ConfigError, match="es_hindsight and es_same_day_offline"):
         RunConfig(es_hindsight=True, es_same_day_offline=True)
+    with pytest.raises(ConfigError, match=r"^es_hindsight replays the filter aggregator's days; the 'mpc' aggregator"):
+        RunConfig(es_hindsight=True, aggregator="mpc")
+    with pytest.raises(ConfigError, match="es_hindsight_days must be"):
+        RunConfig(es_hindsight=True, es_hindsight_days=0)
 
 
 def test_flexibility_apportioning_by_hand() -> None:

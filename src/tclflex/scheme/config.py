@@ -114,6 +114,9 @@ class RunConfig:
         if self.mpc_horizon_h < self.horizon_h:
             raise ConfigError(f"mpc_horizon_h must be at least horizon_h ({self.horizon_h}), got {self.mpc_horizon_h}")
         check_number("es_hindsight_days", self.es_hindsight_days, low=1, high=366)
+        if self.es_hindsight and self.aggregator != "filter":
+            raise ConfigError(f"es_hindsight replays the filter aggregator's days; the {self.aggregator!r} aggregator "
+                              "has no policy it trains")  # fmt: skip
         if self.es_hindsight and self.es_same_day_offline:
             raise ConfigError("es_hindsight and es_same_day_offline are two ways to evaluate the ES; choose one")
         if self.hourly_gain and self.es_same_day_offline:

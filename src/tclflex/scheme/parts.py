@@ -126,7 +126,7 @@ def make_aggregator(
             raise ConfigError("es_hindsight needs the buildings' initial kappa")
         evaluator = HindsightDays(
             district, hours, forecaster, reference_net_kwh, layout, controller_config, config.es,
-            initial_parameters, flexibility=config.apportion == "flexibility" or config.aggregator == "mpc",
+            initial_parameters, flexibility=config.apportion == "flexibility",
             days_per_update=config.es_hindsight_days,
         )  # fmt: skip
     if config.es_enabled and config.es_same_day_offline:
