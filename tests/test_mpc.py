@@ -279,3 +279,11 @@ def test_highspy_infinity_is_numpys() -> None:
     import highspy
 
     assert highspy.kHighsInf == np.inf
+
+
+def test_a_reference_that_cannot_normalise_is_refused() -> None:
+    with pytest.raises(ConfigError, match=r"^the RBC's ramping_per_h, one_minus_load_factor over the training months "
+                       r"must be positive to normalise the MPC's cost, got 0.0, 0.0$"):  # fmt: skip
+        CostReference.from_rbc_load(np.full(48, 2.0))  # a flat load: no ramping, a load factor of 1
+    with pytest.raises(ConfigError, match="peak, one_minus_load_factor"):
+        CostReference(1.0, 1.0, 1.0, float("nan"), 0.0)

@@ -27,6 +27,7 @@ quarter of the simplex iterations of a solve from scratch (``benchmarks/bench_sc
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -112,6 +113,13 @@ class CostReference:
     daily_peak: float
     peak: float
     one_minus_load_factor: float
+
+    def __post_init__(self) -> None:
+        values = dataclasses.asdict(self)
+        bad = [name for name, value in values.items() if not (np.isfinite(value) and value > 0)]
+        if bad:
+            raise ConfigError(f"the RBC's {', '.join(bad)} over the training months must be positive to normalise the "
+                              f"MPC's cost, got {', '.join(str(values[name]) for name in bad)}")  # fmt: skip
 
     @staticmethod
     def from_rbc_load(rbc_net_kwh: FloatArray) -> CostReference:
