@@ -289,12 +289,12 @@ def test_a_reference_that_cannot_normalise_is_refused() -> None:
         CostReference(1.0, 1.0, 1.0, float("nan"), 0.0)
 
 
-def test_a_forecast_that_is_not_finite_stops_the_window_lp(zone1) -> None:  # type: ignore[no-untyped-def]
+def test_a_forecast_that_is_not_finite_stops_the_planner(zone1) -> None:  # type: ignore[no-untyped-def]
     from tclflex.core.errors import NumericalError
 
     _, district, ref = zone1
     vb, idle = _batteries(district, np.zeros((district.n_buildings, 2)))
     idle = idle.copy()
     idle[3] = np.nan
-    with pytest.raises(NumericalError, match=r"^run hour 0: the window LP's costs are not finite$"):
+    with pytest.raises(NumericalError, match=r"^run hour 0: the forecast no-storage demand is not finite$"):
         RecedingHorizonPlanner(240, ref).plan(0, vb, idle)

@@ -169,6 +169,8 @@ class RecedingHorizonPlanner:
 
         if len(self._realised) != i:
             raise ConfigError(f"plan({i}) after {len(self._realised)} recorded hours")
+        if not np.isfinite(idle_forecast_kwh).all():
+            raise NumericalError(f"run hour {i}: the forecast no-storage demand is not finite")
         vb = batteries
         n_b, h_len, _ = vb.efficiency.shape
         tanks = [(b, k) for b in range(n_b) for k in range(2) if vb.has_tank[b, k]]
