@@ -270,6 +270,7 @@ def test_planner_counts_from_zero(zone1) -> None:  # type: ignore[no-untyped-def
     _, _, ref = zone1
     planner = RecedingHorizonPlanner(30, ref)
     assert (planner.n_days, planner.n_blocks, planner.failures, planner.simplex_iterations) == (2, 1, 0, 0)
+    assert isinstance(planner.objective, float) and np.isnan(planner.objective)  # no optimum yet
     assert planner.warm_start
     assert RecedingHorizonPlanner(2, ref).n_days == 1  # the shortest run
 
@@ -298,3 +299,8 @@ def test_a_forecast_that_is_not_finite_stops_the_planner(zone1) -> None:  # type
     idle[3] = np.nan
     with pytest.raises(NumericalError, match=r"^run hour 0: the forecast no-storage demand is not finite$"):
         RecedingHorizonPlanner(240, ref).plan(0, vb, idle)
+    broken = CostReference(1.0, 1.0, 1.0, 1.0, 1.0)
+    object.__setattr__(broken, "ramping_per_h", float("nan"))  # past its checks: the LP's own guard
+    _, finite = _batteries(district, np.zeros((district.n_buildings, 2)))
+    with pytest.raises(NumericalError, match=r"^run hour 0: the window LP's costs are not finite$"):
+        RecedingHorizonPlanner(240, broken).plan(0, vb, finite)

@@ -80,12 +80,13 @@ def _objective(e: Any, xs: Any, vb: Any, tanks: list[tuple[int, int]], idle: np.
 CASES = [  # (run hour, seed, the last metered hour's excess over the first planned hour's no-storage demand, history)
     (700, 1, 0.0, "walk"), (712, 2, 60.0, "walk"), (729, 3, -40.0, "walk"), (745, 4, 80.0, "walk"),
     (30, 5, 50.0, "walk"), (30, 6, 0.0, "low"), (745, 7, 0.0, "low"), (720, 8, 0.0, "negative"),
-    (720, 9, 0.0, "small"), (720, 10, 0.0, "zero"),
+    (720, 9, 0.0, "small"), (720, 10, 0.0, "zero"), (745, 11, 0.0, "high"),
 ]  # fmt: skip
 # "walk": a random walk around the forecast's mean; "low": far below the forecasts, so that the peaks' terms are the
 # plan's own; "negative": the first block's metered hours and its forecast hours below 0 (its load-factor term is
 # left out) and the second block's as forecast; "small": the same with the first block's maximum 0.5 kWh (its term
-# kept, but not its peak's: the block's mean is negative); "zero": its maximum exactly 0 (left out).
+# kept, but not its peak's: the block's mean is negative); "zero": its maximum exactly 0 (left out); "high": above
+# every forecast hour, so that the block's maximum so far is the linearisation's.
 
 
 @pytest.mark.parametrize(("i", "seed", "jump", "history"), CASES)
@@ -103,6 +104,8 @@ def test_window_optimum_matches_cvxpy(
     realised[-1] = idle[0] + jump
     if history == "low":
         realised = 0.3 * idle.min() + rng.uniform(0.0, 1.0, i)
+    elif history == "high":
+        realised = idle.max() + 30.0 + rng.uniform(0.0, 5.0, i)
     elif history in ("negative", "small", "zero"):
         realised = -5.0 - rng.uniform(0.0, 10.0, i)
         first = cost.LOAD_FACTOR_BLOCK_HOURS - i  # the window's hours in the first block
