@@ -101,3 +101,16 @@ def test_highs_lp_solves_the_rows_and_prints_nothing(capfd: pytest.CaptureFixtur
     # discharging is impossible (empty tank, u >= -1 but x >= 0 at the start): the best is idle, 1 + 2 + 3 = 6
     assert h.getInfo().objective_function_value == pytest.approx(6.0)
     assert capfd.readouterr().out == ""
+
+
+def test_an_lp_with_a_coefficient_that_is_not_finite_is_refused() -> None:
+    from tclflex.core.errors import NumericalError
+
+    rows, cols = _case(None, None, 1)
+    lo, hi = bounds(cols, np.array([10.0]))
+    rows.add(np.array([0]), np.array([0]), np.nan)
+    with pytest.raises(NumericalError, match=r"^an LP coefficient or cost is not finite$"):
+        rows.highs_lp(np.zeros(cols.size), lo, hi)
+    rows, cols = _case(None, None, 1)
+    with pytest.raises(NumericalError, match="not finite"):
+        rows.highs_lp(np.full(cols.size, np.inf), lo, hi)

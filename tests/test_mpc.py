@@ -300,7 +300,7 @@ def test_a_forecast_that_is_not_finite_stops_the_planner(zone1) -> None:  # type
     with pytest.raises(NumericalError, match=r"^run hour 0: the forecast no-storage demand is not finite$"):
         RecedingHorizonPlanner(240, ref).plan(0, vb, idle)
     broken = CostReference(1.0, 1.0, 1.0, 1.0, 1.0)
-    object.__setattr__(broken, "ramping_per_h", float("nan"))  # past its checks: the LP's own guard
+    object.__setattr__(broken, "ramping_per_h", float("nan"))  # past its checks: the LP's (SparseRows.highs_lp)
     _, finite = _batteries(district, np.zeros((district.n_buildings, 2)))
-    with pytest.raises(NumericalError, match=r"^run hour 0: the window LP's costs are not finite$"):
+    with pytest.raises(NumericalError, match=r"^an LP coefficient or cost is not finite$"):
         RecedingHorizonPlanner(240, broken).plan(0, vb, finite)

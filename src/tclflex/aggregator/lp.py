@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from tclflex.core.errors import NumericalError
 from tclflex.core.types import FloatArray, IntArray
 
 
@@ -56,6 +57,8 @@ class SparseRows:
         import highspy
 
         rows, cols, vals = np.concatenate(self.rows), np.concatenate(self.cols), np.concatenate(self.vals)
+        if not (np.isfinite(vals).all() and np.isfinite(costs).all()):  # HiGHS would not finish on them
+            raise NumericalError("an LP coefficient or cost is not finite")
         n_cols = len(costs)
         order = np.lexsort((rows, cols))
         lp = highspy.HighsLp()  # an infinite bound is highspy.kHighsInf, which is float("inf")

@@ -244,8 +244,6 @@ class RecedingHorizonPlanner:
         last = x_col.reshape(n_k, h_len)[:, -1]
         costs[last] -= np.mean(1.0 / eff, axis=1) / (ref.consumption_per_h * self.n_hours)  # stored energy's worth
 
-        if not np.isfinite(costs).all():  # HiGHS would not finish; the reference and the forecasts are checked
-            raise NumericalError(f"run hour {i}: the window LP's costs are not finite")
         scale = float(np.abs(costs).max())
         lp = lp_rows.highs_lp(costs / scale, col_lo, col_hi)  # the same optimum, costs of order 1
         if not hasattr(self, "_highs"):
