@@ -83,6 +83,8 @@ def test_the_simple_forecasters_read_their_source_hours(zone1) -> None:  # type:
     last = data.n_hours - 1
     end = OracleForecaster(data).net_demand_kwh(last - 1, 4)  # past the end: the last hour repeated
     np.testing.assert_array_equal(end, idle[[last - 1, last, last, last]].T)
+    end_loads = OracleForecaster(data).thermal_loads_kwh(last - 1, 4)
+    np.testing.assert_array_equal(end_loads, np.moveaxis(loads[[last - 1, last, last, last]], 0, 1))
     early = YesterdayForecaster(data).net_demand_kwh(2, 5)  # before the start: the first hour
     np.testing.assert_array_equal(early, idle[[2, 0, 0, 0, 0]].T)
     early_loads = YesterdayForecaster(data).thermal_loads_kwh(2, 5)
