@@ -2,14 +2,15 @@
 
     python scripts/mutation_report.py [--equivalent tests/mutation_equivalent.txt] [--results FILE] [--module M]
 
-Reads ``mutmut results --all true`` (or a saved copy of its output, ``--results``) and the list of surviving
-mutants known to be equivalent or harmless (one per line: the mutant's name, then the reason; ``#`` starts a
-comment). Prints a Markdown table per module: mutants, killed (a timeout counts: the tests did not pass), listed as
-equivalent, surviving and unexplained, untested (no test covers the function), not run (a run of some mutants
-only: ``mutmut run NAME*``), and the score killed / (mutants - equivalent - not run); ``--module`` keeps the
-modules whose name starts so. Exits with 1 while a survivor is neither killed nor listed or a mutant was not run,
-and names listed mutants that are no longer survivors (their entry is stale: the code moved, or a test now kills
-them).
+Reads ``mutmut results --all true`` (or saved copies of its output, ``--results``: several are merged, the
+mutants of the last one each with its latest verdict; a function that changed between them must have been run
+again in full) and the list of surviving mutants known to be equivalent or harmless (one per line: the mutant's
+name, then the reason; ``#`` starts a comment). Prints a Markdown table per module: mutants, killed (a timeout
+counts: the tests did not pass), listed as equivalent, surviving and unexplained, untested (no test covers the
+function), not run (a run of some mutants only: ``mutmut run NAME*``), and the score killed / (mutants -
+equivalent - not run); ``--module`` keeps the modules whose name starts so. Exits with 1 while a survivor is
+neither killed nor listed or a mutant was not run, and names listed mutants that are no longer survivors (their
+entry is stale: the code moved, or a test now kills them).
 """
 
 from __future__ import annotations
@@ -45,15 +46,20 @@ def listed(path: Path) -> dict[str, str]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--equivalent", type=Path, default=ROOT / "tests" / "mutation_equivalent.txt")
-    parser.add_argument("--results", type=Path, help="a saved `mutmut results --all true` listing")
+    parser.add_argument("--results", type=Path, action="append", default=[],
+                        help="a saved `mutmut results --all true` listing; several: a later run's verdicts replace "
+                        "an earlier one's, where it checked the mutant")  # fmt: skip
     parser.add_argument("--module", action="append", default=[], help="only the modules whose name starts so")
     args = parser.parse_args()
-    if args.results is not None:
-        out = args.results.read_text(encoding="utf-8")
-    else:
-        out = subprocess.run([Path(sys.executable).parent / "mutmut", "results", "--all", "true"], cwd=ROOT,
-                             capture_output=True, text=True, check=True).stdout  # fmt: skip
-    status = {m.group(1): m.group(2) for m in map(MUTANT.match, out.splitlines()) if m}
+    listings = [path.read_text(encoding="utf-8") for path in args.results] or [
+        subprocess.run([Path(sys.executable).parent / "mutmut", "results", "--all", "true"], cwd=ROOT,
+                       capture_output=True, text=True, check=True).stdout
+    ]  # fmt: skip
+    runs = [{m.group(1): m.group(2) for m in filter(None, map(MUTANT.match, out.splitlines()))} for out in listings]
+    status = {}  # the mutants of the last listing (the code as it is), each with its latest verdict
+    for name in runs[-1]:
+        verdicts = [run[name] for run in runs if run.get(name, "not checked") != "not checked"]
+        status[name] = verdicts[-1] if verdicts else "not checked"
     if args.module:
         status = {k: v for k, v in status.items() if module_of(k).startswith(tuple(args.module))}
     if not status:
