@@ -101,14 +101,14 @@ def test_run_uses_the_district_weights(district: Path, weights: Path, tmp_path: 
     runs = {}
     for name, extra in (("own", ["--weights", str(weights)]), ("shipped", [])):
         out = tmp_path / name
-        argv = ["run", "--data", str(district), "--forecaster", "seq2seq", "--hours", "0:120", "--seeds", "1",
+        argv = ["run", "--data", str(district), "--config", "paper", "--hours", "0:120", "--seeds", "1",
                 "--out", str(out), "-q", *extra]  # fmt: skip
         assert cli.main(argv) == 0
         runs[name] = json.loads(next(out.rglob("result.json")).read_text())["score"]
         config = json.loads((out / "config.json").read_text())["config"]
         assert config["forecast_weights"] == (str(weights.resolve()) if extra else "")
     assert runs["own"] != runs["shipped"]
-    assert cli.main(["run", "--data", str(district), "--forecaster", "seq2seq", "--weights", str(tmp_path / "no"),
+    assert cli.main(["run", "--data", str(district), "--config", "paper", "--weights", str(tmp_path / "no"),
                      "--hours", "0:48", "--seeds", "1", "-q"]) == 2  # fmt: skip
 
 
