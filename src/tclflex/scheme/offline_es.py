@@ -28,7 +28,6 @@ from tclflex.aggregator.filter import ScenarioFilter
 from tclflex.aggregator.policy import PolicyLayout
 from tclflex.control.building import BuildingControllers, ControllerConfig
 from tclflex.control.parameters import ModelParameters
-from tclflex.core.errors import ConfigError
 from tclflex.core.types import FloatArray
 from tclflex.data import DistrictData
 from tclflex.forecast.base import Forecaster, no_storage_net_kwh
@@ -175,13 +174,12 @@ class HindsightDays:
         days_per_update: int = 1,
         known_from_hour: int | None = None,
     ) -> None:
-        if days_per_update < 1:
-            raise ConfigError(f"the days pooled per update must be at least 1, got {days_per_update}")
         self.district, self.start, self.stop = district, hours.start, hours.stop
         self.forecaster = forecaster
         self.reference_net_kwh = np.asarray(reference_net_kwh, dtype=np.float64)
         self.layout, self.controller_config, self.es_config = layout, controller_config, es_config
-        self.pooled = replace(es_config, population=es_config.population * days_per_update)  # what an update pools
+        # what an update pools (ESConfig refuses a population below 2, so K below 1 too)
+        self.pooled = replace(es_config, population=es_config.population * days_per_update)
         self.flexibility = flexibility
         self.known = hours.start if known_from_hour is None else known_from_hour
         self._kappa = initial_parameters  # what the buildings run the current day on
