@@ -8,7 +8,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test lint typecheck docs docs-serve pytest bench mutation clean
+.PHONY: demo test lint typecheck docs docs-serve pytest bench mutation mutation-kernels clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -46,12 +46,20 @@ bench: $(BIN)/python
 	$(BIN)/python benchmarks/bench_scheme.py
 
 # mutation testing of the core (pyproject's [tool.mutmut]; about 17 minutes on 2 cores): the scores per module
-# and the survivors that tests/mutation_equivalent.txt does not explain (exit 1 while there are any)
+# and the survivors that tests/mutation_equivalent.txt does not explain (exit 1 while there are any). Numba's
+# workqueue threads: mutmut forks a worker per mutant, and GNU OpenMP (numba's default here) ends a forked
+# process that uses it after its parent did with SIGTERM (the QP's parallel batch kernel).
 mutation: $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[dev,mutation]'
 	rm -rf mutants
-	$(BIN)/mutmut run
+	NUMBA_THREADING_LAYER=workqueue $(BIN)/mutmut run
 	$(BIN)/python scripts/mutation_report.py
+
+# the numba kernels, which mutmut cannot reach, with cosmic-ray (cosmic-ray.toml) in a copy of the tree
+mutation-kernels: $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e '.[dev,mutation]'
+	rm -rf mutants/kernels
+	$(BIN)/python scripts/mutation_kernels.py
 
 clean:
 	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache .hypothesis mutants

@@ -220,3 +220,19 @@ def test_the_oracles_plan_tracked_by_the_buildings_comes_near_the_bound(tmp_path
     district, hours = protocol_period(load_zone(1), "full-year", "0:48")
     bound = perfect_foresight(district, hours).evaluation.score
     assert bound - 0.05 <= tracked <= bound + 1.0, (tracked, bound)
+
+
+def test_the_loops_boundary_errors_say_what_is_wrong() -> None:
+    """Requests apportioned by flexibility with no flexibility to weight them, and a trace asked for the buildings'
+    part that its layer did not keep, each stop with the sentence that names the cause."""
+    from tclflex.aggregator.base import Apportioned
+    from tclflex.scheme.loop import Trace, expand_requests
+
+    requests = Apportioned(np.zeros((1, 3)), np.full((1, 2), 0.5), True)
+    with pytest.raises(ConfigError, match=r"^requests apportioned by flexibility need an aggregator with "
+                       r"needs_flexibility = True$"):  # fmt: skip
+        expand_requests(requests, None)
+    assert expand_requests(requests._replace(by_flexibility=False), None).shape == (1, 2, 3)
+    trace = Trace(np.zeros((1, 2)), None, np.zeros((1, 1)), np.zeros((1, 1)))
+    with pytest.raises(ValueError, match=r"^this run's building layer kept no per-building trace$"):
+        _ = trace.actions

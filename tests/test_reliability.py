@@ -264,7 +264,8 @@ def test_numbers_that_go_bad_in_a_pass_stop_it_with_the_hour(tmp_path: Path) -> 
     district, hours = protocol_period(load_zone(1), "full-year", "100:130")
     context = AggregatorContext(district.n_buildings, 12, 30, 1, np.ones((10, district.n_buildings)))
     buildings = LocalBuildings(district, controllers_for(district), OracleForecaster(district.data), hours)
-    with pytest.raises(NumericalError, match=r"hour 105: the aggregator's requests are not finite \(building 4"):
+    with pytest.raises(NumericalError, match=r"^hour 105: the aggregator's requests are not finite \(building 4, "
+                       r"first of them\); the pass is stopped$"):  # fmt: skip
         run_closed_loop(buildings, hours, NanAt5(context))
 
 

@@ -102,15 +102,41 @@ def test_scenarios_batch_equal_single_runs_and_split_periods(zone1: District) ->
 
 
 def test_step_equals_simulate(zone1: District) -> None:
+    """Each field of an hour's step equals the recorded run; its clipping flags are that hour's alone (a run of one
+    hour from the same state), for the tanks that exist, as booleans."""
     rng = np.random.default_rng(5)
     actions = rng.uniform(-0.4, 0.4, size=(2, 30, 9, 2))
     full = simulate(zone1, actions, start=10, record=True)
     soc = np.zeros((2, 9, 2))
+    flags = []
     for n in range(30):
+        hour = simulate(zone1, actions[:, n : n + 1], start=10 + n, initial_soc_kwh=soc)
         result = step(zone1, soc, actions[:, n], 10 + n)
         soc = result.soc_kwh
         np.testing.assert_array_equal(result.district_net_kwh, full.district_net_kwh[:, n])
+        np.testing.assert_array_equal(result.soc_kwh, full.soc_kwh[:, n])
+        np.testing.assert_array_equal(result.device_electricity_kwh, full.device_electricity_kwh[:, n])
+        np.testing.assert_array_equal(result.building_net_kwh, full.building_net_kwh[:, n])
+        assert result.clipped.dtype == np.bool_
+        np.testing.assert_array_equal(result.clipped, (hour.clipped_hours > 0) & zone1.has_tank)
+        flags.append(result.clipped)
     np.testing.assert_array_equal(soc, full.final_soc_kwh)
+    np.testing.assert_array_equal(np.sum(flags, axis=0), full.clipped_hours)
+    assert 0.1 < np.mean(flags) < 0.9  # both kinds of hour occur
+
+
+def test_results_are_frozen(zone1: District) -> None:
+    """A run's trajectory, an hour's result and an hour's physics cannot be changed after the fact."""
+    import dataclasses
+
+    from tclflex.sim.core import HourPhysics
+
+    result = step(zone1, np.zeros((1, 9, 2)), np.zeros((1, 9, 2)), 0)
+    physics = HourPhysics(*(np.zeros((9, 2)),) * 5, np.zeros(9), np.zeros(9), zone1.has_tank)
+    for obj, name in ((simulate(zone1, np.zeros((2, 9, 2))), "district_net_kwh"), (result, "soc_kwh"),
+                      (physics, "pv_kwh")):  # fmt: skip
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(obj, name, None)
 
 
 def test_clipping_is_counted(zone1: District) -> None:
@@ -122,10 +148,14 @@ def test_clipping_is_counted(zone1: District) -> None:
 
 
 def test_bad_inputs(zone1: District) -> None:
-    with pytest.raises(ActionsError, match="shape"):
-        simulate(zone1, np.zeros((10, 8, 2)))
-    with pytest.raises(ActionsError, match="outside"):
-        simulate(zone1, np.zeros((10, 9, 2)), start=8755)
+    for shape in ((10, 8, 2), (10, 9), (1, 1, 10, 9, 2)):
+        with pytest.raises(ActionsError, match=r"^actions must have shape \(N, 9, 2\) or \(S, N, 9, 2\), got "):
+            simulate(zone1, np.zeros(shape))
+    last = zone1.n_hours - 5
+    with pytest.raises(ActionsError, match=rf"^hours {last}\.\.{last + 9} are outside the district's {zone1.n_hours} hours$"):
+        simulate(zone1, np.zeros((10, 9, 2)), start=last)
+    with pytest.raises(ActionsError, match=rf"^hours -1\.\.8 are outside the district's {zone1.n_hours} hours$"):
+        simulate(zone1, np.zeros((10, 9, 2)), start=-1)
     bad = np.zeros((10, 9, 2))
     bad[3, 2, 0] = np.nan
     with pytest.raises(ActionsError, match="NaN"):

@@ -60,8 +60,9 @@ def _advance(
                     requested = actions[s, n, b, k] * cap
                     energy = max(-load, min(max_supply[t, b, k] - load, requested))
                     soc_init = soc[s, b, k] * (1.0 - loss[b, k])
-                    new_soc = soc_init + energy if energy >= 0.0 else max(0.0, soc_init + energy)
-                    new_soc = min(new_soc, cap)
+                    # CityLearn 2020 floors the charge at 0 only when discharging; soc_init >= 0, so flooring
+                    # always is the same number
+                    new_soc = min(max(0.0, soc_init + energy), cap)
                     balance = new_soc - soc_init
                     electricity = max(0.0, balance + load) / efficiency[t, b, k]
                     if abs(balance - requested) > CLIP_TOLERANCE_KWH:

@@ -17,11 +17,15 @@ capacity-weighted mean of the devices'.
 on/off states and sensed temperatures over a day (no R, C, P_m or eta), by the prediction-error method the
 paper uses for its buildings' virtual batteries (Eq. (10), the squared error of a prediction like Eq. (8)'s):
 the battery's one-step prediction of the aggregate power is linear in its unknowns, so minimising its squared
-error is a least-squares fit.
+error is a least-squares fit. A house of the second-order model keeps most of its energy in its mass, which no
+sensor sees; the mass follows the air with a first-order lag (time constant C_m / H_m in GridLAB-D's model), so
+the fit may add a second charge, the air's lagged by tau, and picks tau and whether to add it by the Bayesian
+information criterion.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -113,10 +117,15 @@ def normalised_charge(devices_setpoint_c: FloatArray, deadband_c: FloatArray, co
     return np.asarray((sign * (devices_setpoint_c - temperature_c) / (deadband_c / 2)).mean(axis=-1))
 
 
+#: the lags tau [h] of the mass charge ``identify`` tries: from three minutes to half a day
+MASS_LAGS_H = tuple(float(v) for v in np.geomspace(0.05, 12.0, 40))
+
+
 @dataclass(frozen=True)
 class IdentifiedBattery:
     """The battery identified from data (``identify``): P0(t) = beta0 + beta1 theta_a(t), C_b, a, and the
-    population's rated power sum P_m (from the power per device on), with the fit's root-mean-square error."""
+    population's rated power sum P_m (from the power per device on), with the fit's root-mean-square error and
+    the lag of its mass charge (0 where the fit has none)."""
 
     beta0_kw: float
     beta1_kw_per_c: float
@@ -124,6 +133,7 @@ class IdentifiedBattery:
     dissipation_per_h: float
     rated_kw: float
     rms_error_kw: float
+    mass_lag_h: float = 0.0
 
     def battery(self, ambient_c: FloatArray) -> GeneralisedBattery:
         """The identified battery at each step's ambient (n,)."""
@@ -139,6 +149,7 @@ def identify(
     n_devices: int,
     charge: FloatArray,
     dt_s: float,
+    mass_lags_h: tuple[float, ...] = MASS_LAGS_H,
 ) -> IdentifiedBattery:
     """The generalised battery from measured data only (the module docstring).
 
@@ -147,8 +158,13 @@ def identify(
 
         P(t) = beta0 + beta1 theta_a(t) + C_b (z(t+1) - z(t)) / dt + (a C_b) (z(t) + z(t+1)) / 2,
 
-    linear in (beta0, beta1, C_b, a C_b): the prediction-error fit is a least-squares one. The rated power P_m
-    is the number of devices times the power per device on (the least-squares fit of P = p n_on).
+    linear in (beta0, beta1, C_b, a C_b): the prediction-error fit is a least-squares one. With a mass, the
+    stored energy is C_a z + C_m z_m, z_m the charge lagged by tau (dz_m/dt = (z - z_m) / tau, from z_m = z at
+    the start), and the prediction gains the two terms of z_m: C_b = C_a + C_m, a = (a_a C_a + a_m C_m) / C_b.
+    Each tau of ``mass_lags_h`` (none: the air alone) is fitted; the least Bayesian information criterion,
+    n ln(RSS / n) + k ln n (k = 4 unknowns without a mass, 7 with one, tau counted), among the fits with
+    positive capacities and dissipation picks the battery. The rated power P_m is the number of devices times
+    the power per device on (the least-squares fit of P = p n_on).
 
     Args:
         power_kw: (n,) the aggregate power of each step (a step may be a mean over several simulated ones).
@@ -164,16 +180,43 @@ def identify(
     n = power.size
     if amb.shape != (n,) or z.shape != (n + 1,):
         raise ConfigError(f"identify needs n powers and ambients and n + 1 charges; got {n}, {amb.size}, {z.size}")
+    n_on = np.asarray(on_count, dtype=np.float64)
+    if n_on.shape != (n,):
+        raise ConfigError(f"identify needs n = {n} counts of the devices on, got {n_on.size}")
+    if any(not (math.isfinite(tau) and tau > 0) for tau in mass_lags_h):
+        raise ConfigError(f"mass_lags_h must be positive hours, got {mass_lags_h}")
     dt_h = dt_s / 3600.0
-    design = np.column_stack([np.ones(n), amb, np.diff(z) / dt_h, (z[1:] + z[:-1]) / 2])
-    coef, *_ = np.linalg.lstsq(design, power, rcond=None)
+    air = np.column_stack([np.ones(n), amb, np.diff(z) / dt_h, (z[1:] + z[:-1]) / 2])
+    coef, *_ = np.linalg.lstsq(air, power, rcond=None)
     beta0, beta1, cap, a_cap = (float(v) for v in coef)
     if not (np.isfinite(coef).all() and cap > 0):
         raise NumericalError(f"the data do not identify a battery (capacity {cap:.3g} kWh): excite the population "
                              "more (longer, or larger power swings)")  # fmt: skip
-    n_on = np.asarray(on_count, dtype=np.float64)
-    if n_on.shape != (n,):
-        raise ConfigError(f"identify needs n = {n} counts of the devices on, got {n_on.size}")
+    rss = float(np.sum((air @ coef - power) ** 2))
+    best = (n * math.log(max(rss, 1e-300) / n) + 4 * math.log(n), beta0, beta1, cap, a_cap / cap, rss, 0.0)
+    for tau in mass_lags_h:
+        zm = _lagged(z, dt_h / tau)
+        design = np.column_stack([air, np.diff(zm) / dt_h, (zm[1:] + zm[:-1]) / 2])
+        c, *_ = np.linalg.lstsq(design, power, rcond=None)
+        total, dissipated = float(c[2] + c[4]), float(c[3] + c[5])
+        if not (np.isfinite(c).all() and c[2] > 0 and c[4] > 0 and dissipated > 0):
+            continue
+        rss = float(np.sum((design @ c - power) ** 2))
+        bic = n * math.log(max(rss, 1e-300) / n) + 7 * math.log(n)
+        if bic < best[0]:
+            best = (bic, float(c[0]), float(c[1]), total, dissipated / total, rss, tau)
+    _, beta0, beta1, cap, a, rss, lag = best
     per_device = float(n_on @ power / (n_on @ n_on)) if (n_on > 0).any() else 0.0
-    rms = float(np.sqrt(np.mean((design @ coef - power) ** 2)))
-    return IdentifiedBattery(beta0, beta1, cap, a_cap / cap, per_device * n_devices, rms)
+    return IdentifiedBattery(beta0, beta1, cap, a, per_device * n_devices, math.sqrt(rss / n), lag)
+
+
+def _lagged(z: FloatArray, step: float) -> FloatArray:
+    """z_m with dz_m/dt = (z - z_m) / tau over steps of ``step`` = dt / tau (z taken linear over each step),
+    from z_m = z at the first sample."""
+    decay = math.exp(-step)
+    gain_end = 1.0 - (1.0 - decay) / step  # the weight of a step's end value in an exact linear-input update
+    out = np.empty_like(z)
+    out[0] = z[0]
+    for i in range(1, z.size):
+        out[i] = decay * out[i - 1] + (1.0 - decay - gain_end) * z[i - 1] + gain_end * z[i]
+    return out
