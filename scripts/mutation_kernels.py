@@ -1,4 +1,5 @@
-"""Mutation testing of the numba kernels with cosmic-ray (``make mutation-kernels``), and the survivors nobody explained.
+"""Mutation testing of the numba kernels with cosmic-ray (``make mutation-kernels``), and the survivors no one
+explained.
 
     python scripts/mutation_kernels.py [--config cosmic-ray.toml] [--equivalent tests/mutation_equivalent_kernels.txt]
                                        [--report-only]
@@ -9,11 +10,11 @@ test command, so numba compiles the mutant. Since it edits the file in place, th
 tree (``mutants/kernels``), never in the working tree, and removes numba's cache of the mutated module before each
 test run (a stale cache would test the previous mutant).
 
-Steps: copy the tree, ``cosmic-ray baseline`` (the tests pass on the copy
-unmutated), ``cosmic-ray init``, ``cr-filter-operators`` (the config's excluded operators), ``cosmic-ray exec`` (resumes a session left unfinished: only the
-mutants without a result run), then the report. The report is a Markdown table per module (mutants, killed, listed
-as equivalent, surviving and unexplained, score killed / (mutants - equivalent)); each survivor is named
-``module:definition:operator:occurrence`` with its diff. Exit 1 while a survivor is not in the list of equivalent
+Steps: copy the tree, ``cosmic-ray baseline`` (the tests pass on the copy unmutated), ``cosmic-ray init``,
+``cr-filter-operators`` (the config's excluded operators), ``cosmic-ray exec`` (resumes a session left
+unfinished: only the mutants without a result run), then the report. The report is a Markdown table per
+module (mutants, killed, listed as equivalent, surviving and unexplained, score killed / (mutants -
+equivalent)); each survivor is named ``module:definition:operator:occurrence`` with its diff. Exit 1 while a survivor is not in the list of equivalent
 mutants (one per line: the name, then the reason; ``#`` starts a comment) or a mutant has no result.
 """
 

@@ -107,6 +107,7 @@ def test_step_equals_simulate(zone1: District) -> None:
     rng = np.random.default_rng(5)
     actions = rng.uniform(-0.4, 0.4, size=(2, 30, 9, 2))
     full = simulate(zone1, actions, start=10, record=True)
+    assert simulate(zone1, actions, start=10).soc_kwh is None  # the traces only when asked for
     soc = np.zeros((2, 9, 2))
     flags = []
     for n in range(30):
@@ -139,6 +140,23 @@ def test_results_are_frozen(zone1: District) -> None:
             setattr(obj, name, None)
 
 
+def test_a_clip_of_a_fraction_of_a_kwh_is_counted_and_an_exact_fit_is_not(zone1: District) -> None:
+    """By hand: a tank 0.5 kWh below full loses its hourly share before the action; asking for 0.2 kWh more than
+    the room left is one clipped hour, asking for 0.2 kWh less is none, and the tank ends full or 0.2 short."""
+    b, hour = 0, 4000
+    cap, loss = zone1.capacity_kwh[b, 0], zone1.loss_per_h[b, 0]
+    room = cap - (cap - 0.5) * (1 - loss)
+    assert zone1.max_supply_kwh[hour, b, 0] - zone1.thermal_load_kwh[hour, b, 0] > room + 1  # only the tank clips
+    soc = np.zeros((9, 2))
+    soc[b, 0] = cap - 0.5
+    for extra_kwh, clipped, end in ((0.2, 1, cap), (-0.2, 0, cap - 0.2)):
+        actions = np.zeros((1, 9, 2))
+        actions[0, b, 0] = (room + extra_kwh) / cap
+        run = simulate(zone1, actions, start=hour, initial_soc_kwh=soc)
+        assert run.clipped_hours[0, b, 0] == clipped and run.clipped_hours.sum() == clipped
+        assert run.final_soc_kwh[0, b, 0] == pytest.approx(end, abs=1e-12)
+
+
 def test_clipping_is_counted(zone1: District) -> None:
     # asking to discharge an empty tank is clipped in every hour for every existing tank
     tr = simulate(zone1, np.full((10, 9, 2), -0.5))
@@ -148,14 +166,17 @@ def test_clipping_is_counted(zone1: District) -> None:
 
 
 def test_bad_inputs(zone1: District) -> None:
-    for shape in ((10, 8, 2), (10, 9), (1, 1, 10, 9, 2)):
+    for shape in ((10, 8, 2), (10, 10, 2), (10, 9, 3), (10, 9), (9, 2), (1, 1, 10, 9, 2)):
         with pytest.raises(ActionsError, match=r"^actions must have shape \(N, 9, 2\) or \(S, N, 9, 2\), got "):
             simulate(zone1, np.zeros(shape))
     last = zone1.n_hours - 5
-    with pytest.raises(ActionsError, match=rf"^hours {last}\.\.{last + 9} are outside the district's {zone1.n_hours} hours$"):
+    outside = rf"^hours {last}\.\.{last + 9} are outside the district's {zone1.n_hours} hours$"
+    with pytest.raises(ActionsError, match=outside):
         simulate(zone1, np.zeros((10, 9, 2)), start=last)
     with pytest.raises(ActionsError, match=rf"^hours -1\.\.8 are outside the district's {zone1.n_hours} hours$"):
         simulate(zone1, np.zeros((10, 9, 2)), start=-1)
+    # the last five hours are inside
+    assert simulate(zone1, np.zeros((5, 9, 2)), start=zone1.n_hours - 5).district_net_kwh.shape == (1, 5)
     bad = np.zeros((10, 9, 2))
     bad[3, 2, 0] = np.nan
     with pytest.raises(ActionsError, match="NaN"):

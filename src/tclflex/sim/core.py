@@ -141,7 +141,7 @@ def simulate(
     if acts.ndim == 3:
         acts = acts[None]
     n_build = district.n_buildings
-    if acts.ndim != 4 or acts.shape[2:] != (n_build, 2):
+    if acts.shape[2:] != (n_build, 2):  # so acts.ndim == 4
         raise ActionsError(
             f"actions must have shape (N, {n_build}, 2) or (S, N, {n_build}, 2), got {np.shape(actions)}"
         )

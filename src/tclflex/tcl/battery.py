@@ -124,8 +124,9 @@ MASS_LAGS_H = tuple(float(v) for v in np.geomspace(0.05, 12.0, 40))
 @dataclass(frozen=True)
 class IdentifiedBattery:
     """The battery identified from data (``identify``): P0(t) = beta0 + beta1 theta_a(t), C_b, a, and the
-    population's rated power sum P_m (from the power per device on), with the fit's root-mean-square error and
-    the lag of its mass charge (0 where the fit has none)."""
+    population's rated power sum P_m (from the power per device on), with the fit's root-mean-square error, the
+    lag of its mass charge (0 where the fit has none), the population's mean charge z_bar over the data and the
+    dissipation's power there, a x_bar (the fit's a C z_bar terms)."""
 
     beta0_kw: float
     beta1_kw_per_c: float
@@ -134,12 +135,20 @@ class IdentifiedBattery:
     rated_kw: float
     rms_error_kw: float
     mass_lag_h: float = 0.0
+    mean_charge: float = 0.0
+    mean_charge_kw: float = 0.0
 
     def battery(self, ambient_c: FloatArray) -> GeneralisedBattery:
-        """The identified battery at each step's ambient (n,)."""
-        baseline = np.clip(self.beta0_kw + self.beta1_kw_per_c * np.asarray(ambient_c), 0.0, self.rated_kw)
-        return GeneralisedBattery(baseline, -baseline, self.rated_kw - baseline, self.capacity_kwh,
-                                  self.dissipation_per_h)  # fmt: skip
+        """The identified battery at each step's ambient (n,), about the charge the population keeps on its own.
+
+        Thermostats do not hold the setpoints on average (a house's air sits above its setpoint: its band is
+        wide and its mass slow), so the power that holds the data's mean charge x_bar, P0 + a x_bar, is the
+        baseline, and C_b (1 - |z_bar|), the room on the nearer side of x_bar, the capacity.
+        """
+        baseline = np.clip(self.beta0_kw + self.beta1_kw_per_c * np.asarray(ambient_c) + self.mean_charge_kw, 0.0,
+                           self.rated_kw)  # fmt: skip
+        room = self.capacity_kwh * max(0.0, 1.0 - abs(self.mean_charge))
+        return GeneralisedBattery(baseline, -baseline, self.rated_kw - baseline, room, self.dissipation_per_h)
 
 
 def identify(
@@ -193,7 +202,9 @@ def identify(
         raise NumericalError(f"the data do not identify a battery (capacity {cap:.3g} kWh): excite the population "
                              "more (longer, or larger power swings)")  # fmt: skip
     rss = float(np.sum((air @ coef - power) ** 2))
-    best = (n * math.log(max(rss, 1e-300) / n) + 4 * math.log(n), beta0, beta1, cap, a_cap / cap, rss, 0.0)
+    z_mid = float(air[:, 3].mean())
+    best = (n * math.log(max(rss, 1e-300) / n) + 4 * math.log(n), beta0, beta1, cap, a_cap / cap, rss, 0.0,
+            a_cap * z_mid)  # fmt: skip
     for tau in mass_lags_h:
         zm = _lagged(z, dt_h / tau)
         design = np.column_stack([air, np.diff(zm) / dt_h, (zm[1:] + zm[:-1]) / 2])
@@ -204,10 +215,11 @@ def identify(
         rss = float(np.sum((design @ c - power) ** 2))
         bic = n * math.log(max(rss, 1e-300) / n) + 7 * math.log(n)
         if bic < best[0]:
-            best = (bic, float(c[0]), float(c[1]), total, dissipated / total, rss, tau)
-    _, beta0, beta1, cap, a, rss, lag = best
+            best = (bic, float(c[0]), float(c[1]), total, dissipated / total, rss, tau,
+                    float(c[3] * z_mid + c[5] * design[:, 5].mean()))  # fmt: skip
+    _, beta0, beta1, cap, a, rss, lag, held_kw = best
     per_device = float(n_on @ power / (n_on @ n_on)) if (n_on > 0).any() else 0.0
-    return IdentifiedBattery(beta0, beta1, cap, a, per_device * n_devices, math.sqrt(rss / n), lag)
+    return IdentifiedBattery(beta0, beta1, cap, a, per_device * n_devices, math.sqrt(rss / n), lag, z_mid, held_kw)
 
 
 def _lagged(z: FloatArray, step: float) -> FloatArray:
