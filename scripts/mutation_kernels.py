@@ -14,8 +14,9 @@ Steps: copy the tree, ``cosmic-ray baseline`` (the tests pass on the copy unmuta
 ``cr-filter-operators`` (the config's excluded operators), ``cosmic-ray exec`` (resumes a session left
 unfinished: only the mutants without a result run), then the report. The report is a Markdown table per
 module (mutants, killed, listed as equivalent, surviving and unexplained, score killed / (mutants -
-equivalent)); each survivor is named ``module:definition:operator:occurrence`` with its diff. Exit 1 while a survivor is not in the list of equivalent
-mutants (one per line: the name, then the reason; ``#`` starts a comment) or a mutant has no result.
+equivalent)); each survivor is named ``module:definition:operator:occurrence`` with its diff. Exit 1 while a
+survivor is not in the list of equivalent mutants (one per line: the name, then the reason; ``#`` starts a
+comment) or a mutant has no result.
 """
 
 from __future__ import annotations
