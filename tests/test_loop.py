@@ -203,6 +203,17 @@ def test_the_trace_keeps_each_days_learning() -> None:
     for d in range(1, 4):
         assert np.abs(kappa[d] - kappa[d - 1]).max() > 0
     assert np.abs(kappa[0] - start.values).max() > 0  # the first update at the end of day 0
+    # each day's row is kappa after that day's update: what the next update starts from, the last one at the end
+    log = controllers.log
+    assert [entry.hour for entry in log] == [23, 47, 71, 95]
+    for d in range(3):
+        np.testing.assert_array_equal(kappa[d], log[d + 1].parameters)
+    np.testing.assert_array_equal(kappa[3], controllers.parameters.values)
+    # the clipped tank-hours kept are the simulator's for the actions applied
+    clipped = trace.buildings.clipped if trace.buildings is not None else None
+    assert clipped is not None and clipped.any()
+    replay = simulate(district, trace.buildings.actions[0], start=0)
+    np.testing.assert_array_equal(clipped.sum(axis=1), replay.clipped_hours * district.has_tank)
 
 
 def test_the_oracles_plan_tracked_by_the_buildings_comes_near_the_bound(tmp_path: Path) -> None:
@@ -236,3 +247,11 @@ def test_the_loops_boundary_errors_say_what_is_wrong() -> None:
     trace = Trace(np.zeros((1, 2)), None, np.zeros((1, 1)), np.zeros((1, 1)))
     with pytest.raises(ValueError, match=r"^this run's building layer kept no per-building trace$"):
         _ = trace.actions
+    district, hours = protocol_period(load_zone(1), "full-year", "100:110")
+    buildings = LocalBuildings(district, controllers_for(district), OracleForecaster(district.data), hours)
+    with pytest.raises(ValueError, match=r"^act\(100\) must follow observe\(100\)$"):
+        buildings.act(100, np.zeros((1, 9, 12)))
+    buildings.observe(0, 100, False)
+    buildings.act(100, np.zeros((1, 9, 12)))
+    with pytest.raises(ValueError, match=r"^act\(101\) must follow observe\(101\)$"):  # once per observe
+        buildings.act(101, np.zeros((1, 9, 12)))

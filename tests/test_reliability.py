@@ -261,12 +261,39 @@ def test_numbers_that_go_bad_in_a_pass_stop_it_with_the_hour(tmp_path: Path) -> 
         def end_of_day(self, outcome: object) -> None:
             pass
 
+    class Zeros(NanAt5):
+        def plan(self, observation: object) -> np.ndarray:
+            return np.zeros(self.shape)
+
     district, hours = protocol_period(load_zone(1), "full-year", "100:130")
     context = AggregatorContext(district.n_buildings, 12, 30, 1, np.ones((10, district.n_buildings)))
     buildings = LocalBuildings(district, controllers_for(district), OracleForecaster(district.data), hours)
     with pytest.raises(NumericalError, match=r"^hour 105: the aggregator's requests are not finite \(building 4, "
                        r"first of them\); the pass is stopped$"):  # fmt: skip
         run_closed_loop(buildings, hours, NanAt5(context))
+
+    # a QP solver answering NaN for building 7 in the sixth hour: the actions stop the pass, with the hour
+    from dataclasses import replace
+
+    from tclflex.control.qp import get_solver
+    from tclflex.scheme.tracking import ControllerConfig
+
+    solve, calls = get_solver(ControllerConfig().solver), []
+
+    def nan_in_the_sixth_hour(problem: object) -> object:
+        calls.append(1)
+        solution = solve(problem)
+        if len(calls) == 6:
+            u = solution.u_kwh.copy()
+            u[6] = np.nan
+            solution = replace(solution, u_kwh=u)
+        return solution
+
+    buildings = LocalBuildings(district, controllers_for(district, solve=nan_in_the_sixth_hour),
+                               OracleForecaster(district.data), hours)  # fmt: skip
+    with pytest.raises(NumericalError, match=r"^hour 105: the buildings' actions \(their QPs\) are not finite "
+                       r"\(building 7, first of them\); the pass is stopped$"):  # fmt: skip
+        run_closed_loop(buildings, hours, Zeros(context))
 
 
 def test_bad_caches_weights_and_actions_end_in_one_line(

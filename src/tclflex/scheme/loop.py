@@ -80,7 +80,7 @@ def expand_requests(requests: Requests, flexibility_kwh: FloatArray | None) -> F
         apportion(requests.share[s], requests.shift_kwh[s], flex[s] if flex is not None else None)
         for s in range(requests.shift_kwh.shape[0])
     ]
-    return rows[0][None] if len(rows) == 1 else np.stack(rows)
+    return np.stack(rows)
 
 
 class HourResult(NamedTuple):
