@@ -244,6 +244,13 @@ def test_the_loops_boundary_errors_say_what_is_wrong() -> None:
                        r"needs_flexibility = True$"):  # fmt: skip
         expand_requests(requests, None)
     assert expand_requests(requests._replace(by_flexibility=False), None).shape == (1, 2, 3)
+    # by hand: a shift of +2 then -2 kWh, shares 1/4 and 3/4; building 1 can add 3 kWh and shed none, building 2
+    # add and shed 1: weighted, the shift up splits 0.75 : 0.75, the shift down goes to building 2 alone
+    shift = Apportioned(np.array([[2.0, -2.0]]), np.array([[0.25, 0.75]]), False)
+    flex = np.array([[[3.0, 0.0], [1.0, 1.0]]])
+    np.testing.assert_allclose(expand_requests(shift, flex)[0], [[0.5, -0.5], [1.5, -1.5]])  # Phi alone
+    np.testing.assert_allclose(expand_requests(shift._replace(by_flexibility=True), flex)[0],
+                               [[1.0, 0.0], [1.0, -2.0]])  # fmt: skip
     trace = Trace(np.zeros((1, 2)), None, np.zeros((1, 1)), np.zeros((1, 1)))
     with pytest.raises(ValueError, match=r"^this run's building layer kept no per-building trace$"):
         _ = trace.actions
