@@ -209,6 +209,14 @@ def test_the_trace_keeps_each_days_learning() -> None:
     for d in range(3):
         np.testing.assert_array_equal(kappa[d], log[d + 1].parameters)
     np.testing.assert_array_equal(kappa[3], controllers.parameters.values)
+    # a run ending within a day, learning every 6 hours: the last row is kappa after the run's last update
+    short = controllers_for(district, start, learn=True, update_every_hours=6)
+    part = run_closed_loop(LocalBuildings(district, short, OracleForecaster(district.data), slice(0, 30)), slice(0, 30),
+                           FilterAggregator(layout, theta0, es_config, np.random.default_rng(0)),
+                           reference_net_kwh=rbc.district_net_kwh[0])  # fmt: skip
+    assert part.buildings is not None and [entry.hour for entry in short.log] == [5, 11, 17, 23, 29]
+    np.testing.assert_array_equal(part.buildings.parameters_by_day[0], short.log[4].parameters)
+    np.testing.assert_array_equal(part.buildings.parameters_by_day[1], short.parameters.values)
     # the clipped tank-hours kept are the simulator's for the actions applied
     clipped = trace.buildings.clipped if trace.buildings is not None else None
     assert clipped is not None and clipped.any()
