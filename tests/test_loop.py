@@ -209,14 +209,21 @@ def test_the_trace_keeps_each_days_learning() -> None:
     for d in range(3):
         np.testing.assert_array_equal(kappa[d], log[d + 1].parameters)
     np.testing.assert_array_equal(kappa[3], controllers.parameters.values)
-    # a run ending within a day, learning every 6 hours: the last row is kappa after the run's last update
-    short = controllers_for(district, start, learn=True, update_every_hours=6)
-    part = run_closed_loop(LocalBuildings(district, short, OracleForecaster(district.data), slice(0, 30)), slice(0, 30),
-                           FilterAggregator(layout, theta0, es_config, np.random.default_rng(0)),
-                           reference_net_kwh=rbc.district_net_kwh[0])  # fmt: skip
-    assert part.buildings is not None and [entry.hour for entry in short.log] == [5, 11, 17, 23, 29]
-    np.testing.assert_array_equal(part.buildings.parameters_by_day[0], short.log[4].parameters)
-    np.testing.assert_array_equal(part.buildings.parameters_by_day[1], short.parameters.values)
+    # 25 days and a quarter, learning every 6 hours: each day's row is kappa after its last update, and the last
+    # row, of a day the run ends within, kappa after the run's last update
+    n_long = 25 * 24 + 6
+    long_run = controllers_for(district, start, learn=True, update_every_hours=6)
+    part = run_closed_loop(
+        LocalBuildings(district, long_run, OracleForecaster(district.data), slice(0, n_long)), slice(0, n_long),
+        FilterAggregator(layout, theta0, es_config, np.random.default_rng(0)),
+        reference_net_kwh=simulate(district, rbc_actions(district.data.hour[:n_long], 9), start=0).district_net_kwh[0],
+    )  # fmt: skip
+    assert part.buildings is not None and [entry.hour for entry in long_run.log] == list(range(5, n_long, 6))
+    by_day = part.buildings.parameters_by_day
+    assert by_day.shape == (26, district.n_buildings, 7)
+    for d in range(25):
+        np.testing.assert_array_equal(by_day[d], long_run.log[4 * d + 4].parameters)
+    np.testing.assert_array_equal(by_day[25], long_run.parameters.values)
     # the clipped tank-hours kept are the simulator's for the actions applied
     clipped = trace.buildings.clipped if trace.buildings is not None else None
     assert clipped is not None and clipped.any()
@@ -270,3 +277,40 @@ def test_the_loops_boundary_errors_say_what_is_wrong() -> None:
     buildings.act(100, np.zeros((1, 9, 12)))
     with pytest.raises(ValueError, match=r"^act\(101\) must follow observe\(101\)$"):  # once per observe
         buildings.act(101, np.zeros((1, 9, 12)))
+
+
+def test_the_time_split_adds_up_each_hour() -> None:
+    """An aggregator and a QP solver that each take 5 ms an hour: over 10 hours each part holds at least 50 ms, and
+    no part, nor their sum, more than the run took."""
+    import time
+
+    from tclflex.control.qp import get_solver
+    from tclflex.scheme.tracking import ControllerConfig
+
+    district, hours = protocol_period(load_zone(1), "full-year", "100:110")
+    solve = get_solver(ControllerConfig().solver)
+
+    def slow_solve(problem: object) -> object:
+        time.sleep(0.005)
+        return solve(problem)
+
+    class SlowZeros:
+        needs_flexibility = False
+
+        def plan(self, observation: HourObservation) -> np.ndarray:
+            time.sleep(0.005)
+            return np.zeros((1, district.n_buildings, 12))
+
+        def record(self, district_net_kwh: FloatArray) -> None:
+            pass
+
+        def end_of_day(self, outcome: DayOutcome) -> None:
+            pass
+
+    buildings = LocalBuildings(district, controllers_for(district, solve=slow_solve), OracleForecaster(district.data),
+                               hours)  # fmt: skip
+    t0 = time.perf_counter()
+    split = run_closed_loop(buildings, hours, SlowZeros()).time_split
+    wall = time.perf_counter() - t0
+    assert split["aggregator"] >= 0.05 and split["qp"] >= 0.05
+    assert all(v >= 0 for v in split.values()) and sum(split.values()) <= wall
