@@ -192,6 +192,7 @@ def test_the_trace_keeps_each_days_learning() -> None:
     rbc = simulate(district, rbc_actions(district.data.hour[hours], district.n_buildings), start=0)
     buildings = LocalBuildings(district, controllers, OracleForecaster(district.data), hours)
     trace = run_closed_loop(buildings, hours, aggregator, reference_net_kwh=rbc.district_net_kwh[0])
+    assert np.isnan(trace.score_so_far).all()  # kept only when asked for (score_days)
     policy = trace.policy_by_day
     assert policy is not None and policy.shape == (4, layout.size)
     np.testing.assert_array_equal(policy[0], theta0)  # day 0: no update yet
@@ -314,3 +315,44 @@ def test_the_time_split_adds_up_each_hour() -> None:
     wall = time.perf_counter() - t0
     assert split["aggregator"] >= 0.05 and split["qp"] >= 0.05
     assert all(v >= 0 for v in split.values()) and sum(split.values()) <= wall
+
+
+def test_a_layer_that_simulates_its_own_reference_is_scored_against_it() -> None:
+    """A building layer that answers the reference's hour with its own (as a sharded district and the TCL
+    populations do) gives the run the same reference, daily costs and scores as the reference passed in; an
+    integer reference is taken as floats."""
+    from tclflex.scheme.loop import HourResult
+    from tclflex.sim import simulate
+    from tclflex.sim.policies import rbc_actions
+
+    district, hours = protocol_period(load_zone(1), "full-year", "100:148")
+    rbc = simulate(district, rbc_actions(district.data.hour[hours], 9), start=100).district_net_kwh[0]
+
+    class OwnReference:
+        def __init__(self, inner: LocalBuildings) -> None:
+            self.inner = inner
+            self.n_scenarios, self.n_buildings, self.horizon_h = 1, inner.n_buildings, inner.horizon_h
+
+        def observe(self, run_hour: int, hour: int, flexibility: bool) -> HourObservation:
+            return self.inner.observe(run_hour, hour, flexibility)
+
+        def act(self, hour: int, requests: object) -> HourResult:
+            return HourResult(self.inner.act(hour, requests).district_net_kwh, float(rbc[hour - 100]))
+
+        @property
+        def parameters(self) -> object:
+            return self.inner.parameters
+
+    def layer() -> LocalBuildings:
+        return LocalBuildings(district, controllers_for(district), OracleForecaster(district.data), hours)
+
+    context = AggregatorContext(9, 12, 48, 1, np.ones((10, 9)))
+    own = run_closed_loop(OwnReference(layer()), hours, NoShift(context), score_days=True)
+    given = run_closed_loop(layer(), hours, NoShift(context), reference_net_kwh=rbc, score_days=True)
+    assert own.reference_net_kwh is not None and given.reference_net_kwh is not None
+    np.testing.assert_array_equal(own.reference_net_kwh, rbc)
+    np.testing.assert_array_equal(own.daily_relative_cost, given.daily_relative_cost)
+    np.testing.assert_array_equal(own.score_so_far, given.score_so_far)
+    assert np.isfinite(own.score_so_far).all()
+    as_ints = run_closed_loop(layer(), hours, NoShift(context), reference_net_kwh=np.round(rbc).astype(int))
+    assert as_ints.reference_net_kwh is not None and as_ints.reference_net_kwh.dtype == np.float64
