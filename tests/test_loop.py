@@ -347,10 +347,13 @@ def test_a_layer_that_simulates_its_own_reference_is_scored_against_it() -> None
         return LocalBuildings(district, controllers_for(district), OracleForecaster(district.data), hours)
 
     context = AggregatorContext(9, 12, 48, 1, np.ones((10, 9)))
-    own = run_closed_loop(OwnReference(layer()), hours, NoShift(context), score_days=True)
+    seen: list[int] = []
+    own = run_closed_loop(OwnReference(layer()), hours, NoShift(context), score_days=True, on_hour=seen.append)
+    assert seen == list(range(48))  # the hook sees each run hour's index
     given = run_closed_loop(layer(), hours, NoShift(context), reference_net_kwh=rbc, score_days=True)
     assert own.reference_net_kwh is not None and given.reference_net_kwh is not None
     np.testing.assert_array_equal(own.reference_net_kwh, rbc)
+    assert own.reference_net_kwh.dtype == np.float64 and own.score_so_far.dtype == np.float64
     np.testing.assert_array_equal(own.daily_relative_cost, given.daily_relative_cost)
     np.testing.assert_array_equal(own.score_so_far, given.score_so_far)
     assert np.isfinite(own.score_so_far).all()
