@@ -319,25 +319,28 @@ def test_the_time_split_adds_up_each_hour() -> None:
 
 def test_a_layer_that_simulates_its_own_reference_is_scored_against_it() -> None:
     """A building layer that answers the reference's hour with its own (as a sharded district and the TCL
-    populations do) gives the run the same reference, daily costs and scores as the reference passed in; an
-    integer reference is taken as floats."""
+    populations do) gives the run the same reference, daily costs and scores as the reference passed in, which wins
+    where both are given; over a day and 16 hours, the days' costs and scores by hand (the second day's ramp from
+    the first day's last hour), the progress and the days' ends; an integer reference is taken as floats."""
+    from tclflex.core import cost
     from tclflex.scheme.loop import HourResult
     from tclflex.sim import simulate
     from tclflex.sim.policies import rbc_actions
 
-    district, hours = protocol_period(load_zone(1), "full-year", "100:148")
+    n = 40
+    district, hours = protocol_period(load_zone(1), "full-year", "100:140")
     rbc = simulate(district, rbc_actions(district.data.hour[hours], 9), start=100).district_net_kwh[0]
 
     class OwnReference:
-        def __init__(self, inner: LocalBuildings) -> None:
-            self.inner = inner
+        def __init__(self, inner: LocalBuildings, reference: FloatArray) -> None:
+            self.inner, self.reference = inner, reference
             self.n_scenarios, self.n_buildings, self.horizon_h = 1, inner.n_buildings, inner.horizon_h
 
         def observe(self, run_hour: int, hour: int, flexibility: bool) -> HourObservation:
             return self.inner.observe(run_hour, hour, flexibility)
 
         def act(self, hour: int, requests: object) -> HourResult:
-            return HourResult(self.inner.act(hour, requests).district_net_kwh, float(rbc[hour - 100]))
+            return HourResult(self.inner.act(hour, requests).district_net_kwh, float(self.reference[hour - 100]))
 
         @property
         def parameters(self) -> object:
@@ -346,16 +349,28 @@ def test_a_layer_that_simulates_its_own_reference_is_scored_against_it() -> None
     def layer() -> LocalBuildings:
         return LocalBuildings(district, controllers_for(district), OracleForecaster(district.data), hours)
 
-    context = AggregatorContext(9, 12, 48, 1, np.ones((10, 9)))
+    context = AggregatorContext(9, 12, n, 1, np.ones((10, 9)))
     seen: list[int] = []
-    own = run_closed_loop(OwnReference(layer()), hours, NoShift(context), score_days=True, on_hour=seen.append)
-    assert seen == list(range(48))  # the hook sees each run hour's index
+    calls: list[tuple[int, int, float]] = []
+    aggregator = NoShift(context)
+    own = run_closed_loop(OwnReference(layer(), rbc), hours, aggregator, score_days=True, on_hour=seen.append,
+                          progress=lambda *args: calls.append(args))  # fmt: skip
+    assert seen == list(range(n))  # the hook sees each run hour's index
     given = run_closed_loop(layer(), hours, NoShift(context), reference_net_kwh=rbc, score_days=True)
     assert own.reference_net_kwh is not None and given.reference_net_kwh is not None
     np.testing.assert_array_equal(own.reference_net_kwh, rbc)
     assert own.reference_net_kwh.dtype == np.float64 and own.score_so_far.dtype == np.float64
     np.testing.assert_array_equal(own.daily_relative_cost, given.daily_relative_cost)
     np.testing.assert_array_equal(own.score_so_far, given.score_so_far)
-    assert np.isfinite(own.score_so_far).all()
+    net = own.district_net_kwh[0]
+    assert own.daily_relative_cost[0, 0] == cost.day_relative_cost(net[:24], rbc[:24], None, None)
+    assert own.daily_relative_cost[0, 1] == cost.day_relative_cost(net[24:], rbc[24:], float(net[23]), float(rbc[23]))
+    first_day = cost.relative_costs(cost.raw_costs(net[:24]), cost.raw_costs(rbc[:24]))
+    assert own.score_so_far[0, 0] == 100 * float(cost.score(first_day))
+    assert np.isfinite(own.score_so_far).all() and [d.day for d in aggregator.days] == [0, 1]
+    assert [c[:2] for c in calls] == [(1, 2), (2, 2)] and calls[1][2] == own.score_so_far[0, 1]
+    other = run_closed_loop(OwnReference(layer(), rbc + 1.0), hours, NoShift(context), reference_net_kwh=rbc)
+    assert other.reference_net_kwh is not None
+    np.testing.assert_array_equal(other.reference_net_kwh, rbc)
     as_ints = run_closed_loop(layer(), hours, NoShift(context), reference_net_kwh=np.round(rbc).astype(int))
     assert as_ints.reference_net_kwh is not None and as_ints.reference_net_kwh.dtype == np.float64
