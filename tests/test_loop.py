@@ -280,9 +280,31 @@ def test_the_loops_boundary_errors_say_what_is_wrong() -> None:
         buildings.act(101, np.zeros((1, 9, 12)))
 
 
+class _OwnReference:
+    """A building layer that is not ``LocalBuildings`` (as a sharded district is not): another layer's answers,
+    with a reference of its own for each hour (from hour 100)."""
+
+    def __init__(self, inner: LocalBuildings, reference: FloatArray) -> None:
+        self.inner, self.reference = inner, reference
+        self.n_scenarios, self.n_buildings, self.horizon_h = 1, inner.n_buildings, inner.horizon_h
+
+    def observe(self, run_hour: int, hour: int, flexibility: bool) -> HourObservation:
+        return self.inner.observe(run_hour, hour, flexibility)
+
+    def act(self, hour: int, requests: object) -> object:
+        from tclflex.scheme.loop import HourResult
+
+        return HourResult(self.inner.act(hour, requests).district_net_kwh, float(self.reference[hour - 100]))
+
+    @property
+    def parameters(self) -> object:
+        return self.inner.parameters
+
+
 def test_the_time_split_adds_up_each_hour() -> None:
-    """An aggregator and a QP solver that each take 5 ms an hour: over 10 hours each part holds at least 50 ms, and
-    no part, nor their sum, more than the run took."""
+    """An aggregator that takes 5 ms to plan and 5 ms to record each hour, and a QP solver that takes 5 ms: over 10
+    hours the aggregator's part holds at least 100 ms and the QPs' 50 ms (the building layer's, for a layer other
+    than ``LocalBuildings``, too), and no part, nor their sum, more than the run took."""
     import time
 
     from tclflex.control.qp import get_solver
@@ -303,18 +325,21 @@ def test_the_time_split_adds_up_each_hour() -> None:
             return np.zeros((1, district.n_buildings, 12))
 
         def record(self, district_net_kwh: FloatArray) -> None:
-            pass
+            time.sleep(0.005)
 
         def end_of_day(self, outcome: DayOutcome) -> None:
             pass
 
-    buildings = LocalBuildings(district, controllers_for(district, solve=slow_solve), OracleForecaster(district.data),
-                               hours)  # fmt: skip
-    t0 = time.perf_counter()
-    split = run_closed_loop(buildings, hours, SlowZeros()).time_split
-    wall = time.perf_counter() - t0
-    assert split["aggregator"] >= 0.05 and split["qp"] >= 0.05
-    assert all(v >= 0 for v in split.values()) and sum(split.values()) <= wall
+    def layer() -> LocalBuildings:
+        controllers = controllers_for(district, solve=slow_solve)
+        return LocalBuildings(district, controllers, OracleForecaster(district.data), hours)
+
+    for buildings, part in ((layer(), "qp"), (_OwnReference(layer(), np.zeros(10)), "building_layer")):
+        t0 = time.perf_counter()
+        split = run_closed_loop(buildings, hours, SlowZeros()).time_split
+        wall = time.perf_counter() - t0
+        assert split["aggregator"] >= 0.1 and split[part] >= 0.05
+        assert all(v >= 0 for v in split.values()) and sum(split.values()) <= wall
 
 
 def test_a_layer_that_simulates_its_own_reference_is_scored_against_it() -> None:
@@ -323,28 +348,12 @@ def test_a_layer_that_simulates_its_own_reference_is_scored_against_it() -> None
     where both are given; over a day and 16 hours, the days' costs and scores by hand (the second day's ramp from
     the first day's last hour), the progress and the days' ends; an integer reference is taken as floats."""
     from tclflex.core import cost
-    from tclflex.scheme.loop import HourResult
     from tclflex.sim import simulate
     from tclflex.sim.policies import rbc_actions
 
     n = 40
     district, hours = protocol_period(load_zone(1), "full-year", "100:140")
     rbc = simulate(district, rbc_actions(district.data.hour[hours], 9), start=100).district_net_kwh[0]
-
-    class OwnReference:
-        def __init__(self, inner: LocalBuildings, reference: FloatArray) -> None:
-            self.inner, self.reference = inner, reference
-            self.n_scenarios, self.n_buildings, self.horizon_h = 1, inner.n_buildings, inner.horizon_h
-
-        def observe(self, run_hour: int, hour: int, flexibility: bool) -> HourObservation:
-            return self.inner.observe(run_hour, hour, flexibility)
-
-        def act(self, hour: int, requests: object) -> HourResult:
-            return HourResult(self.inner.act(hour, requests).district_net_kwh, float(self.reference[hour - 100]))
-
-        @property
-        def parameters(self) -> object:
-            return self.inner.parameters
 
     def layer() -> LocalBuildings:
         return LocalBuildings(district, controllers_for(district), OracleForecaster(district.data), hours)
@@ -353,7 +362,7 @@ def test_a_layer_that_simulates_its_own_reference_is_scored_against_it() -> None
     seen: list[int] = []
     calls: list[tuple[int, int, float]] = []
     aggregator = NoShift(context)
-    own = run_closed_loop(OwnReference(layer(), rbc), hours, aggregator, score_days=True, on_hour=seen.append,
+    own = run_closed_loop(_OwnReference(layer(), rbc), hours, aggregator, score_days=True, on_hour=seen.append,
                           progress=lambda *args: calls.append(args))  # fmt: skip
     assert seen == list(range(n))  # the hook sees each run hour's index
     given = run_closed_loop(layer(), hours, NoShift(context), reference_net_kwh=rbc, score_days=True)
@@ -369,7 +378,7 @@ def test_a_layer_that_simulates_its_own_reference_is_scored_against_it() -> None
     assert own.score_so_far[0, 0] == 100 * float(cost.score(first_day))
     assert np.isfinite(own.score_so_far).all() and [d.day for d in aggregator.days] == [0, 1]
     assert [c[:2] for c in calls] == [(1, 2), (2, 2)] and calls[1][2] == own.score_so_far[0, 1]
-    other = run_closed_loop(OwnReference(layer(), rbc + 1.0), hours, NoShift(context), reference_net_kwh=rbc)
+    other = run_closed_loop(_OwnReference(layer(), rbc + 1.0), hours, NoShift(context), reference_net_kwh=rbc)
     assert other.reference_net_kwh is not None
     np.testing.assert_array_equal(other.reference_net_kwh, rbc)
     as_ints = run_closed_loop(layer(), hours, NoShift(context), reference_net_kwh=np.round(rbc).astype(int))
