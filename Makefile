@@ -45,10 +45,10 @@ bench: $(BIN)/python
 	$(BIN)/python benchmarks/bench_qp.py
 	$(BIN)/python benchmarks/bench_scheme.py
 
-# mutation testing of the core (pyproject's [tool.mutmut]; about 17 minutes on 2 cores): the scores per module
-# and the survivors that tests/mutation_equivalent.txt does not explain (exit 1 while there are any). Numba's
-# workqueue threads: mutmut forks a worker per mutant, and GNU OpenMP (numba's default here) ends a forked
-# process that uses it after its parent did with SIGTERM (the QP's parallel batch kernel).
+# mutation testing of the core (pyproject's [tool.mutmut]; about two hours on 2 cores, most of it the closed
+# loop's): the scores per module and the survivors that tests/mutation_equivalent.txt does not explain (exit 1
+# while there are any). Numba's workqueue threads: mutmut forks a worker per mutant, and GNU OpenMP (numba's
+# default here) ends with SIGTERM a process forked after its parent used it (the QP's parallel batch kernel).
 mutation: $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[dev,mutation]'
 	rm -rf mutants
