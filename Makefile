@@ -45,8 +45,8 @@ bench: $(BIN)/python
 	$(BIN)/python benchmarks/bench_qp.py
 	$(BIN)/python benchmarks/bench_scheme.py
 
-# mutation testing of the core (pyproject's [tool.mutmut]; about two hours on 2 cores, most of it the closed
-# loop's): the scores per module and the survivors that tests/mutation_equivalent.txt does not explain (exit 1
+# mutation testing of the core (pyproject's [tool.mutmut]; the closed loop's mutants alone take about an hour
+# and a half on 2 cores): the scores per module and the survivors that tests/mutation_equivalent.txt does not explain (exit 1
 # while there are any). Numba's workqueue threads: mutmut forks a worker per mutant, and GNU OpenMP (numba's
 # default here) ends with SIGTERM a process forked after its parent used it (the QP's parallel batch kernel).
 mutation: $(BIN)/python
