@@ -193,6 +193,7 @@ def test_the_trace_keeps_each_days_learning() -> None:
     buildings = LocalBuildings(district, controllers, OracleForecaster(district.data), hours)
     trace = run_closed_loop(buildings, hours, aggregator, reference_net_kwh=rbc.district_net_kwh[0])
     assert np.isnan(trace.score_so_far).all()  # kept only when asked for (score_days)
+    assert trace.buildings is not None and trace.buildings.qp_status.dtype == np.int64
     policy = trace.policy_by_day
     assert policy is not None and policy.shape == (4, layout.size)
     np.testing.assert_array_equal(policy[0], theta0)  # day 0: no update yet
@@ -278,6 +279,8 @@ def test_the_loops_boundary_errors_say_what_is_wrong() -> None:
     buildings.act(100, np.zeros((1, 9, 12)))
     with pytest.raises(ValueError, match=r"^act\(101\) must follow observe\(101\)$"):  # once per observe
         buildings.act(101, np.zeros((1, 9, 12)))
+    with pytest.raises(ValueError, match=r"^9 controllers for 2 scenarios of 9 buildings$"):
+        LocalBuildings(district, controllers_for(district), OracleForecaster(district.data), hours, n_scenarios=2)
 
 
 class _OwnReference:
@@ -383,3 +386,8 @@ def test_a_layer_that_simulates_its_own_reference_is_scored_against_it() -> None
     np.testing.assert_array_equal(other.reference_net_kwh, rbc)
     as_ints = run_closed_loop(layer(), hours, NoShift(context), reference_net_kwh=np.round(rbc).astype(int))
     assert as_ints.reference_net_kwh is not None and as_ints.reference_net_kwh.dtype == np.float64
+    # an aggregator's policy vector kept each day as floats, whatever its own type
+    with_theta = NoShift(context)
+    with_theta.theta = [1, 2, 3]  # type: ignore[attr-defined]
+    policy = run_closed_loop(layer(), hours, with_theta).policy_by_day
+    assert policy is not None and policy.dtype == np.float64 and policy.tolist() == [[1.0, 2.0, 3.0]] * 2
