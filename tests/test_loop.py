@@ -391,3 +391,40 @@ def test_a_layer_that_simulates_its_own_reference_is_scored_against_it() -> None
     with_theta.theta = [1, 2, 3]  # type: ignore[attr-defined]
     policy = run_closed_loop(layer(), hours, with_theta).policy_by_day
     assert policy is not None and policy.dtype == np.float64 and policy.tolist() == [[1.0, 2.0, 3.0]] * 2
+
+
+def test_the_observation_by_hand() -> None:
+    """At hour 5 of a run from hour 0: the past no-storage demand of hours 0-4 and NaN before. At hour 84, with the
+    tanks half full, each building's flexibility is, summed over its tanks, what it can add now (the room after
+    the hour's loss, at most the device's headroom, which is below 1 kWh for one tank then) and shed now (the
+    stored energy, at most the load), each over the COP."""
+    from tclflex.forecast.base import no_storage_net_kwh
+
+    district, hours = protocol_period(load_zone(1), "full-year", "0:96")
+    half = district.capacity_kwh / 2
+    buildings = LocalBuildings(district, controllers_for(district), OracleForecaster(district.data), hours,
+                               initial_soc_kwh=half[None])  # fmt: skip
+    obs = buildings.observe(0, 5, False)
+    idle = no_storage_net_kwh(district.data)
+    assert np.isnan(obs.past_net_kwh[:, :7]).all() and obs.flexibility_kwh is None
+    np.testing.assert_array_equal(obs.past_net_kwh[:, 7:], idle[0:5].T)
+    t = 84
+    obs = buildings.observe(1, t, True)
+    expected = np.zeros((9, 2))
+    limited_by_room = limited_by_device = False
+    for b in range(9):
+        for k in range(2):
+            if not district.has_tank[b, k]:
+                continue
+            stored = half[b, k] * (1 - district.loss_per_h[b, k])
+            headroom = max(float(district.headroom_kwh[t, b, k]), 0.0)
+            room = min(district.capacity_kwh[b, k] - stored, headroom)
+            limited_by_room |= room < headroom
+            limited_by_device |= headroom < 1.0 and room == headroom
+            eff = district.efficiency[t, b, k]
+            expected[b, 0] += room / eff
+            expected[b, 1] += min(stored, district.thermal_load_kwh[t, b, k]) / eff
+    assert limited_by_room and limited_by_device
+    assert obs.flexibility_kwh is not None
+    np.testing.assert_allclose(obs.flexibility_kwh[0], expected, rtol=1e-12)
+    np.testing.assert_allclose(obs.soc_fraction[0][district.has_tank], 0.5)
