@@ -407,9 +407,11 @@ def test_the_observation_by_hand() -> None:
     obs = buildings.observe(0, 5, False)
     idle = no_storage_net_kwh(district.data)
     assert np.isnan(obs.past_net_kwh[:, :7]).all() and obs.flexibility_kwh is None
+    assert (obs.run_hour, obs.hour, obs.clock_hour) == (0, 5, 5)  # the data's hour 6 of 1..24
     np.testing.assert_array_equal(obs.past_net_kwh[:, 7:], idle[0:5].T)
     t = 84
     obs = buildings.observe(1, t, True)
+    assert obs.clock_hour == 12  # the data's hour 13
     expected = np.zeros((9, 2))
     limited_by_room = limited_by_device = False
     for b in range(9):
