@@ -69,6 +69,54 @@ def test_the_identified_battery_comes_near_the_true_one() -> None:
     assert fit.rated_kw == pytest.approx(acs.electric_power_kw.sum(), rel=0.05)
 
 
+def test_the_lagged_charge_is_the_exact_solution_for_a_linear_input() -> None:
+    """dz_m/dt = (z - z_m) / tau with z linear over each step: z rising from 0 to 1 over the first step reaches
+    g = 1 - tau (1 - exp(-dt / tau)) / dt, then relaxes to 1 as 1 - (1 - g) exp(-(t - dt) / tau); a ramp z = t gives
+    t - tau (1 - exp(-t / tau)) at every sample."""
+    from tclflex.tcl.battery import _lagged
+
+    tau, dt = 0.4, 0.05
+    t = np.arange(41) * dt
+    step = np.r_[0.0, np.ones(40)]  # 0 at the first sample, 1 from the second on: linear over the first step
+    flat = _lagged(step, dt / tau)[1:]
+    exact = 1 - (1 - np.exp(-dt / tau)) * tau / dt * np.exp(-(t[1:] - dt) / tau)  # after the ramp's gain g
+    np.testing.assert_allclose(flat, exact, rtol=1e-12)
+    np.testing.assert_allclose(_lagged(t, dt / tau), t - tau * (1 - np.exp(-t / tau)), rtol=1e-12, atol=1e-15)
+
+
+def test_identify_recovers_a_battery_with_a_mass_and_one_without() -> None:
+    """Power made by a two-charge battery whose mass lags the air by one of the tried lags, plus a meter's noise
+    of 0.5 kW: the fit finds that lag (or a neighbour), the baseline's terms and the baseline at the data's mean
+    charge; C_a + C_m to within 5 % only, since the mass's charging term is nearly a multiple of the two charges'
+    difference (the lag's own equation). The same power without the mass's terms is fitted without a mass."""
+    from tclflex.tcl.battery import MASS_LAGS_H, _lagged, identify
+
+    rng = np.random.default_rng(0)
+    n, dt_h, tau = 1440, 1 / 60, MASS_LAGS_H[17]
+    z = np.clip(np.cumsum(rng.normal(0, 0.02, n + 1)) - 0.3, -0.9, 0.9)
+    amb = 28 + 3 * np.sin(np.arange(n) / n * 2 * np.pi)
+    zm = _lagged(z, dt_h / tau)
+    c_a, c_m, a_a, a_m = 80.0, 300.0, 2.0, 0.1
+    mid, mid_m = (z[1:] + z[:-1]) / 2, (zm[1:] + zm[:-1]) / 2
+    base = -1800 + 85 * amb + c_a * np.diff(z) / dt_h + a_a * c_a * mid
+    power = base + c_m * np.diff(zm) / dt_h + a_m * c_m * mid_m
+    noise = rng.normal(0, 0.5, n)
+    count = power / 4.0
+    fit = identify(power + noise, amb, count, 1000, z, 60.0)
+    assert MASS_LAGS_H[16] <= fit.mass_lag_h <= MASS_LAGS_H[18] and fit.rms_error_kw < 0.55
+    assert (fit.beta0_kw, fit.beta1_kw_per_c) == (pytest.approx(-1800, rel=0.01), pytest.approx(85, rel=0.01))
+    assert fit.capacity_kwh == pytest.approx(c_a + c_m, rel=0.05)
+    assert fit.mean_charge == pytest.approx(mid.mean()) and fit.rated_kw == pytest.approx(4000.0, rel=1e-3)
+    held = a_a * c_a * mid.mean() + a_m * c_m * mid_m.mean()
+    battery = fit.battery(np.array([27.0, 30.0]))
+    np.testing.assert_allclose(battery.baseline_kw, -1800 + 85 * np.array([27.0, 30.0]) + held, rtol=0.01)
+    assert battery.capacity_kwh == pytest.approx(fit.capacity_kwh * (1 - abs(mid.mean())), rel=1e-12)
+    air_only = identify(base + noise, amb, count, 1000, z, 60.0)
+    assert air_only.mass_lag_h == 0.0 and air_only.capacity_kwh == pytest.approx(c_a, rel=0.01)
+    assert air_only.dissipation_per_h == pytest.approx(a_a, rel=0.05)
+    assert air_only.mean_charge_kw == pytest.approx(a_a * c_a * mid.mean(), rel=0.05)
+
+
 @settings(max_examples=20, deadline=None)
 @given(seed=st.integers(0, 10_000), model=st.sampled_from(["first", "second"]), swing=st.floats(0.0, 0.6))
 def test_the_dispatch_never_breaks_a_lockout_or_a_band_and_predicts_its_power(seed: int, model: str,
