@@ -31,6 +31,8 @@ import tomllib
 from collections import Counter, defaultdict
 from pathlib import Path
 
+from mutation_report import listed  # the same list format, this script's folder being on sys.path
+
 ROOT = Path(__file__).resolve().parents[1]
 WORK = ROOT / "mutants" / "kernels"
 COPIED = ("src", "tests", "configs", "pyproject.toml")
@@ -74,23 +76,9 @@ def _run(args: list[str]) -> None:
     subprocess.run(args, cwd=WORK, env=env, check=True)
 
 
-def listed(path: Path) -> dict[str, str]:
-    entries: dict[str, str] = {}
-    if not path.exists():
-        return entries
-    for line in path.read_text(encoding="utf-8").splitlines():
-        text = line.split("#", 1)[0].strip()
-        if text:
-            name, _, reason = text.partition(" ")
-            if not reason.strip():
-                raise SystemExit(f"{path}: {name} has no reason")
-            entries[name] = reason.strip()
-    return entries
-
-
 def report(session: Path, equivalent_path: Path) -> int:
     dump = subprocess.run([_tool("cosmic-ray"), "dump", str(session)], capture_output=True, text=True, check=True)
-    equivalent = listed(equivalent_path)
+    equivalent = listed(equivalent_path) if equivalent_path.exists() else {}
     counts: dict[str, Counter[str]] = defaultdict(Counter)
     unexplained, names = [], set()
     for line in dump.stdout.splitlines():
