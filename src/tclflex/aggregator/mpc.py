@@ -35,13 +35,14 @@ import numpy as np
 
 from tclflex.aggregator.base import DayOutcome, HourObservation, Requests
 from tclflex.aggregator.filter import FilterAggregator
-from tclflex.aggregator.lp import bounds, district_cost_rows, quiet_highs
+from tclflex.aggregator.lp import PooledTail, bounds, district_cost_rows, quiet_highs
 from tclflex.control.problem import TrackingProblem
 from tclflex.core import cost
 from tclflex.core.errors import ConfigError, NumericalError
 from tclflex.core.types import FloatArray, IntArray
 
 _BASIC, _LOWER, _UPPER, _ZERO = 1, 0, 2, 3  # highspy.HighsBasisStatus values
+_DUAL, _PRIMAL = 1, 4  # HiGHS's simplex_strategy values
 
 
 def _keys(group: int, tank: IntArray | int, hour: IntArray) -> IntArray:
@@ -139,9 +140,14 @@ class RecedingHorizonPlanner:
     with ``warm_start``, from the last hour's optimal basis, carried over by what each column and row stands for
     (a tank's state at a run hour, the district load at a run hour, a day's peak, ...)."""
 
-    def __init__(self, n_hours: int, reference: CostReference, warm_start: bool = True) -> None:
+    def __init__(
+        self, n_hours: int, reference: CostReference, warm_start: bool = True, tank_hours: int | None = None
+    ) -> None:
         if n_hours < 2:
             raise ConfigError(f"a run needs at least 2 hours, got {n_hours}")
+        if tank_hours is not None and tank_hours < 1:
+            raise ConfigError(f"tank_hours must be at least 1, got {tank_hours}")
+        self.tank_hours = tank_hours
         self.n_hours = n_hours
         self.ref = reference
         self.n_days = -(-n_hours // cost.DAY_HOURS)
@@ -190,29 +196,41 @@ class RecedingHorizonPlanner:
             _keys(4, 0, days), _keys(5, 0, np.zeros(1, dtype=np.int64)), _keys(6, 0, blocks),
         ])  # fmt: skip
 
-        eff = np.stack([vb.efficiency[b, :, k] for b, k in tanks]) if n_k else np.zeros((0, h_len))
-        u_lo = np.stack([vb.u_low_kwh[b, :, k] for b, k in tanks]) if n_k else np.zeros((0, h_len))
-        u_hi = np.stack([vb.u_high_kwh[b, :, k] for b, k in tanks]) if n_k else np.zeros((0, h_len))
-        decay = np.array([vb.decay[b, k] for b, k in tanks])
-        x0 = np.array([vb.x0_kwh[b, k] for b, k in tanks])
-        cap = np.array([vb.capacity_kwh[b, k] for b, k in tanks])
+        tank_b = np.array([b for b, _ in tanks], dtype=np.int64)
+        tank_k = np.array([k for _, k in tanks], dtype=np.int64)
+        eff = vb.efficiency[tank_b, :, tank_k]  # (K, H)
+        u_lo = vb.u_low_kwh[tank_b, :, tank_k]
+        u_hi = vb.u_high_kwh[tank_b, :, tank_k]
+        decay = vb.decay[tank_b, tank_k]
+        x0 = vb.x0_kwh[tank_b, tank_k]
+        cap = vb.capacity_kwh[tank_b, tank_k]
         # Where a building forecasts more load than its device supplies (u_high < 0: the tank would have to
         # discharge, perhaps more than it holds), the LP may leave the tank idle: it is always feasible (u = 0
         # keeps 0 <= x <= capacity), and the simulator meets the load anyway.
         u_hi = np.maximum(u_hi, 0.0)
+        t_len = h_len if self.tank_hours is None or n_k == 0 else min(self.tank_hours, h_len)
+        tail, pool_cap = None, None
+        if t_len < h_len:  # the hours past tank_hours: each slot's tanks pooled (lp.PooledTail)
+            kinds, pool = np.unique(tank_k, return_inverse=True)
+            tail = PooledTail.of(t_len, pool, eff, u_lo, u_hi, decay, cap)
+            pool_cap = np.bincount(pool, cap)
+            col_keys = np.concatenate([col_keys[: n_k * h_len].reshape(n_k, h_len)[:, :t_len].ravel(),
+                                       _keys(7, np.repeat(kinds, h_len - t_len), np.tile(run_hour[t_len:], kinds.size)),
+                                       col_keys[n_k * h_len :]])  # fmt: skip
+            row_keys[0] = np.concatenate([row_keys[0].reshape(n_k, h_len)[:, :t_len].ravel(),
+                                          _keys(8, np.repeat(kinds, h_len - t_len), np.tile(run_hour[t_len:], kinds.size))])  # fmt: skip
         lp_rows, cols = district_cost_rows(
-            eff, u_lo, u_hi, decay, idle_forecast_kwh, np.searchsorted(days, day), np.searchsorted(blocks, block),
-            x0_kwh=x0, previous_net_kwh=prev,
+            eff[:, :t_len], u_lo[:, :t_len], u_hi[:, :t_len], decay, idle_forecast_kwh, np.searchsorted(days, day),
+            np.searchsorted(blocks, block), x0_kwh=x0, previous_net_kwh=prev, tail=tail,
         )  # fmt: skip
         c_e, c_r, c_pos, c_d, c_p, c_m, n_cols = cols.e, cols.r, cols.pos, cols.d, cols.p, cols.m, cols.size
-        x_col = (np.arange(n_k)[:, None] * h_len + hrs[None, :]).ravel()
         hh = hrs[0 if prev is not None else 1 :]
         for group in (2, 3):  # the ramp rows, up and down
             row_keys.append(_keys(group, 0, run_hour[hh]))
         for group in range(4, 8):  # the epigraphs: pos, the day's peak, the peak, the block's peak
             row_keys.append(_keys(group, 0, run_hour))
         realised = np.asarray(self._realised)
-        col_lo, col_hi = bounds(cols, cap)
+        col_lo, col_hi = bounds(cols, cap, pool_cap)
         for j, d in enumerate(days):  # today's peak so far
             seen = realised[d * cost.DAY_HOURS : i]
             if seen.size:
@@ -241,8 +259,14 @@ class RecedingHorizonPlanner:
             # a block whose mean is not positive (more PV than load) would reward a higher peak: the epigraph M
             # could then grow without bound, so its term is left out there (the LP stays bounded)
             costs[c_m + j] += lf_scale * max(mean0, 0.0) / max0**2
-        last = x_col.reshape(n_k, h_len)[:, -1]
-        costs[last] -= np.mean(1.0 / eff, axis=1) / (ref.consumption_per_h * self.n_hours)  # stored energy's worth
+        worth = np.mean(1.0 / eff, axis=1) / (ref.consumption_per_h * self.n_hours)  # stored energy's worth
+        if tail is None:
+            costs[np.arange(n_k) * h_len + h_len - 1] -= worth  # each tank's state at the window's end
+        else:  # each pool's, at its tanks' capacity-weighted worth
+            n_pool_h = h_len - t_len
+            costs[cols.pooled + np.arange(pool_cap.size) * n_pool_h + n_pool_h - 1] -= np.bincount(
+                tail.pool, cap * worth
+            ) / pool_cap
 
         scale = float(np.abs(costs).max())
         lp = lp_rows.highs_lp(costs / scale, col_lo, col_hi)  # the same optimum, costs of order 1
@@ -256,6 +280,9 @@ class RecedingHorizonPlanner:
             h.passModel(lp)
             if start is not None:
                 h.setBasis(start)
+            # from a carried basis, primal simplex: about 0.6x the time of dual simplex over a pass (the carried
+            # plan stays nearly feasible); from scratch, dual simplex, 0.6x the time of primal
+            h.setOptionValue("simplex_strategy", _PRIMAL if start is not None else _DUAL)
             h.run()
             self.simplex_iterations += int(h.getInfo().simplex_iteration_count)
             if h.getModelStatus() == highspy.HighsModelStatus.kOptimal:
@@ -269,10 +296,19 @@ class RecedingHorizonPlanner:
             basis = h.getBasis()
             self._basis = (keys, _statuses(basis.col_status), _statuses(basis.row_status))
         u = np.zeros((n_b, h_len, 2))
-        x = np.asarray(h.getSolution().col_value)[:c_e].reshape(n_k, h_len)
+        solution = np.asarray(h.getSolution().col_value)
+        x = solution[: cols.pooled].reshape(n_k, t_len)
         x_prev = np.concatenate([x0[:, None], x[:, :-1]], axis=1)
+        if tail is not None:  # each pool's balance shared by its tanks' capacities
+            n_pool_h = h_len - t_len
+            big_x = solution[cols.pooled : cols.e].reshape(-1, n_pool_h)
+            start = np.bincount(tail.pool, x[:, -1])
+            big_u = big_x - tail.decay[:, None] * np.concatenate([start[:, None], big_x[:, :-1]], axis=1)
+            share = cap / pool_cap[tail.pool]
         for k, (b, j) in enumerate(tanks):
-            u[b, :, j] = x[k] - decay[k] * x_prev[k]
+            u[b, :t_len, j] = x[k] - decay[k] * x_prev[k]
+            if tail is not None:
+                u[b, t_len:, j] = share[k] * big_u[tail.pool[k]]
         return u
 
 

@@ -78,6 +78,9 @@ class RunConfig:
         mpc_warm_start: start each hour's LP from the last hour's optimal basis (a pass 2.5x faster; the same optimum to
             the solver's tolerance, though a tie between optimal plans may break the other way); off: every LP
             from scratch, as for the figures measured before 2026-12-16.
+        mpc_tank_hours: the hours of the ``mpc`` window planned tank by tank (>= horizon_h, the hours the buildings
+            are asked for); past them, each slot's tanks are pooled into one storage (``lp.PooledTail``), a
+            smaller LP. 0: every hour of the window tank by tank.
         hourly_gain: beyond the paper, the filter policy gets a gain per hour of the day on its shift, trained by
             the ES with the rest (``aggregator/policy.py``).
         es: the evolution strategy's hyper-parameters.
@@ -95,6 +98,7 @@ class RunConfig:
     aggregator: str = "filter"
     mpc_horizon_h: int = 48
     mpc_warm_start: bool = True
+    mpc_tank_hours: int = 0
     hourly_gain: bool = False
     es: ESConfig = field(default_factory=ESConfig)
     buildings: BuildingsConfig = field(default_factory=BuildingsConfig)
@@ -113,6 +117,8 @@ class RunConfig:
                               f"your own); got {self.aggregator!r}")  # fmt: skip
         if self.mpc_horizon_h < self.horizon_h:
             raise ConfigError(f"mpc_horizon_h must be at least horizon_h ({self.horizon_h}), got {self.mpc_horizon_h}")
+        if self.mpc_tank_hours:
+            check_number("mpc_tank_hours", self.mpc_tank_hours, low=self.horizon_h, high=self.mpc_horizon_h, unit="h")
         check_number("es_hindsight_days", self.es_hindsight_days, low=1, high=366)
         if self.es_hindsight and self.aggregator != "filter":
             raise ConfigError(f"es_hindsight replays the filter aggregator's days; the {self.aggregator!r} aggregator "
