@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tclflex.aggregator.lp import bounds, district_cost_rows, quiet_highs
+from tclflex.aggregator.lp import PooledTail, bounds, district_cost_rows, quiet_highs
+from tclflex.core.errors import NumericalError
 
 INF = np.inf
 
@@ -114,3 +115,39 @@ def test_an_lp_with_a_coefficient_that_is_not_finite_is_refused() -> None:
     rows, cols = _case(None, None, 1)
     with pytest.raises(NumericalError, match="not finite"):
         rows.highs_lp(np.full(cols.size, np.inf), lo, hi)
+
+
+def test_a_pooled_tail_by_hand() -> None:
+    """Two tanks over three hours, tank by tank for two, pooled in the third: the pool's capacity-weighted decay
+    and inverse efficiency, its summed bounds, its balance from the sum of its tanks' last states, and its term in
+    the third hour's district row, each written out."""
+    eff = np.array([[2.0, 2.0, 2.0], [4.0, 4.0, 4.0]])
+    u_lo, u_hi = np.full((2, 3), -1.0), np.full((2, 3), 3.0)
+    decay, cap = np.array([0.5, 0.8]), np.array([1.0, 3.0])
+    tail = PooledTail.of(2, np.array([0, 0]), eff, u_lo, u_hi, decay, cap)
+    assert tail.decay == pytest.approx([0.25 * 0.5 + 0.75 * 0.8])  # 0.725
+    assert 1.0 / tail.efficiency[0, 0] == pytest.approx(0.25 / 2.0 + 0.75 / 4.0)  # 0.3125
+    np.testing.assert_array_equal(tail.u_low_kwh, [[-2.0]])
+    np.testing.assert_array_equal(tail.u_high_kwh, [[6.0]])
+    zeros = np.zeros(3, dtype=np.int64)
+    rows, cols = district_cost_rows(eff[:, :2], u_lo[:, :2], u_hi[:, :2], decay, np.array([1.0, 2.0, 3.0]), zeros,
+                                    zeros, x0_kwh=np.array([4.0, 0.0]), previous_net_kwh=10.0, tail=tail)  # fmt: skip
+    # columns: x[0, 0:2] 0-1, x[1, 0:2] 2-3, the pool's X[2] 4, e 5-7, r 8-10, pos 11-13, d 14, P 15, M 16
+    assert (cols.pooled, cols.e, cols.r, cols.size) == (4, 5, 8, 17)
+    matrix, lower, upper = _dense(rows, cols.size)
+    assert matrix.shape == (26, 17)
+    np.testing.assert_array_equal(matrix[0, :5], [1, 0, 0, 0, 0])  # x[0, 0] - 0.5 * 4: the 2 in the bounds
+    np.testing.assert_array_equal(matrix[3, :5], [0, 0, -0.8, 1, 0])
+    np.testing.assert_allclose(matrix[4, :5], [0, -0.725, 0, -0.725, 1])  # X[2] - a_pool (x[0, 1] + x[1, 1])
+    np.testing.assert_array_equal(lower[:5], [-1.0 + 2.0, -1.0, -1.0, -1.0, -2.0])
+    np.testing.assert_array_equal(upper[:5], [3.0 + 2.0, 3.0, 3.0, 3.0, 6.0])
+    np.testing.assert_allclose(matrix[7, :8], [0, 0.725 * 0.3125, 0, 0.725 * 0.3125, -0.3125, 0, 0, 1])
+    np.testing.assert_allclose(matrix[6, :8], [0.25, -0.5, 0.2, -0.25, 0, 0, 1, 0])  # hour 1: the tanks alone
+    np.testing.assert_allclose([lower[5], upper[5]], [1.0 - 2.0 / 2.0] * 2)  # e0 - (x[0,0] - 2) / 2 = 1
+    lo, hi = bounds(cols, cap, np.array([4.0]))
+    np.testing.assert_array_equal(hi[:5], [1, 1, 3, 3, 4])
+    np.testing.assert_array_equal(lo[:5], 0.0)
+    with pytest.raises(NumericalError, match="pools' capacities"):
+        bounds(cols, cap)
+    with pytest.raises(NumericalError, match="need a pooled tail from hour 2 of the 3"):
+        district_cost_rows(eff[:, :2], u_lo[:, :2], u_hi[:, :2], decay, np.ones(3), zeros, zeros)

@@ -45,10 +45,10 @@ def _batteries(district: Any, soc: np.ndarray, hour: int) -> tuple[Any, np.ndarr
 
 
 def _objective(e: Any, xs: Any, vb: Any, tanks: list[tuple[int, int]], idle: np.ndarray, realised: np.ndarray,
-               i: int, ref: CostReference) -> Any:  # fmt: skip
+               i: int, ref: CostReference, worth_at_end: Any = None) -> Any:  # fmt: skip
     """The module docstring's window cost, written out: ramping from the last metered hour, net consumption, each
     day's and the year's peak over their peaks so far, each load-factor block's linearised term, less the stored
-    energy's worth."""
+    energy's worth (``worth_at_end``, in kWh of electricity, else each tank's at its mean 1 / eta)."""
     run_hours = i + np.arange(WINDOW)
     days, blocks = run_hours // cost.DAY_HOURS, run_hours // cost.LOAD_FACTOR_BLOCK_HOURS
     n_days, n_blocks = -(-N_RUN // 24), -(-N_RUN // cost.LOAD_FACTOR_BLOCK_HOURS)
@@ -73,8 +73,10 @@ def _objective(e: Any, xs: Any, vb: Any, tanks: list[tuple[int, int]], idle: np.
         obj += (-cp.sum(e[in_block]) / (max0 * length) + max(mean0, 0.0) / max0**2 * peak) / (
             n_blocks * ref.one_minus_load_factor
         )
-    worth = np.array([np.mean(1.0 / vb.efficiency[b, :, k]) for b, k in tanks])
-    return obj - cp.sum(cp.multiply(worth, xs[:, -1])) / (ref.consumption_per_h * N_RUN)
+    if worth_at_end is None:
+        worth = np.array([np.mean(1.0 / vb.efficiency[b, :, k]) for b, k in tanks])
+        worth_at_end = cp.sum(cp.multiply(worth, xs[:, -1]))
+    return obj - worth_at_end / (ref.consumption_per_h * N_RUN)
 
 
 CASES = [  # (run hour, seed, the last metered hour's excess over the first planned hour's no-storage demand, history)
@@ -139,6 +141,75 @@ def test_window_optimum_matches_cvxpy(
     xs.value = plan
     assert float(objective.value) == pytest.approx(float(problem.value) / N_RUN, rel=1e-5, abs=1e-8)
     assert planner.objective == pytest.approx(float(problem.value) / N_RUN, rel=1e-5, abs=1e-8)
+
+
+@pytest.mark.parametrize(("i", "seed", "jump"), [(712, 2, 60.0), (745, 4, 80.0)])
+def test_window_with_pooled_tanks_matches_cvxpy(zone1: tuple[Any, CostReference], i: int, seed: int,
+                                                jump: float) -> None:  # fmt: skip
+    """With ``tank_hours`` 12, the LP's optimum is CVXPY's of the window written out tank by tank for 12 hours and
+    then one storage per slot (cooling, hot water): the sum of its tanks' capacities and bounds, their
+    capacity-weighted decay and inverse efficiency, starting from the sum of their states at hour 11, and worth
+    their capacity-weighted worth at the end. The plan's first 12 hours are the tanks' own, the rest the pool's
+    shared by capacity."""
+    district, ref = zone1
+    rng = np.random.default_rng(seed)
+    soc = rng.uniform(0.0, 1.0, (district.n_buildings, 2))
+    vb, idle = _batteries(district, soc, 4000 + 7 * seed)
+    realised = idle.mean() + np.cumsum(4 * rng.standard_normal(i)) * 0.3
+    realised[-1] = idle[0] + jump
+    planner = RecedingHorizonPlanner(N_RUN, ref, warm_start=False, tank_hours=12)
+    for e in realised:
+        planner.record(e)
+    u = planner.plan(i, vb, idle)
+    assert u is not None and u.shape == (district.n_buildings, WINDOW, 2)
+    t, n_tail = 12, WINDOW - 12
+    tanks = [(b, k) for b in range(district.n_buildings) for k in range(2) if vb.has_tank[b, k]]
+    xs, pooled = cp.Variable((len(tanks), t)), cp.Variable((2, n_tail))
+    constraints, e = [], idle.astype(object)
+    worth_at_end = 0.0
+    for slot in (0, 1):
+        members = [(j, b) for j, (b, k) in enumerate(tanks) if k == slot]
+        cap = np.array([vb.capacity_kwh[b, slot] for _, b in members])
+        w = cap / cap.sum()
+        a = float(sum(wj * vb.decay[b, slot] for wj, (_, b) in zip(w, members)))
+        inv_eta = sum(wj / vb.efficiency[b, t:, slot] for wj, (_, b) in zip(w, members))
+        lo = sum(vb.u_low_kwh[b, t:, slot] for _, b in members)
+        hi = sum(np.maximum(vb.u_high_kwh[b, t:, slot], 0.0) for _, b in members)
+        start = sum(xs[j, -1] for j, _ in members)
+        big_u = pooled[slot] - a * cp.hstack([start, pooled[slot, :-1]])
+        constraints += [pooled[slot] >= 0, pooled[slot] <= cap.sum(), big_u >= lo, big_u <= hi]
+        e = e + cp.hstack([np.zeros(t), cp.multiply(inv_eta, big_u)])
+        worth = sum(wj * np.mean(1.0 / vb.efficiency[b, :, slot]) for wj, (_, b) in zip(w, members))
+        worth_at_end = worth_at_end + worth * pooled[slot, -1]
+    for j, (b, k) in enumerate(tanks):
+        uj = xs[j] - vb.decay[b, k] * cp.hstack([vb.x0_kwh[b, k], xs[j, :-1]])
+        constraints += [xs[j] >= 0, xs[j] <= vb.capacity_kwh[b, k], uj >= vb.u_low_kwh[b, :t, k],
+                        uj <= np.maximum(vb.u_high_kwh[b, :t, k], 0.0)]  # fmt: skip
+        e = e + cp.hstack([cp.multiply(1.0 / vb.efficiency[b, :t, k], uj), np.zeros(n_tail)])
+    e = cp.hstack([e[h] for h in range(WINDOW)])
+    objective = _objective(e, xs, vb, tanks, idle, realised, i, ref, worth_at_end)
+    problem = cp.Problem(cp.Minimize(objective * N_RUN), constraints)
+    problem.solve(solver=cp.CLARABEL)
+    assert planner.objective == pytest.approx(float(problem.value) / N_RUN, rel=1e-5, abs=1e-8)
+    plan = np.zeros((len(tanks), t))
+    plan_pooled = np.zeros((2, n_tail))
+    for j, (b, k) in enumerate(tanks):
+        x_now = vb.x0_kwh[b, k]
+        for h in range(t):
+            x_now = vb.decay[b, k] * x_now + u[b, h, k]
+            plan[j, h] = x_now
+    for slot in (0, 1):
+        members = [(j, b) for j, (b, k) in enumerate(tanks) if k == slot]
+        cap = np.array([vb.capacity_kwh[b, slot] for _, b in members])
+        a = float(sum(c / cap.sum() * vb.decay[b, slot] for c, (_, b) in zip(cap, members)))
+        x_now = plan[[j for j, _ in members], -1].sum()
+        for h in range(n_tail):
+            big_u = sum(u[b, t + h, slot] for _, b in members)
+            np.testing.assert_allclose([u[b, t + h, slot] for _, b in members], cap / cap.sum() * big_u, atol=1e-9)
+            x_now = a * x_now + big_u
+            plan_pooled[slot, h] = x_now
+    xs.value, pooled.value = plan, plan_pooled
+    assert float(objective.value) == pytest.approx(float(problem.value) / N_RUN, rel=1e-5, abs=1e-8)
 
 
 def test_a_failing_lp_falls_back_to_the_filter(zone1: tuple[Any, CostReference]) -> None:
