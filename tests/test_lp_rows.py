@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tclflex.aggregator.lp import PooledTail, bounds, district_cost_rows, quiet_highs
+from tclflex.aggregator.lp import PooledTail, bounds, compact_bounds, compact_cost_rows, district_cost_rows, quiet_highs
 from tclflex.core.errors import NumericalError
 
 INF = np.inf
@@ -117,10 +117,11 @@ def test_an_lp_with_a_coefficient_that_is_not_finite_is_refused() -> None:
         rows.highs_lp(np.full(cols.size, np.inf), lo, hi)
 
 
-def test_a_pooled_tail_by_hand() -> None:
+def test_compact_rows_with_a_pooled_tail_by_hand() -> None:
     """Two tanks over three hours, tank by tank for two, pooled in the third: the pool's capacity-weighted decay
-    and inverse efficiency, its summed bounds, its balance from the sum of its tanks' last states, and its term in
-    the third hour's district row, each written out."""
+    and inverse efficiency, its summed bounds, its balance from the sum of its tanks' last states, its term in the
+    third hour's district row; the district load as pos - neg, each ramp one equality, the peak above the day's
+    peak; each written out."""
     eff = np.array([[2.0, 2.0, 2.0], [4.0, 4.0, 4.0]])
     u_lo, u_hi = np.full((2, 3), -1.0), np.full((2, 3), 3.0)
     decay, cap = np.array([0.5, 0.8]), np.array([1.0, 3.0])
@@ -130,24 +131,56 @@ def test_a_pooled_tail_by_hand() -> None:
     np.testing.assert_array_equal(tail.u_low_kwh, [[-2.0]])
     np.testing.assert_array_equal(tail.u_high_kwh, [[6.0]])
     zeros = np.zeros(3, dtype=np.int64)
-    rows, cols = district_cost_rows(eff[:, :2], u_lo[:, :2], u_hi[:, :2], decay, np.array([1.0, 2.0, 3.0]), zeros,
-                                    zeros, x0_kwh=np.array([4.0, 0.0]), previous_net_kwh=10.0, tail=tail)  # fmt: skip
-    # columns: x[0, 0:2] 0-1, x[1, 0:2] 2-3, the pool's X[2] 4, e 5-7, r 8-10, pos 11-13, d 14, P 15, M 16
-    assert (cols.pooled, cols.e, cols.r, cols.size) == (4, 5, 8, 17)
+    rows, cols = compact_cost_rows(eff[:, :2], u_lo[:, :2], u_hi[:, :2], decay, np.array([1.0, 2.0, 3.0]), zeros,
+                                   zeros, x0_kwh=np.array([4.0, 0.0]), previous_net_kwh=10.0, tail=tail)  # fmt: skip
+    # columns: x[0, 0:2] 0-1, x[1, 0:2] 2-3, the pool's X[2] 4, pos 5-7, neg 8-10, rp 11-13, rn 14-16, d 17, P 18, M 19
+    assert (cols.pooled, cols.pos, cols.neg, cols.rp, cols.rn, cols.d, cols.p, cols.m, cols.size) == (
+        4, 5, 8, 11, 14, 17, 18, 19, 20)  # fmt: skip
     matrix, lower, upper = _dense(rows, cols.size)
-    assert matrix.shape == (26, 17)
+    assert matrix.shape == (18, 20)
     np.testing.assert_array_equal(matrix[0, :5], [1, 0, 0, 0, 0])  # x[0, 0] - 0.5 * 4: the 2 in the bounds
     np.testing.assert_array_equal(matrix[3, :5], [0, 0, -0.8, 1, 0])
     np.testing.assert_allclose(matrix[4, :5], [0, -0.725, 0, -0.725, 1])  # X[2] - a_pool (x[0, 1] + x[1, 1])
     np.testing.assert_array_equal(lower[:5], [-1.0 + 2.0, -1.0, -1.0, -1.0, -2.0])
     np.testing.assert_array_equal(upper[:5], [3.0 + 2.0, 3.0, 3.0, 3.0, 6.0])
-    np.testing.assert_allclose(matrix[7, :8], [0, 0.725 * 0.3125, 0, 0.725 * 0.3125, -0.3125, 0, 0, 1])
-    np.testing.assert_allclose(matrix[6, :8], [0.25, -0.5, 0.2, -0.25, 0, 0, 1, 0])  # hour 1: the tanks alone
-    np.testing.assert_allclose([lower[5], upper[5]], [1.0 - 2.0 / 2.0] * 2)  # e0 - (x[0,0] - 2) / 2 = 1
-    lo, hi = bounds(cols, cap, np.array([4.0]))
+    district = np.zeros((3, 20))
+    district[0, [0, 5, 8]] = [-0.5, 1, -1]  # pos0 - neg0 - (x[0,0] - 2) / 2 - x[1,0] / 4 = 1
+    district[0, 2] = -0.25
+    district[1, [0, 1, 2, 3, 6, 9]] = [0.25, -0.5, 0.2, -0.25, 1, -1]  # hour 1: the tanks alone
+    district[2, [1, 3, 4, 7, 10]] = [0.725 * 0.3125, 0.725 * 0.3125, -0.3125, 1, -1]  # hour 2: the pool alone
+    np.testing.assert_allclose(matrix[5:8], district)
+    np.testing.assert_allclose([lower[5], upper[5]], [1.0 - 2.0 / 2.0] * 2)
+    ramps = np.zeros((3, 20))
+    ramps[0, [5, 8, 11, 14]] = [1, -1, -1, 1]  # e0 - rp0 + rn0 = 10, the metered hour
+    ramps[1, [6, 9, 5, 8, 12, 15]] = [1, -1, -1, 1, -1, 1]  # e1 - e0 - rp1 + rn1 = 0
+    ramps[2, [7, 10, 6, 9, 13, 16]] = [1, -1, -1, 1, -1, 1]
+    np.testing.assert_array_equal(matrix[8:11], ramps)
+    np.testing.assert_array_equal([lower[8:11], upper[8:11]], [[10.0, 0, 0]] * 2)
+    for h in range(3):  # d >= e[h], M >= e[h]
+        np.testing.assert_array_equal(matrix[11 + h, [17, 5 + h, 8 + h]], [1, -1, 1])
+        np.testing.assert_array_equal(matrix[14 + h, [19, 5 + h, 8 + h]], [1, -1, 1])
+    np.testing.assert_array_equal(matrix[17, [17, 18]], [-1, 1])  # P >= d
+    np.testing.assert_array_equal(lower[11:], 0.0)
+    np.testing.assert_array_equal(upper[11:], INF)
+    lo, hi = compact_bounds(cols, cap, np.array([4.0]))
     np.testing.assert_array_equal(hi[:5], [1, 1, 3, 3, 4])
-    np.testing.assert_array_equal(lo[:5], 0.0)
-    with pytest.raises(NumericalError, match="pools' capacities"):
-        bounds(cols, cap)
+    np.testing.assert_array_equal(lo[:17], 0.0)
+    np.testing.assert_array_equal(lo[17:], -INF)
+    np.testing.assert_array_equal(hi[5:], INF)
     with pytest.raises(NumericalError, match="need a pooled tail from hour 2 of the 3"):
-        district_cost_rows(eff[:, :2], u_lo[:, :2], u_hi[:, :2], decay, np.ones(3), zeros, zeros)
+        compact_cost_rows(eff[:, :2], u_lo[:, :2], u_hi[:, :2], decay, np.ones(3), zeros, zeros)
+
+
+def test_compact_rows_of_a_window_with_nothing_before_it_by_hand() -> None:
+    """No metered hour: ramps from the second hour (their columns too), no start state (x[-1] = 0)."""
+    rows, cols = compact_cost_rows(np.full((1, 3), 2.0), np.full((1, 3), -1.0), np.full((1, 3), 3.0),
+                                   np.array([0.5]), np.array([1.0, 2.0, 3.0]), np.zeros(3, dtype=np.int64),
+                                   np.zeros(3, dtype=np.int64))  # fmt: skip
+    # columns: x 0-2, pos 3-5, neg 6-8, rp 9-10, rn 11-12, d 13, P 14, M 15
+    assert (cols.ramp_from, cols.rp, cols.rn, cols.d, cols.size) == (1, 9, 11, 13, 16)
+    matrix, lower, _ = _dense(rows, cols.size)
+    assert matrix.shape == (3 + 3 + 2 + 3 + 3 + 1, 16)
+    np.testing.assert_array_equal(matrix[3, :9], [-0.5, 0, 0, 1, 0, 0, -1, 0, 0])  # e0 - x0 / 2 = idle0
+    np.testing.assert_array_equal(lower[:6], [-1.0, -1.0, -1.0, 1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(matrix[6, [3, 4, 6, 7, 9, 11]], [-1, 1, 1, -1, -1, 1])  # e1 - e0 = rp1 - rn1
+    np.testing.assert_array_equal(lower[6:8], 0.0)

@@ -142,7 +142,8 @@ def test_mpc_configuration_errors(zone1) -> None:  # type: ignore[no-untyped-def
     with pytest.raises(ConfigError, match="mpc_horizon_h"):
         RunConfig(aggregator="mpc", mpc_horizon_h=6)
     for tank_hours in (11, 25):  # below the QP's 12 hours (the buildings' requests), above the window's 24
-        with pytest.raises(ConfigError, match=rf"^mpc_tank_hours must be a finite number >= 12 and <= 24 h, got {tank_hours}"):
+        message = rf"^mpc_tank_hours must be a finite number >= 12 and <= 24 h, got {tank_hours}"
+        with pytest.raises(ConfigError, match=message):
             RunConfig(aggregator="mpc", mpc_horizon_h=24, mpc_tank_hours=tank_hours)
     training = training_net_demand(no_storage_net_kwh(data), data.month)
     with pytest.raises(ConfigError, match="training_data"):

@@ -171,15 +171,15 @@ def test_window_with_pooled_tanks_matches_cvxpy(zone1: tuple[Any, CostReference]
         members = [(j, b) for j, (b, k) in enumerate(tanks) if k == slot]
         cap = np.array([vb.capacity_kwh[b, slot] for _, b in members])
         w = cap / cap.sum()
-        a = float(sum(wj * vb.decay[b, slot] for wj, (_, b) in zip(w, members)))
-        inv_eta = sum(wj / vb.efficiency[b, t:, slot] for wj, (_, b) in zip(w, members))
+        a = float(sum(wj * vb.decay[b, slot] for wj, (_, b) in zip(w, members, strict=True)))
+        inv_eta = sum(wj / vb.efficiency[b, t:, slot] for wj, (_, b) in zip(w, members, strict=True))
         lo = sum(vb.u_low_kwh[b, t:, slot] for _, b in members)
         hi = sum(np.maximum(vb.u_high_kwh[b, t:, slot], 0.0) for _, b in members)
         start = sum(xs[j, -1] for j, _ in members)
         big_u = pooled[slot] - a * cp.hstack([start, pooled[slot, :-1]])
         constraints += [pooled[slot] >= 0, pooled[slot] <= cap.sum(), big_u >= lo, big_u <= hi]
         e = e + cp.hstack([np.zeros(t), cp.multiply(inv_eta, big_u)])
-        worth = sum(wj * np.mean(1.0 / vb.efficiency[b, :, slot]) for wj, (_, b) in zip(w, members))
+        worth = sum(wj * np.mean(1.0 / vb.efficiency[b, :, slot]) for wj, (_, b) in zip(w, members, strict=True))
         worth_at_end = worth_at_end + worth * pooled[slot, -1]
     for j, (b, k) in enumerate(tanks):
         uj = xs[j] - vb.decay[b, k] * cp.hstack([vb.x0_kwh[b, k], xs[j, :-1]])
@@ -201,7 +201,7 @@ def test_window_with_pooled_tanks_matches_cvxpy(zone1: tuple[Any, CostReference]
     for slot in (0, 1):
         members = [(j, b) for j, (b, k) in enumerate(tanks) if k == slot]
         cap = np.array([vb.capacity_kwh[b, slot] for _, b in members])
-        a = float(sum(c / cap.sum() * vb.decay[b, slot] for c, (_, b) in zip(cap, members)))
+        a = float(sum(c / cap.sum() * vb.decay[b, slot] for c, (_, b) in zip(cap, members, strict=True)))
         x_now = plan[[j for j, _ in members], -1].sum()
         for h in range(n_tail):
             big_u = sum(u[b, t + h, slot] for _, b in members)

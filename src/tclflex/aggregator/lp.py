@@ -88,30 +88,19 @@ def quiet_highs() -> Any:
 
 @dataclass(frozen=True)
 class CostColumns:
-    """Where the district-cost LP's variables sit: the tanks' states ``x[k, h]`` (tank-major, over the first
-    ``tank_hours`` hours), the pooled tanks' states ``X[g, h]`` (pool-major, over the hours after them), the
-    district load ``e[h]``, the ramps ``r[h]`` (from hour ``ramp_from``), the positive parts ``pos[h]``, each day's
-    peak ``d[j]``, the peak ``P`` and each load-factor block's peak ``M[b]``."""
+    """Where the district-cost LP's variables sit: the tanks' states ``x[k, h]`` (tank-major), the district load
+    ``e[h]``, the ramps ``r[h]`` (from hour ``ramp_from``), the positive parts ``pos[h]``, each day's peak ``d[j]``,
+    the peak ``P`` and each load-factor block's peak ``M[b]``."""
 
     n_tanks: int
     n_hours: int
     n_days: int
     n_blocks: int
     ramp_from: int
-    tank_hours: int = -1  # the hours with a column per tank; -1: all of them
-    n_pools: int = 0
-
-    @property
-    def x_hours(self) -> int:
-        return self.n_hours if self.tank_hours < 0 else self.tank_hours
-
-    @property
-    def pooled(self) -> int:
-        return self.n_tanks * self.x_hours
 
     @property
     def e(self) -> int:
-        return self.pooled + self.n_pools * (self.n_hours - self.x_hours)
+        return self.n_tanks * self.n_hours
 
     @property
     def r(self) -> int:
@@ -178,7 +167,7 @@ class PooledTail:
             1.0 / pooled(weight[:, None] / efficiency[:, tail]),
             pooled(u_low_kwh[:, tail]),
             pooled(u_high_kwh[:, tail]),
-            np.bincount(pool, weight * decay, minlength=n_g),
+            np.bincount(pool, weight * decay, minlength=n_g).astype(np.float64),
         )
 
 
@@ -194,7 +183,6 @@ def district_cost_rows(
     x0_kwh: FloatArray | None = None,
     previous_net_kwh: float | None = None,
     ramp_from: int = 0,
-    tail: PooledTail | None = None,
 ) -> tuple[SparseRows, CostColumns]:
     """The rows of the district-cost LP over H hours of K tanks (the perfect-foresight plan, ``aggregator.oracle``,
     and each hour's window of the receding-horizon aggregator, ``aggregator.mpc``), and where its columns sit:
@@ -204,43 +192,31 @@ def district_cost_rows(
         r[h] >= +-(e[h] - e[h-1])   (from the previous metered hour when given, else from the second hour)
         pos[h], d[day of h], P, M[block of h] >= e[h]                                            (epigraphs)
 
-    With a ``tail``, the tanks' rows stop at hour T = ``tail.start`` and the pools' take over: their balances and
-    their share of the district load from hour T on, with X[g, T-1] = sum of the pool's x[k, T-1].
-
     Args:
-        efficiency, u_low_kwh, u_high_kwh: (K, T) eta and the bounds of each tank's balance (T = H without a tail).
+        efficiency, u_low_kwh, u_high_kwh: (K, H) eta and the bounds of each tank's balance.
         decay: (K,) a = 1 - loss; idle_kwh: (H,) the district load with the tanks idle.
         day_index, block_index: (H,) each hour's day and load-factor block, 0-based within the window.
         ramp_from: the first hour with a ramp column (1 for a window with nothing metered before it).
     The column bounds and the costs are the caller's (``bounds`` gives the common ones).
     """
-    n_k, t_len = efficiency.shape
-    h_len = idle_kwh.shape[0]
-    n_g = 0 if tail is None else tail.decay.shape[0]
-    if (tail is None) != (t_len == h_len) or (tail is not None and tail.start != t_len):
-        raise NumericalError(f"the tanks' {t_len} hours need a pooled tail from hour {t_len} of the {h_len}")
-    cols = CostColumns(n_k, h_len, int(day_index.max()) + 1, int(block_index.max()) + 1, ramp_from,
-                       -1 if tail is None else t_len, n_g)  # fmt: skip
+    n_k, h_len = efficiency.shape
+    cols = CostColumns(n_k, h_len, int(day_index.max()) + 1, int(block_index.max()) + 1, ramp_from)
     rows = SparseRows()
     add = rows.add
     hrs = np.arange(h_len)
     # balances: u_low <= x[k,h] - a x[k,h-1] <= u_high (x[k,-1] = x0 moves to the bounds); district rows:
     # e[h] - sum_k (x[k,h] - a x[k,h-1]) / eta = idle[h] (- sum_k a x0 / eta at h = 0)
-    terms = _storage_rows(rows, np.arange(n_k * t_len).reshape(n_k, t_len), decay, 1.0 / efficiency, 0, None)
-    offset = np.zeros((n_k, t_len))
+    inv = 1.0 / efficiency
+    terms = _storage_rows(rows, np.arange(n_k * h_len).reshape(n_k, h_len), decay, inv, 0, None)
+    offset = np.zeros((n_k, h_len))
     if x0_kwh is not None:
         offset[:, 0] = decay * x0_kwh
     rows.close(u_low_kwh.ravel() + offset.ravel(), u_high_kwh.ravel() + offset.ravel())
-    if tail is not None:  # the pools' balances, X[g, T-1] the sum of their tanks' x[k, T-1]
-        pooled = cols.pooled + np.arange(n_g * (h_len - t_len)).reshape(n_g, h_len - t_len)
-        link = [np.flatnonzero(tail.pool == g) * t_len + t_len - 1 for g in range(n_g)]
-        terms += _storage_rows(rows, pooled, tail.decay, 1.0 / tail.efficiency, t_len, link)
-        rows.close(tail.u_low_kwh.ravel(), tail.u_high_kwh.ravel())
     r_e = rows.n_rows + hrs
     add(r_e, cols.e + hrs, np.ones(h_len))
-    for hour, col, value in terms:  # each storage's electricity, -(x[h] - a x[h-1]) / eta, in its hour's row
+    for hour, col, value in terms:
         add(r_e[hour], col, value)
-    rhs = idle_kwh - np.pad((offset * (1.0 / efficiency)).sum(axis=0), (0, h_len - t_len))
+    rhs = idle_kwh - (offset * inv).sum(axis=0)
     rows.close(rhs, rhs)
     # ramping: r[h] >= +-(e[h] - e[h-1]), e[-1] the previous metered hour (none: from h = 1)
     first = 0 if previous_net_kwh is not None else 1
@@ -283,17 +259,151 @@ def _storage_rows(rows: SparseRows, x_col: IntArray, decay: FloatArray, inv_eta:
     return terms
 
 
-def bounds(cols: CostColumns, capacity_kwh: FloatArray, pool_capacity_kwh: FloatArray | None = None
-           ) -> tuple[FloatArray, FloatArray]:  # fmt: skip
-    """The columns' common bounds: 0 <= x <= capacity (the pools' capacities for their states), r >= 0, pos >= 0,
-    the rest free."""
+def bounds(cols: CostColumns, capacity_kwh: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The columns' common bounds: 0 <= x <= capacity, r >= 0, pos >= 0, the rest free."""
     lower = np.full(cols.size, -np.inf)
     upper = np.full(cols.size, np.inf)
     lower[: cols.e] = 0.0
-    upper[: cols.pooled] = np.repeat(capacity_kwh, cols.x_hours)
-    if cols.n_pools:
-        if pool_capacity_kwh is None:
-            raise NumericalError("the pooled tail's states need the pools' capacities")
-        upper[cols.pooled : cols.e] = np.repeat(pool_capacity_kwh, cols.n_hours - cols.x_hours)
+    upper[: cols.e] = np.repeat(capacity_kwh, cols.n_hours)
     lower[cols.r : cols.d] = 0.0  # ramps and positive parts
+    return lower, upper
+
+
+@dataclass(frozen=True)
+class CompactColumns:
+    """Where the compact district-cost LP's variables sit (``compact_cost_rows``): the tanks' and the pools' states
+    as in ``CostColumns``, then the district load's positive and negative parts ``pos[h]``, ``neg[h]`` (e = pos -
+    neg), the ramps up and down ``rp[h]``, ``rn[h]`` (from hour ``ramp_from``), each day's peak ``d[j]``, the peak
+    ``P`` and each load-factor block's peak ``M[b]``."""
+
+    n_tanks: int
+    n_hours: int
+    n_days: int
+    n_blocks: int
+    ramp_from: int
+    tank_hours: int = -1
+    n_pools: int = 0
+
+    @property
+    def x_hours(self) -> int:
+        return self.n_hours if self.tank_hours < 0 else self.tank_hours
+
+    @property
+    def pooled(self) -> int:
+        return self.n_tanks * self.x_hours
+
+    @property
+    def pos(self) -> int:
+        return self.pooled + self.n_pools * (self.n_hours - self.x_hours)
+
+    @property
+    def neg(self) -> int:
+        return self.pos + self.n_hours
+
+    @property
+    def rp(self) -> int:
+        return self.neg + self.n_hours
+
+    @property
+    def rn(self) -> int:
+        return self.rp + self.n_hours - self.ramp_from
+
+    @property
+    def d(self) -> int:
+        return self.rn + self.n_hours - self.ramp_from
+
+    @property
+    def p(self) -> int:
+        return self.d + self.n_days
+
+    @property
+    def m(self) -> int:
+        return self.p + 1
+
+    @property
+    def size(self) -> int:
+        return self.m + self.n_blocks
+
+
+def compact_cost_rows(
+    efficiency: FloatArray,
+    u_low_kwh: FloatArray,
+    u_high_kwh: FloatArray,
+    decay: FloatArray,
+    idle_kwh: FloatArray,
+    day_index: IntArray,
+    block_index: IntArray,
+    *,
+    x0_kwh: FloatArray | None = None,
+    previous_net_kwh: float | None = None,
+    tail: PooledTail | None = None,
+) -> tuple[SparseRows, CompactColumns]:
+    """The LP of ``district_cost_rows`` with fewer rows, the same optimum: the district load split into its
+    positive and negative parts (e = pos - neg, so no epigraph row for pos), each ramp an equality
+    e[h] - e[h-1] = rp[h] - rn[h] (one row, not two), and the peak above each day's peak (P >= d[j], one row a day,
+    not one an hour). The costs on e go on pos (+) and neg (-)."""
+    n_k, t_len = efficiency.shape
+    h_len = idle_kwh.shape[0]
+    n_g = 0 if tail is None else tail.decay.shape[0]
+    if (tail is None) != (t_len == h_len) or (tail is not None and tail.start != t_len):
+        raise NumericalError(f"the tanks' {t_len} hours need a pooled tail from hour {t_len} of the {h_len}")
+    first = 0 if previous_net_kwh is not None else 1
+    n_days = int(day_index.max()) + 1
+    cols = CompactColumns(n_k, h_len, n_days, int(block_index.max()) + 1, first, -1 if tail is None else t_len, n_g)
+    rows = SparseRows()
+    add = rows.add
+    hrs = np.arange(h_len)
+    terms = _storage_rows(rows, np.arange(n_k * t_len).reshape(n_k, t_len), decay, 1.0 / efficiency, 0, None)
+    offset = np.zeros((n_k, t_len))
+    if x0_kwh is not None:
+        offset[:, 0] = decay * x0_kwh
+    rows.close(u_low_kwh.ravel() + offset.ravel(), u_high_kwh.ravel() + offset.ravel())
+    if tail is not None:
+        pooled = cols.pooled + np.arange(n_g * (h_len - t_len)).reshape(n_g, h_len - t_len)
+        link = [np.flatnonzero(tail.pool == g) * t_len + t_len - 1 for g in range(n_g)]
+        terms += _storage_rows(rows, pooled, tail.decay, 1.0 / tail.efficiency, t_len, link)
+        rows.close(tail.u_low_kwh.ravel(), tail.u_high_kwh.ravel())
+
+    def load(r: IntArray, h: IntArray, sign: float) -> None:  # sign * e[h] in the rows r
+        add(r, cols.pos + h, sign)
+        add(r, cols.neg + h, -sign)
+
+    r_e = rows.n_rows + hrs
+    load(r_e, hrs, 1.0)
+    for hour, col, value in terms:
+        add(r_e[hour], col, value)
+    rhs = idle_kwh - np.pad((offset * (1.0 / efficiency)).sum(axis=0), (0, h_len - t_len))
+    rows.close(rhs, rhs)
+    hh = hrs[first:]
+    rr = rows.n_rows + np.arange(hh.size)  # e[h] - e[h-1] - rp[h] + rn[h] = 0 (e[-1] the metered hour)
+    load(rr, hh, 1.0)
+    inner = hh > 0
+    load(rr[inner], hh[inner] - 1, -1.0)
+    add(rr, cols.rp + hh - first, -1.0)
+    add(rr, cols.rn + hh - first, 1.0)
+    bound = np.zeros(hh.size)
+    if previous_net_kwh is not None:
+        bound[0] = previous_net_kwh
+    rows.close(bound, bound)
+    for target in (cols.d + day_index, cols.m + block_index):  # d[day of h], M[block of h] >= e[h]
+        rr = rows.n_rows + hrs
+        add(rr, target, 1.0)
+        load(rr, hrs, -1.0)
+        rows.close(np.zeros(h_len), np.full(h_len, np.inf))
+    rr = rows.n_rows + np.arange(n_days)  # P >= d[j]
+    add(rr, np.full(n_days, cols.p), 1.0)
+    add(rr, cols.d + np.arange(n_days), -1.0)
+    rows.close(np.zeros(n_days), np.full(n_days, np.inf))
+    return rows, cols
+
+
+def compact_bounds(cols: CompactColumns, capacity_kwh: FloatArray, pool_capacity_kwh: FloatArray
+                   ) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+    """The compact LP's common column bounds: 0 <= x <= capacity (each pool's states up to its capacity),
+    pos, neg, rp, rn >= 0, the peaks free."""
+    lower = np.full(cols.size, -np.inf)
+    upper = np.full(cols.size, np.inf)
+    lower[: cols.d] = 0.0
+    upper[: cols.pooled] = np.repeat(capacity_kwh, cols.x_hours)
+    upper[cols.pooled : cols.pos] = np.repeat(pool_capacity_kwh, cols.n_hours - cols.x_hours)
     return lower, upper

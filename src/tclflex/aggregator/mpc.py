@@ -20,9 +20,21 @@ leave its tank idle in the plan, so the LP is always feasible; should HiGHS stil
 are the filter's (``plan_requests``, flexibility-weighted). Each building is then asked to shift, over the QP's
 horizon T <= H, the electricity the plan gives it (sum over its tanks of u_h / eta_h), which its QP tracks.
 
+With ``tank_hours`` T' < H, the LP keeps a column per tank only over the first T' hours (at least the QP's T,
+the hours the buildings are asked for); past them each slot's tanks (cooling, hot water) are pooled into one
+storage with their summed capacities and bounds (``lp.PooledTail``), planned from the sum of the tanks' states at
+hour T' - 1. The far hours shape the near ones only through the district load and the energy the tanks carry
+there, which the pools keep; the LP has about half the columns (T' = 12 of H = 36: the same score, zone 1 and
+the four zones' full years, 5 seeds, ``docs/controllers.md``). The plan's pooled hours are shared among the
+pool's tanks by capacity.
+
+The LP is written in its compact form (``lp.compact_cost_rows``): e = pos - neg, each ramp one equality
+e[h] - e[h-1] = rp - rn, the peak above each day's peak; the same optimum with about a fifth fewer rows.
+
 Each hour's LP is the last hour's window moved on by one hour, so HiGHS starts from the last optimal basis,
-mapped column by column and row by row onto the new window (``mpc_warm_start``, on by default): about a
-quarter of the simplex iterations of a solve from scratch (``benchmarks/bench_scheme.py --mpc``).
+mapped column by column and row by row onto the new window (``mpc_warm_start``, on by default), and runs primal
+simplex from it (the carried plan is nearly feasible; about 0.6x the time of dual simplex from it). A solve from
+scratch runs dual simplex.
 """
 
 from __future__ import annotations
@@ -35,7 +47,7 @@ import numpy as np
 
 from tclflex.aggregator.base import DayOutcome, HourObservation, Requests
 from tclflex.aggregator.filter import FilterAggregator
-from tclflex.aggregator.lp import PooledTail, bounds, district_cost_rows, quiet_highs
+from tclflex.aggregator.lp import PooledTail, compact_bounds, compact_cost_rows, quiet_highs
 from tclflex.control.problem import TrackingProblem
 from tclflex.core import cost
 from tclflex.core.errors import ConfigError, NumericalError
@@ -138,7 +150,8 @@ class CostReference:
 class RecedingHorizonPlanner:
     """The LP of the module docstring, re-built and solved (HiGHS simplex) every hour of a run of ``n_hours``;
     with ``warm_start``, from the last hour's optimal basis, carried over by what each column and row stands for
-    (a tank's state at a run hour, the district load at a run hour, a day's peak, ...)."""
+    (a tank's state at a run hour, the district load at a run hour, a day's peak, ...); with ``tank_hours``, the
+    tanks pooled by slot past that many hours of the window (None: tank by tank over all of it)."""
 
     def __init__(
         self, n_hours: int, reference: CostReference, warm_start: bool = True, tank_hours: int | None = None
@@ -181,6 +194,18 @@ class RecedingHorizonPlanner:
         n_b, h_len, _ = vb.efficiency.shape
         tanks = [(b, k) for b in range(n_b) for k in range(2) if vb.has_tank[b, k]]
         n_k = len(tanks)
+        tank_b = np.array([b for b, _ in tanks], dtype=np.int64)
+        tank_k = np.array([k for _, k in tanks], dtype=np.int64)
+        eff = vb.efficiency[tank_b, :, tank_k]  # (K, H)
+        u_lo = vb.u_low_kwh[tank_b, :, tank_k]
+        # Where a building forecasts more load than its device supplies (u_high < 0: the tank would have to
+        # discharge, perhaps more than it holds), the LP may leave the tank idle: it is always feasible (u = 0
+        # keeps 0 <= x <= capacity), and the simulator meets the load anyway.
+        u_hi = np.maximum(vb.u_high_kwh[tank_b, :, tank_k], 0.0)
+        decay = vb.decay[tank_b, tank_k]
+        x0 = vb.x0_kwh[tank_b, tank_k]
+        cap = vb.capacity_kwh[tank_b, tank_k]
+        t_len = h_len if self.tank_hours is None or n_k == 0 else min(self.tank_hours, h_len)
         hrs = np.arange(h_len)
         run_hour = i + hrs
         day = run_hour // cost.DAY_HOURS
@@ -188,61 +213,43 @@ class RecedingHorizonPlanner:
         days = np.unique(day)
         blocks = np.unique(block)
         prev = self._realised[-1] if self._realised else None
-        tank_of = np.repeat(np.arange(n_k), h_len)
-        run_kh = np.tile(run_hour, n_k)
-        row_keys = [_keys(0, tank_of, run_kh), _keys(1, 0, run_hour)]  # what each row and column stands for
-        col_keys = np.concatenate([
-            _keys(0, tank_of, run_kh), _keys(1, 0, run_hour), _keys(2, 0, run_hour), _keys(3, 0, run_hour),
-            _keys(4, 0, days), _keys(5, 0, np.zeros(1, dtype=np.int64)), _keys(6, 0, blocks),
-        ])  # fmt: skip
-
-        tank_b = np.array([b for b, _ in tanks], dtype=np.int64)
-        tank_k = np.array([k for _, k in tanks], dtype=np.int64)
-        eff = vb.efficiency[tank_b, :, tank_k]  # (K, H)
-        u_lo = vb.u_low_kwh[tank_b, :, tank_k]
-        u_hi = vb.u_high_kwh[tank_b, :, tank_k]
-        decay = vb.decay[tank_b, tank_k]
-        x0 = vb.x0_kwh[tank_b, tank_k]
-        cap = vb.capacity_kwh[tank_b, tank_k]
-        # Where a building forecasts more load than its device supplies (u_high < 0: the tank would have to
-        # discharge, perhaps more than it holds), the LP may leave the tank idle: it is always feasible (u = 0
-        # keeps 0 <= x <= capacity), and the simulator meets the load anyway.
-        u_hi = np.maximum(u_hi, 0.0)
-        t_len = h_len if self.tank_hours is None or n_k == 0 else min(self.tank_hours, h_len)
-        tail, pool_cap = None, None
+        tail, pool_cap, kinds = None, np.zeros(0), np.zeros(0, dtype=np.int64)
         if t_len < h_len:  # the hours past tank_hours: each slot's tanks pooled (lp.PooledTail)
             kinds, pool = np.unique(tank_k, return_inverse=True)
             tail = PooledTail.of(t_len, pool, eff, u_lo, u_hi, decay, cap)
-            pool_cap = np.bincount(pool, cap)
-            col_keys = np.concatenate([col_keys[: n_k * h_len].reshape(n_k, h_len)[:, :t_len].ravel(),
-                                       _keys(7, np.repeat(kinds, h_len - t_len), np.tile(run_hour[t_len:], kinds.size)),
-                                       col_keys[n_k * h_len :]])  # fmt: skip
-            row_keys[0] = np.concatenate([row_keys[0].reshape(n_k, h_len)[:, :t_len].ravel(),
-                                          _keys(8, np.repeat(kinds, h_len - t_len), np.tile(run_hour[t_len:], kinds.size))])  # fmt: skip
-        lp_rows, cols = district_cost_rows(
+            pool_cap = np.bincount(pool, cap).astype(np.float64)
+        lp_rows, cols = compact_cost_rows(
             eff[:, :t_len], u_lo[:, :t_len], u_hi[:, :t_len], decay, idle_forecast_kwh, np.searchsorted(days, day),
             np.searchsorted(blocks, block), x0_kwh=x0, previous_net_kwh=prev, tail=tail,
         )  # fmt: skip
-        c_e, c_r, c_pos, c_d, c_p, c_m, n_cols = cols.e, cols.r, cols.pos, cols.d, cols.p, cols.m, cols.size
-        hh = hrs[0 if prev is not None else 1 :]
-        for group in (2, 3):  # the ramp rows, up and down
-            row_keys.append(_keys(group, 0, run_hour[hh]))
-        for group in range(4, 8):  # the epigraphs: pos, the day's peak, the peak, the block's peak
-            row_keys.append(_keys(group, 0, run_hour))
+        # what each column and row stands for (a kind, a tank or pool, a run hour, day or block)
+        tank_h = (np.repeat(np.arange(n_k), t_len), np.tile(run_hour[:t_len], n_k))
+        pool_h = (np.repeat(kinds, h_len - t_len), np.tile(run_hour[t_len:], kinds.size))
+        hh = hrs[cols.ramp_from :]
+        col_keys = np.concatenate([
+            _keys(0, *tank_h), _keys(7, *pool_h), _keys(1, 0, run_hour), _keys(9, 0, run_hour),
+            _keys(2, 0, run_hour[hh]), _keys(10, 0, run_hour[hh]), _keys(4, 0, days),
+            _keys(5, 0, np.zeros(1, dtype=np.int64)), _keys(6, 0, blocks),
+        ])  # fmt: skip
+        row_keys = np.concatenate([
+            _keys(0, *tank_h), _keys(8, *pool_h), _keys(1, 0, run_hour), _keys(2, 0, run_hour[hh]),
+            _keys(4, 0, run_hour), _keys(7, 0, run_hour), _keys(5, 0, days),
+        ])  # fmt: skip
+
         realised = np.asarray(self._realised)
-        col_lo, col_hi = bounds(cols, cap, pool_cap)
+        col_lo, col_hi = compact_bounds(cols, cap, pool_cap)
         for j, d in enumerate(days):  # today's peak so far
             seen = realised[d * cost.DAY_HOURS : i]
             if seen.size:
-                col_lo[c_d + j] = seen.max()
+                col_lo[cols.d + j] = seen.max()
         if realised.size:
-            col_lo[c_p] = realised.max()
-        costs = np.zeros(n_cols)
+            col_lo[cols.p] = realised.max()
+        costs = np.zeros(cols.size)
         ref = self.ref
-        costs[c_r : c_r + h_len] = 1.0 / (ref.ramping_per_h * self.n_hours)
-        costs[c_pos : c_pos + h_len] = 1.0 / (ref.consumption_per_h * self.n_hours)
-        costs[c_d : c_d + days.size] = 1.0 / (self.n_days * ref.daily_peak)
-        costs[c_p] = 1.0 / ref.peak
+        costs[cols.rp : cols.d] = 1.0 / (ref.ramping_per_h * self.n_hours)  # each ramp, up or down
+        costs[cols.pos : cols.neg] = 1.0 / (ref.consumption_per_h * self.n_hours)
+        costs[cols.d : cols.p] = 1.0 / (self.n_days * ref.daily_peak)
+        costs[cols.p] = 1.0 / ref.peak
         lf_scale = 1.0 / (self.n_blocks * ref.one_minus_load_factor)
         for j, blk in enumerate(blocks):
             start = blk * cost.LOAD_FACTOR_BLOCK_HOURS
@@ -254,26 +261,28 @@ class RecedingHorizonPlanner:
             if max0 <= 0:
                 continue
             if seen.size:
-                col_lo[c_m + j] = seen.max()
-            costs[c_e + hrs[block == blk]] -= lf_scale / (max0 * length)
+                col_lo[cols.m + j] = seen.max()
+            in_block = hrs[block == blk]
+            costs[cols.pos + in_block] -= lf_scale / (max0 * length)  # the term's -e[h] / (max0 length)
+            costs[cols.neg + in_block] += lf_scale / (max0 * length)
             # a block whose mean is not positive (more PV than load) would reward a higher peak: the epigraph M
             # could then grow without bound, so its term is left out there (the LP stays bounded)
-            costs[c_m + j] += lf_scale * max(mean0, 0.0) / max0**2
+            costs[cols.m + j] += lf_scale * max(mean0, 0.0) / max0**2
         worth = np.mean(1.0 / eff, axis=1) / (ref.consumption_per_h * self.n_hours)  # stored energy's worth
         if tail is None:
             costs[np.arange(n_k) * h_len + h_len - 1] -= worth  # each tank's state at the window's end
         else:  # each pool's, at its tanks' capacity-weighted worth
             n_pool_h = h_len - t_len
-            costs[cols.pooled + np.arange(pool_cap.size) * n_pool_h + n_pool_h - 1] -= np.bincount(
-                tail.pool, cap * worth
-            ) / pool_cap
+            costs[cols.pooled + np.arange(pool_cap.size) * n_pool_h + n_pool_h - 1] -= (
+                np.bincount(tail.pool, cap * worth) / pool_cap
+            )
 
         scale = float(np.abs(costs).max())
         lp = lp_rows.highs_lp(costs / scale, col_lo, col_hi)  # the same optimum, costs of order 1
         if not hasattr(self, "_highs"):
             self._highs = quiet_highs()
         h = self._highs
-        keys = (col_keys, np.concatenate(row_keys))
+        keys = (col_keys, row_keys)
         starts = [_carried_basis(self._basis, keys, lp), None] if self._basis is not None else [None]
         for start in starts:  # warm from the last hour's basis, carried over to this window; else from scratch
             h.clearModel()
@@ -301,7 +310,7 @@ class RecedingHorizonPlanner:
         x_prev = np.concatenate([x0[:, None], x[:, :-1]], axis=1)
         if tail is not None:  # each pool's balance shared by its tanks' capacities
             n_pool_h = h_len - t_len
-            big_x = solution[cols.pooled : cols.e].reshape(-1, n_pool_h)
+            big_x = solution[cols.pooled : cols.pos].reshape(-1, n_pool_h)
             start = np.bincount(tail.pool, x[:, -1])
             big_u = big_x - tail.decay[:, None] * np.concatenate([start[:, None], big_x[:, :-1]], axis=1)
             share = cap / pool_cap[tail.pool]

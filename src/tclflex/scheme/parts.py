@@ -150,7 +150,8 @@ def make_aggregator(
         raise ConfigError("the mpc aggregator needs the zone's full data (training_data) for its cost reference")
     train = training_district(training_data)
     rbc_train = simulate(train, rbc_actions(train.data.hour, context.n_buildings)).district_net_kwh[0]
-    planner = RecedingHorizonPlanner(context.n_hours, CostReference.from_rbc_load(rbc_train), config.mpc_warm_start,
-                                     config.mpc_tank_hours or None)
+    planner = RecedingHorizonPlanner(
+        context.n_hours, CostReference.from_rbc_load(rbc_train), config.mpc_warm_start, config.mpc_tank_hours or None
+    )
     fallback = FilterAggregator(layout, theta, es_config, rng, flexibility=True, day_evaluator=evaluator)
     return MpcAggregator(planner, fallback, config.mpc_horizon_h, config.forecaster)
