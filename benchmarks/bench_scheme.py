@@ -24,11 +24,12 @@ from tclflex.scheme.config import RunConfig, load_config
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--skip-all", action="store_true", help="only the single pass")
-    parser.add_argument("--mpc", action="store_true", help="the mpc aggregator's pass, warm and cold LPs")
+    parser.add_argument("--mpc", action="store_true", help="the best controller's pass against the paper's")
+    parser.add_argument("--cold", action="store_true", help="with --mpc: also its LPs from scratch")
     args = parser.parse_args()
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
     if args.mpc:
-        _mpc()
+        _mpc(args.cold)
         return
     config = RunConfig()
     job = jobs_for(["1"], ["full-year"], 1, None)[0]
@@ -49,20 +50,24 @@ def main() -> None:
           f"{sum(r['seconds'] for _, r in results):.1f} s of passes")  # fmt: skip
 
 
-def _mpc() -> None:
-    mpc = load_config(Path(__file__).parent.parent / "configs" / "mpc_weekly.toml").replace(forecaster="oracle")
+def _mpc(cold: bool) -> None:
+    folder = Path(__file__).parent.parent / "configs"
+    paper, best = load_config(folder / "paper.toml"), load_config(folder / "mpc_weekly.toml")
+    runs = [("the paper's scheme (paper.toml)", paper), ("the best controller (mpc_weekly.toml)", best),
+            ("mpc_weekly tank by tank over 36 h (mpc_tank_hours = 0)", best.replace(mpc_tank_hours=0))]  # fmt: skip
+    if cold:
+        runs.append(("mpc_weekly, LPs from scratch (mpc_warm_start = false)", best.replace(mpc_warm_start=False)))
     job = jobs_for(["1"], ["full-year"], 1, None)[0]
-    run_job(jobs_for(["1"], ["full-year"], 1, "0:48")[0], mpc, None, None)  # warm the numba caches
-    seconds = {}
-    for warm in (True, False):
+    seconds = []
+    for name, config in runs:
+        run_job(jobs_for(["1"], ["full-year"], 1, "0:48")[0], config, None, None)  # warm the caches
         t0 = time.perf_counter()
-        result = run_job(job, mpc.replace(mpc_warm_start=warm), None, None)
-        seconds[warm] = time.perf_counter() - t0
-        name = "warm-started LPs" if warm else "LPs from scratch"
-        print(
-            f"mpc 36 h, zone 1, seed 0, full year, oracle, {name}: {seconds[warm]:.1f} s, score {result['score']:.2f}"
-        )
-    print(f"  ratio (from scratch / warm-started): {seconds[False] / seconds[True]:.2f}")
+        result = run_job(job, config, None, None)
+        seconds.append(time.perf_counter() - t0)
+        split = ", ".join(f"{k} {v:.2f} s" for k, v in result["time_split_s"].items())
+        ratio = f", {seconds[-1] / seconds[0]:.1f}x the paper's" if len(seconds) > 1 else ""
+        print(f"zone 1, seed 0, full year, {name}: {seconds[-1]:.1f} s{ratio} (score {result['score']:.2f}); {split}")
+    print(f"  the best controller's pass / the paper's scheme's: {seconds[1] / seconds[0]:.1f}x (target <= 3x)")
 
 
 if __name__ == "__main__":

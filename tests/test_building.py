@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -13,10 +14,12 @@ from tclflex.control.parameters import (
     MeteredHours,
     ModelParameters,
     adagrad_step,
+    least_squares_parameters,
     pem_loss_and_gradient,
     predicted_electricity,
 )
 from tclflex.core.errors import ConfigError
+from tclflex.core.physics import COP_LIMIT, carnot_cop
 from tclflex.forecast.base import OracleForecaster
 from tclflex.scheme.tracking import controllers_for, moving_average_requests, track_requests, true_parameters
 from tclflex.sim import District, simulate
@@ -105,6 +108,75 @@ def test_true_parameters_predict_the_meter_exactly(zone1: District) -> None:
     np.testing.assert_allclose(pred[:, :, 0], hours.device_electricity_kwh[:, :, 0], rtol=1e-9, atol=1e-9)
     has = zone1.has_tank[:, 1]
     np.testing.assert_allclose(pred[has, :, 1], hours.device_electricity_kwh[has, :, 1], rtol=1e-9, atol=1e-9)
+
+
+def _synthetic_hours(params: ModelParameters, t_out: np.ndarray, rng: np.random.Generator) -> MeteredHours:
+    """Hours metered exactly as Eq. (8) says, for the given kappa: random loads and states of charge."""
+    p, n = t_out.shape
+    hours = MeteredHours(np.zeros((p, n, 2)), rng.uniform(5, 50, (p, n, 2)), t_out, rng.uniform(0.05, 0.95, (p, n, 2)),
+                         rng.uniform(0.05, 0.95, (p, n, 2)))  # fmt: skip
+    return MeteredHours(predicted_electricity(params, hours), *dataclasses.astuple(hours)[1:])
+
+
+def test_least_squares_recovers_kappa_from_a_day_of_exact_data() -> None:
+    """A day of hours that Eq. (8) describes exactly, from kappa 15 % off: every parameter to 1e-6, including a
+    building whose outdoor temperature puts its COP at the 20 limit in some hours (those hours tell only the
+    tank's capacity and loss), and another without a hot-water tank (its heater's values kept)."""
+    rng = np.random.default_rng(3)
+    truth = np.array([[0.2, 8.0, 900.0, 0.006, 0.9, 20.0, 0.008],
+                      [0.24, 9.0, 200.0, 0.004, 0.85, 90.0, 0.01],
+                      [0.22, 7.5, 600.0, 0.008, 0.9, 1e-5, 0.008]])  # fmt: skip
+    t_out = rng.uniform(18.0, 34.0, (3, 24))
+    t_out[0, :5] = [8.5, 9.0, 7.0, 10.0, 8.1]  # COP held at 20 at the truth: below 0, or above 20
+    assert (carnot_cop(t_out[0, :5], 0.2, 8.0) == COP_LIMIT).all()
+    mask = np.array([[True, True], [True, True], [True, False]])
+    hours = _synthetic_hours(ModelParameters(truth), t_out, rng)
+    initial = ModelParameters(truth * np.array([1.15, 0.87, 1.12, 0.85, 1.1, 0.9, 1.15]))
+    fitted = least_squares_parameters(initial, initial, hours, mask)
+    expected = truth.copy()
+    expected[2, 4:] = initial.values[2, 4:]  # no hot-water tank: nothing to fit
+    np.testing.assert_allclose(fitted.values, expected, rtol=1e-6)
+
+
+def test_least_squares_keeps_kappa_where_the_data_do_not_determine_it() -> None:
+    """A heat pump that stayed off all day (no electricity, no load) and a tank that never moved: their values are
+    kept, not replaced by a degenerate fit; kappa stays within the theta bounds of the initial values."""
+    rng = np.random.default_rng(4)
+    truth = np.array([[0.2, 8.0, 900.0, 0.006, 0.9, 20.0, 0.008]] * 2)
+    hours = _synthetic_hours(ModelParameters(truth), rng.uniform(20.0, 30.0, (2, 24)), rng)
+    e, q, t, before, after = (x.copy() for x in dataclasses.astuple(hours))
+    e[0, :, 0] = q[0, :, 0] = 0.0  # building 0's heat pump off, its tank idle
+    after[0, :, 0] = before[0, :, 0] = 0.5
+    after[1, :, 1] = before[1, :, 1] = 0.3  # building 1's hot-water tank never moved
+    current = ModelParameters(truth * 1.1)
+    fitted = least_squares_parameters(current, current, MeteredHours(e, q, t, before, after), np.ones((2, 2), bool))
+    np.testing.assert_array_equal(fitted.values[0, :4], current.values[0, :4])
+    np.testing.assert_array_equal(fitted.values[1, 4:], current.values[1, 4:])
+    np.testing.assert_allclose(fitted.values[0, 4:], truth[0, 4:], rtol=1e-9)
+    np.testing.assert_allclose(fitted.values[1, :4], truth[1, :4], rtol=1e-6)
+    narrow = least_squares_parameters(current, ModelParameters(truth * 1.5), hours, np.ones((2, 2), bool), (0.9, 1.1))
+    assert (narrow.values >= truth * 1.5 * 0.9 - 1e-12).all()  # the truth lies outside 1.5 x [0.9, 1.1]
+
+
+def test_least_squares_learning_in_the_loop(zone1: District) -> None:
+    """The buildings' controllers with ``estimator="least-squares"``, started 20 % off: after the first day's update
+    every kappa is the truth to 1e-6 (Adagrad, the paper's, is still percents off); the log keeps the day's kappa."""
+    truth = true_parameters(zone1).values
+    initial = ModelParameters.perturbed(truth, np.random.default_rng(0))
+    requests = moving_average_requests(zone1)
+    forecaster = OracleForecaster(zone1.data)
+    has = np.column_stack([np.ones((9, 4), dtype=bool), zone1.has_tank[:, [1, 1, 1]]])
+    runs = {}
+    for estimator in ("least-squares", "adagrad"):
+        controllers = controllers_for(zone1, initial, estimator=estimator)
+        track_requests(zone1, controllers, requests, forecaster, slice(3000, 3048))
+        runs[estimator] = controllers
+    fitted = runs["least-squares"].log[1].parameters
+    np.testing.assert_allclose(fitted[has], truth[has], rtol=1e-6)
+    np.testing.assert_array_equal(runs["least-squares"].log[0].parameters, initial.values)
+    assert np.abs(runs["adagrad"].log[1].parameters / truth - 1)[has].max() > 0.05
+    with pytest.raises(ConfigError, match="estimator must be one of 'adagrad', 'least-squares', got 'newton'"):
+        controllers_for(zone1, estimator="newton")
 
 
 def test_adagrad_step_by_hand() -> None:

@@ -9,7 +9,7 @@ outdoor temperature (or the heater's efficiency); Eq. (7)'s bounds from the fore
 rated power; the QP of Eq. (9); the first hour's u, projected onto that hour's bounds (so that the action is
 feasible in the building's own model), becomes the CityLearn action u / capacity_hat. After the hour
 (``record``) the metered electricity joins the day's data; every ``update_every_hours`` hours kappa takes one
-Adagrad step on Eq. (10).
+Adagrad step on Eq. (10), or (beyond the paper, ``estimator = "least-squares"``) is fitted to those hours.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from tclflex.control.parameters import (
     MeteredHours,
     ModelParameters,
     adagrad_step,
+    least_squares_parameters,
     pem_loss_and_gradient,
     predicted_electricity,
 )
@@ -33,6 +34,8 @@ from tclflex.control.qp import Solver, get_solver
 from tclflex.control.virtual_battery import input_bounds
 from tclflex.core.errors import ConfigError
 from tclflex.core.types import FloatArray
+
+ESTIMATORS: tuple[str, ...] = ("adagrad", "least-squares")
 
 
 @dataclass(frozen=True)
@@ -46,6 +49,9 @@ class ControllerConfig:
         learn: learn kappa by prediction error (Eq. (10)); off means the initial kappa is kept.
         update_every_hours: hours of data per parameter update (the paper: a day).
         adagrad: the optimiser's settings.
+        estimator: how kappa learns from each update's hours: ``adagrad`` (the paper: one Adagrad step on
+            Eq. (10)) or ``least-squares`` (beyond the paper: Eq. (8) fitted to the hours at once,
+            ``parameters.least_squares_parameters``; Adagrad's theta bounds apply).
     """
 
     horizon_h: int = 12
@@ -54,8 +60,11 @@ class ControllerConfig:
     learn: bool = True
     update_every_hours: int = 24
     adagrad: AdagradConfig = field(default_factory=AdagradConfig)
+    estimator: str = "adagrad"
 
     def __post_init__(self) -> None:
+        if self.estimator not in ESTIMATORS:
+            raise ConfigError(f"estimator must be one of {', '.join(map(repr, ESTIMATORS))}, got {self.estimator!r}")
         if self.horizon_h < 1:
             raise ConfigError(f"horizon_h must be at least 1, got {self.horizon_h}")
         if self.update_every_hours < 1:
@@ -193,8 +202,8 @@ class BuildingControllers:
     ) -> LearningLogEntry | None:
         """What each building metered in the hour just simulated ((P, 2), (P, 2), (P,), (P, 2), (P, 2)).
 
-        Every ``update_every_hours`` hours kappa takes one Adagrad step on Eq. (10) (if learning is on); the
-        log entry of that update is returned and kept in ``log``.
+        Every ``update_every_hours`` hours kappa takes one Adagrad step on Eq. (10), or is fitted to those hours
+        (``estimator``), if learning is on; the log entry of that update is returned and kept in ``log``.
         """
         self._buffer.append(
             (
@@ -216,7 +225,12 @@ class BuildingControllers:
         rmse = np.sqrt((resid**2).sum(axis=(1, 2)) / np.maximum(1, resid.shape[1] * self.has_tank.sum(axis=1)))
         entry = LearningLogEntry(hour=hour, parameters=kappa.values, prediction_rmse_kwh=rmse)
         self.log.append(entry)
-        if self.config.learn:
+        if self.config.learn and self.config.estimator == "least-squares":
+            fitted = least_squares_parameters(
+                kappa, self.initial, hours, self.has_tank, self.config.adagrad.theta_bounds
+            )
+            self.theta = fitted.values / self.initial.values
+        elif self.config.learn:
             _, grad = pem_loss_and_gradient(self.theta, self.initial, hours, self.has_tank)
             grad = np.where(np.isfinite(grad), grad, 0.0)
             self.theta, self._accumulated = adagrad_step(self.theta, self._accumulated, grad, self.config.adagrad)

@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tclflex.core.errors import ConfigError
-from tclflex.core.physics import carnot_cop, carnot_cop_gradient
+from tclflex.core.physics import COP_LIMIT, KELVIN, carnot_cop, carnot_cop_gradient
 from tclflex.core.types import FloatArray
 
 PARAMETER_NAMES: tuple[str, ...] = (
@@ -161,3 +161,110 @@ def adagrad_step(
     acc = accumulated + gradient**2
     step = config.learning_rate * gradient / (np.sqrt(acc) + config.epsilon)
     return np.clip(theta - step, *config.theta_bounds), acc
+
+
+_GRID_POINTS = 17  # the coarse search over T_target, before the golden section
+_GOLDEN_STEPS = 30  # the bracket shrinks to 0.618^30 ~ 5e-7 of a grid step
+
+
+def _balance_fit(
+    column: FloatArray, rhs: FloatArray, delta_soc: FloatArray, soc_before: FloatArray
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+    """Least squares of ``column * a - C * delta_soc - beta * soc_before = rhs`` over the hours (last axis), for
+    each leading index: ((..., 3) the solution (a, C, beta), (...) the residual sum of squares, (...) whether the
+    scaled normal matrix is well enough conditioned to trust it)."""
+    column, delta_soc, soc_before, rhs = np.broadcast_arrays(column, delta_soc, soc_before, rhs)
+    cols = np.stack([column, -delta_soc, -soc_before], axis=-1)  # (..., N, 3)
+    scale = np.sqrt((cols**2).sum(axis=-2))  # (..., 3)
+    scale = np.where(scale > 0, scale, 1.0)
+    scaled = cols / scale[..., None, :]
+    normal = np.einsum("...ni,...nj->...ij", scaled, scaled)
+    moment = np.einsum("...ni,...n->...i", scaled, rhs)
+    ok = np.linalg.det(normal) > 1e-12  # the columns scaled to unit length: 1 when orthogonal, 0 when dependent
+    normal = np.where(ok[..., None, None], normal, np.eye(3))
+    y = np.linalg.solve(normal, moment[..., None])[..., 0]
+    resid = np.einsum("...ni,...i->...n", scaled, y) - rhs
+    return y / scale, (resid**2).sum(axis=-1), ok
+
+
+def least_squares_parameters(
+    current: ModelParameters,
+    initial: ModelParameters,
+    hours: MeteredHours,
+    tank_mask: NDArray[np.bool_],
+    theta_bounds: tuple[float, float] = (0.2, 5.0),
+) -> ModelParameters:
+    """Beyond the paper: kappa fitted to the metered hours at once, instead of Adagrad's steps on Eq. (10).
+
+    Eq. (8) multiplied through by the efficiency is linear in (eta, C, C * loss) once the COP's shape is fixed:
+
+        eta_t E_t - C (soc_after - soc_before) - (C loss) soc_before = Q0_t,
+
+    with eta_t the heater's efficiency, or eta_tech (T_target + 273.15) / (T_out - T_target) for the heat pump
+    (the COP held at 20 where the model puts it outside 0..20, whose hours then tell only C and loss). The
+    heater's three parameters are its least squares; the heat pump's T_target is searched (a grid, then a golden
+    section; its hours held at 20 taken from the current kappa, the fit done twice), the other three are the
+    least squares at it (variable projection). On data the model describes exactly, as the simulator's, the fit is
+    exact: a week of a zone's hours gives every parameter to 1e-6. Where a device's data do not determine its
+    parameters (a device that stayed off, a tank that never moved), or the fit is not physical, the current
+    values are kept. kappa stays within ``theta_bounds`` times ``initial``, as Adagrad's does.
+
+    Args:
+        current: kappa now (P, 7); initial: the first kappa, the bounds' reference.
+        hours: the metered hours to fit (P, N, ...).
+        tank_mask: (P, 2) the real tanks.
+    """
+    values = current.values.copy()
+    e, q = hours.device_electricity_kwh, hours.thermal_load_kwh
+    delta = hours.soc_after - hours.soc_before
+    before = hours.soc_before
+    # the heater: eta, C, C loss in one least squares
+    fit, _, ok = _balance_fit(e[..., 1], q[..., 1], delta[..., 1], before[..., 1])
+    heater = ok & tank_mask[:, 1] & (fit[:, 0] > 0) & (fit[:, 1] > 0) & (fit[:, 2] >= 0) & (fit[:, 2] < fit[:, 1])
+    values[heater, 4] = fit[heater, 0]
+    values[heater, 5] = fit[heater, 1]
+    values[heater, 6] = fit[heater, 2] / fit[heater, 1]
+    # the heat pump: T_target searched, eta_tech, C, C loss the least squares at each T_target
+    t_out = hours.outdoor_temperature_c  # (P, N)
+    t0 = initial.values[:, 1]
+    low = np.maximum(t0 - np.maximum(4.0, 0.5 * np.abs(t0)), np.minimum(*(t0 * b for b in theta_bounds)))
+    high = np.minimum(t0 + np.maximum(4.0, 0.5 * np.abs(t0)), np.maximum(*(t0 * b for b in theta_bounds)))
+    held = carnot_cop(t_out, values[:, 0:1], values[:, 1:2]) >= COP_LIMIT
+    for _ in range(2):  # the hours held at 20 from the current kappa, then, if they change, from the first fit's
+
+        def rss(target: FloatArray, held: NDArray[np.bool_] = held) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+            """(P, G) targets -> the fit, residual and trust at each."""
+            with np.errstate(divide="ignore", invalid="ignore"):
+                shape = (target[..., None] + KELVIN) / (t_out[:, None, :] - target[..., None])  # (P, G, N)
+            column = np.where(held[:, None, :], 0.0, shape * e[:, None, :, 0])
+            rhs = q[:, None, :, 0] - np.where(held[:, None, :], COP_LIMIT * e[:, None, :, 0], 0.0)
+            return _balance_fit(column, rhs, delta[:, None, :, 0], before[:, None, :, 0])
+
+        grid = low[:, None] + (high - low)[:, None] * np.linspace(0.0, 1.0, _GRID_POINTS)[None, :]
+        _, res, ok = rss(grid)
+        best = np.argmin(np.where(ok, res, np.inf), axis=1)
+        step = (high - low) / (_GRID_POINTS - 1)
+        a = np.maximum(grid[np.arange(len(best)), best] - step, low)
+        b = np.minimum(grid[np.arange(len(best)), best] + step, high)
+        ratio = (np.sqrt(5.0) - 1.0) / 2.0
+        for _ in range(_GOLDEN_STEPS):  # golden section on [a, b], every building at once
+            c, d = b - ratio * (b - a), a + ratio * (b - a)
+            _, res2, _ = rss(np.stack([c, d], axis=1))
+            left = res2[:, 0] <= res2[:, 1]
+            b = np.where(left, d, b)
+            a = np.where(left, a, c)
+        target = (a + b) / 2
+        fit, _, ok = rss(target[:, None])
+        fit, ok = fit[:, 0], ok[:, 0]
+        pump = ok & tank_mask[:, 0] & (fit[:, 0] > 0) & (fit[:, 1] > 0) & (fit[:, 2] >= 0) & (fit[:, 2] < fit[:, 1])
+        values[pump, 0] = fit[pump, 0]
+        values[pump, 1] = target[pump]
+        values[pump, 2] = fit[pump, 1]
+        values[pump, 3] = fit[pump, 2] / fit[pump, 1]
+        now_held = carnot_cop(t_out, values[:, 0:1], values[:, 1:2]) >= COP_LIMIT
+        if (now_held == held).all():
+            break
+        held = now_held
+    low_k = np.minimum(initial.values * theta_bounds[0], initial.values * theta_bounds[1])
+    high_k = np.maximum(initial.values * theta_bounds[0], initial.values * theta_bounds[1])
+    return ModelParameters(np.clip(values, low_k, high_k))

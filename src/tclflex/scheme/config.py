@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from tclflex.aggregator.es import ESConfig
+from tclflex.control.building import ESTIMATORS
 from tclflex.core.config import check_number, from_dict, read_table
 from tclflex.core.errors import ConfigError
 from tclflex.forecast.registry import ForecasterSpec
@@ -34,6 +35,8 @@ class BuildingsConfig:
         learn_parameters: learn kappa by prediction error (Eq. (10)) once a day.
         parameter_spread: initial kappa ~ Uniform(1 - spread, 1 + spread) x the truth (0: the truth).
         pem_learning_rate: Adagrad's learning rate for kappa.
+        parameter_estimator: ``adagrad`` (the paper: an Adagrad step on Eq. (10) a day) or ``least-squares``
+            (beyond the paper: Eq. (8) fitted to each day's metered hours, ``control.parameters``).
         qp_solver: the registered QP solver (``active-set`` or ``cvxpy``).
         qp_eps: the QP's regulariser on ||u||^2.
     """
@@ -41,12 +44,16 @@ class BuildingsConfig:
     learn_parameters: bool = True
     parameter_spread: float = 0.2
     pem_learning_rate: float = 0.01
+    parameter_estimator: Literal["adagrad", "least-squares"] = "adagrad"
     qp_solver: Literal["active-set", "cvxpy"] = "active-set"
     qp_eps: float = 1e-6
 
     def __post_init__(self) -> None:
         check_number("buildings.parameter_spread", self.parameter_spread, low=0, high=1, high_open=True)
         check_number("buildings.pem_learning_rate", self.pem_learning_rate, low=0, low_open=True)
+        if self.parameter_estimator not in ESTIMATORS:
+            raise ConfigError(f"buildings.parameter_estimator must be one of {', '.join(map(repr, ESTIMATORS))}, "
+                              f"got {self.parameter_estimator!r}")  # fmt: skip
         check_number("buildings.qp_eps", self.qp_eps, low=0, high=1)
 
 

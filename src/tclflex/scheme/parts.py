@@ -47,6 +47,7 @@ def building_controllers(
         solver=config.qp_solver,
         learn=config.learn_parameters,
         adagrad=AdagradConfig(learning_rate=config.pem_learning_rate),
+        estimator=config.parameter_estimator,
     )
 
 
