@@ -1,12 +1,13 @@
 """Parameter learning (Eq. (10)) over a year of one zone: parameter errors, prediction error, clipping.
 
-    python benchmarks/report_parameter_learning.py [--zone 1] [--seed 0] [--days 365]
+    python benchmarks/report_parameter_learning.py [--zone 1] [--seed 0] [--days 365] [--estimator least-squares]
 
 clip_* is the share of the tank energy asked for that was not delivered; act_* the share of tank-hours whose
 action was clipped by more than 1 % and 0.01 kWh.
 
 The building controllers start from kappa ~ Uniform(0.8, 1.2) x the truth (seeded), follow the paper's
-initial aggregator (oracle forecasts), and update kappa once a day by Adagrad (learning rate 0.01). The same
+initial aggregator (oracle forecasts), and update kappa once a day by Adagrad (learning rate 0.01), or with
+``--estimator least-squares`` by fitting Eq. (8) to the day's hours (``parameters.least_squares_parameters``). The same
 run with the initial kappa kept (no learning) gives the clipping to compare with, hour for hour. Printed per
 30-day period: the mean relative error of each parameter over the buildings that have it, the day's
 prediction RMSE of the metered electricity (Eq. (8)) with the kappa of that day, and the share of the tank
@@ -35,6 +36,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--days", type=int, default=365)
     parser.add_argument("--period", type=int, default=30, help="days per printed row")
+    parser.add_argument("--estimator", choices=["adagrad", "least-squares"], default="adagrad")
     args = parser.parse_args()
     district, _ = protocol_district(load_zone(args.zone), "full-year")
     truth = true_parameters(district).values
@@ -43,12 +45,14 @@ def main() -> None:
     requests = moving_average_requests(district)
     forecaster = OracleForecaster(district.data)
     t0 = time.perf_counter()
-    learned = track_requests(district, controllers_for(district, initial), requests, forecaster, hours)
+    learning = controllers_for(district, initial, estimator=args.estimator)
+    learned = track_requests(district, learning, requests, forecaster, hours)
     elapsed = time.perf_counter() - t0
     fixed = track_requests(district, controllers_for(district, initial, learn=False), requests, forecaster, hours)
     has = np.column_stack([np.ones((district.n_buildings, 4), dtype=bool), np.repeat(district.has_tank[:, 1:], 3, 1)])
     assert len(SHORT) == len(PARAMETER_NAMES)
-    print(f"zone {args.zone}, seed {args.seed}, {len(learned.learning_log)} daily updates ({elapsed:.1f} s)")
+    print(f"zone {args.zone}, seed {args.seed}, {args.estimator}, {len(learned.learning_log)} daily updates "
+          f"({elapsed:.1f} s)")  # fmt: skip
     print("mean |kappa / kappa_true - 1| over the buildings that have the parameter, at the start of each period")
     head = (
         f"{'days':>9} "

@@ -52,15 +52,24 @@ class SparseRows:
         self.upper.append(np.asarray(upper, dtype=np.float64))
         self.n_rows += len(lower)
 
+    def csc(self, n_cols: int) -> tuple[IntArray, IntArray, FloatArray]:
+        """The matrix column-wise: (n_cols + 1,) column starts, the row indices and the values, rows ascending
+        within each column."""
+        rows, cols, vals = np.concatenate(self.rows), np.concatenate(self.cols), np.concatenate(self.vals)
+        if not np.isfinite(vals).all():  # HiGHS would not finish on them
+            raise NumericalError("an LP coefficient or cost is not finite")
+        order = np.argsort(cols * max(self.n_rows, 1) + rows, kind="stable")  # column-major, rows within
+        start = np.searchsorted(cols[order], np.arange(n_cols + 1))
+        return start, rows[order], vals[order]
+
     def highs_lp(self, costs: FloatArray, col_lower: FloatArray, col_upper: FloatArray) -> Any:
         """A ``highspy.HighsLp`` of these rows (column-wise), the costs and the column bounds."""
         import highspy
 
-        rows, cols, vals = np.concatenate(self.rows), np.concatenate(self.cols), np.concatenate(self.vals)
-        if not (np.isfinite(vals).all() and np.isfinite(costs).all()):  # HiGHS would not finish on them
+        if not np.isfinite(costs).all():
             raise NumericalError("an LP coefficient or cost is not finite")
         n_cols = len(costs)
-        order = np.argsort(cols * max(self.n_rows, 1) + rows, kind="stable")  # column-major, rows within
+        start, index, value = self.csc(n_cols)
         lp = highspy.HighsLp()  # an infinite bound is highspy.kHighsInf, which is float("inf")
         lp.num_col_, lp.num_row_ = n_cols, self.n_rows
         lp.col_cost_ = np.asarray(costs, dtype=np.float64)
@@ -69,10 +78,26 @@ class SparseRows:
         lp.row_lower_ = np.concatenate(self.lower)
         lp.row_upper_ = np.concatenate(self.upper)
         lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-        lp.a_matrix_.start_ = np.searchsorted(cols[order], np.arange(n_cols + 1)).astype(np.int32)
-        lp.a_matrix_.index_ = rows[order].astype(np.int32)
-        lp.a_matrix_.value_ = vals[order]
+        lp.a_matrix_.start_ = start.astype(np.int32)
+        lp.a_matrix_.index_ = index.astype(np.int32)
+        lp.a_matrix_.value_ = value
         return lp
+
+    def pass_model(self, highs: Any, costs: FloatArray, col_lower: FloatArray, col_upper: FloatArray) -> None:
+        """The LP of ``highs_lp`` handed to a ``highspy.Highs`` as arrays, which it copies at once (building a
+        ``HighsLp`` converts each array element by element: about 10x the time for an MPC window)."""
+        if not np.isfinite(costs).all():
+            raise NumericalError("an LP coefficient or cost is not finite")
+        n_cols = len(costs)
+        start, index, value = self.csc(n_cols)
+        status = highs.passModel(
+            n_cols, self.n_rows, int(start[-1]), 1, 1, 0.0,  # column-wise, minimise, no offset
+            np.asarray(costs, dtype=np.float64), np.asarray(col_lower, dtype=np.float64),
+            np.asarray(col_upper, dtype=np.float64), np.concatenate(self.lower), np.concatenate(self.upper),
+            start[:-1].astype(np.int32), index.astype(np.int32), value, np.zeros(n_cols, dtype=np.int32),
+        )  # fmt: skip
+        if status.value != 0:  # highspy.HighsStatus.kOk
+            raise NumericalError(f"HiGHS refused the LP ({status})")
 
 
 def quiet_highs() -> Any:

@@ -63,7 +63,7 @@ def _keys(group: int, tank: IntArray | int, hour: IntArray) -> IntArray:
 
 
 def _statuses(status: list[Any]) -> IntArray:
-    return np.array([x.value for x in status], dtype=np.int64)
+    return np.fromiter(map(int, status), dtype=np.int64, count=len(status))
 
 
 def _carry(old_keys: IntArray, old_status: IntArray, new_keys: IntArray, missing: int) -> IntArray:
@@ -96,8 +96,9 @@ def _nonbasic_at_bounds(status: IntArray, lower: FloatArray, upper: FloatArray) 
 
 
 def _carried_basis(previous: tuple[tuple[IntArray, IntArray], IntArray, IntArray], keys: tuple[IntArray, IntArray],
-                   lp: Any) -> Any:  # fmt: skip
-    """The previous hour's optimal basis mapped onto this hour's LP by what its columns and rows stand for: an
+                   bounds: tuple[FloatArray, FloatArray, FloatArray, FloatArray]) -> Any:  # fmt: skip
+    """The previous hour's optimal basis mapped onto this hour's LP (its column and row ``bounds``) by what its
+    columns and rows stand for: an
     'alien' basis, which HiGHS repairs into a valid one (its count of basic variables may be off by the hours
     that left and entered the window)."""
     import highspy
@@ -105,8 +106,9 @@ def _carried_basis(previous: tuple[tuple[IntArray, IntArray], IntArray, IntArray
     (old_cols, old_rows), old_col_status, old_row_status = previous
     cols = _carry(old_cols, old_col_status, keys[0], _LOWER)
     rows = _carry(old_rows, old_row_status, keys[1], _BASIC)
-    cols = _nonbasic_at_bounds(cols, np.asarray(lp.col_lower_), np.asarray(lp.col_upper_))
-    rows = _nonbasic_at_bounds(rows, np.asarray(lp.row_lower_), np.asarray(lp.row_upper_))
+    col_lower, col_upper, row_lower, row_upper = bounds
+    cols = _nonbasic_at_bounds(cols, col_lower, col_upper)
+    rows = _nonbasic_at_bounds(rows, row_lower, row_upper)
     basis = highspy.HighsBasis()
     members = [highspy.HighsBasisStatus(value) for value in range(5)]  # indexing them: 25x faster than building
     basis.col_status = [members[x] for x in cols.tolist()]
@@ -278,15 +280,15 @@ class RecedingHorizonPlanner:
             )
 
         scale = float(np.abs(costs).max())
-        lp = lp_rows.highs_lp(costs / scale, col_lo, col_hi)  # the same optimum, costs of order 1
         if not hasattr(self, "_highs"):
             self._highs = quiet_highs()
         h = self._highs
         keys = (col_keys, row_keys)
-        starts = [_carried_basis(self._basis, keys, lp), None] if self._basis is not None else [None]
+        bounds = (col_lo, col_hi, np.concatenate(lp_rows.lower), np.concatenate(lp_rows.upper))
+        starts = [_carried_basis(self._basis, keys, bounds), None] if self._basis is not None else [None]
         for start in starts:  # warm from the last hour's basis, carried over to this window; else from scratch
             h.clearModel()
-            h.passModel(lp)
+            lp_rows.pass_model(h, costs / scale, col_lo, col_hi)  # the same optimum, costs of order 1
             if start is not None:
                 h.setBasis(start)
             # from a carried basis, primal simplex: about 0.6x the time of dual simplex over a pass (the carried

@@ -205,7 +205,7 @@ def least_squares_parameters(
     heater's three parameters are its least squares; the heat pump's T_target is searched (a grid, then a golden
     section; its hours held at 20 taken from the current kappa, the fit done twice), the other three are the
     least squares at it (variable projection). On data the model describes exactly, as the simulator's, the fit is
-    exact: a week of a zone's hours gives every parameter to 1e-6. Where a device's data do not determine its
+    exact: a day of a zone's hours gives every parameter to 1e-6. Where a device's data do not determine its
     parameters (a device that stayed off, a tank that never moved), or the fit is not physical, the current
     values are kept. kappa stays within ``theta_bounds`` times ``initial``, as Adagrad's does.
 
