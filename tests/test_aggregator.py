@@ -208,6 +208,8 @@ def test_shipped_configurations_load() -> None:
     weekly = configs["mpc_weekly"]
     assert (weekly.aggregator, weekly.mpc_horizon_h, weekly.forecaster) == ("mpc", 36, "seq2seq+weekly")
     assert (weekly.mpc_tank_hours, configs["mpc"].mpc_tank_hours) == (12, 0)
+    assert (weekly.buildings.parameter_estimator, configs["paper"].buildings.parameter_estimator) == (
+        "least-squares", "adagrad")  # fmt: skip
     assert not configs["mpc_weekly_true_parameters"].buildings.learn_parameters
     from tclflex.app.reproduce import default_methods
 
