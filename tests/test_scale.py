@@ -376,3 +376,26 @@ def test_online_es_and_parameter_learning_at_scale_are_the_same_on_every_backend
     layout = ClassPolicyLayout(12, small.base_index, small.share_weight, 36)
     assert not np.array_equal(theta, layout.initial_theta())  # one ES update after two days
     assert np.abs(kappa - initial).max() > 0  # kappa learned
+
+
+def test_least_squares_learning_in_the_shards(small: synth.SyntheticDistrict) -> None:
+    """``parameter_estimator="least-squares"`` reaches the shards' controllers: a day of a synthetic district from
+    kappa 20 % off gives every building's kappa to 1e-6 (the model is the simulator's physics)."""
+    from tclflex.control.parameters import ModelParameters
+    from tclflex.scale.run import online_filter
+    from tclflex.scale.shard import true_parameters
+
+    config = ScaleConfig(learn_parameters=True, parameter_spread=0.2, parameter_estimator="least-squares")
+    truth = true_parameters(small).values
+    initial = ModelParameters.perturbed(truth, np.random.default_rng(3), 0.2).values
+    backend = make_backend("local", small, 1, config)
+    try:
+        aggregator = online_filter(None, None, np.random.default_rng(9), False)
+        run_district(backend, config, slice(4344, 4344 + 25), 36, aggregator=aggregator, initial_kappa=initial)
+        kappa = np.concatenate(backend.call("parameters", [()] * backend.n_shards))
+    finally:
+        backend.close()
+    has = np.column_stack([np.ones((truth.shape[0], 4), dtype=bool), np.repeat(small.has_tank[:, 1:], 3, axis=1)])
+    np.testing.assert_allclose(kappa[has], truth[has], rtol=1e-6)
+    with pytest.raises(ConfigError, match="parameter_estimator must be one of 'adagrad', 'least-squares'"):
+        ScaleConfig(parameter_estimator="adam")

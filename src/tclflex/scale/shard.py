@@ -34,7 +34,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numpy.typing import NDArray
 
-from tclflex.control.building import BuildingControllers, ControllerConfig
+from tclflex.control.building import ESTIMATORS, BuildingControllers, ControllerConfig
 from tclflex.control.parameters import AdagradConfig, ModelParameters
 from tclflex.control.problem import DEFAULT_EPS, Status, TrackingProblem
 from tclflex.core.errors import ConfigError
@@ -58,6 +58,8 @@ class ScaleConfig:
         parameter_spread: their initial kappa is the truth times Uniform(1 - spread, 1 + spread), drawn by the
             coordinator from the run's seed (0: the truth).
         pem_learning_rate: Adagrad's step for kappa.
+        parameter_estimator: ``adagrad`` (the paper's) or ``least-squares`` (Eq. (8) fitted to each day's hours,
+            as ``BuildingsConfig.parameter_estimator``).
     """
 
     horizon_h: int = 12
@@ -67,8 +69,12 @@ class ScaleConfig:
     learn_parameters: bool = False
     parameter_spread: float = 0.0
     pem_learning_rate: float = AdagradConfig().learning_rate
+    parameter_estimator: str = "adagrad"
 
     def __post_init__(self) -> None:
+        if self.parameter_estimator not in ESTIMATORS:
+            raise ConfigError(f"parameter_estimator must be one of {', '.join(map(repr, ESTIMATORS))}, "
+                              f"got {self.parameter_estimator!r}")  # fmt: skip
         if self.horizon_h < 1:
             raise ConfigError(f"horizon_h must be at least 1, got {self.horizon_h}")
         if self.apportion not in ("fixed", "flexibility"):
@@ -195,7 +201,7 @@ class Shard:
             initial_parameters=ModelParameters(kappa),
             config=ControllerConfig(
                 horizon_h=cfg.horizon_h, eps=cfg.qp_eps, solver=cfg.qp_solver, learn=cfg.learn_parameters,
-                adagrad=AdagradConfig(learning_rate=cfg.pem_learning_rate),
+                adagrad=AdagradConfig(learning_rate=cfg.pem_learning_rate), estimator=cfg.parameter_estimator,
             ),
         )  # fmt: skip
         self._hour = None

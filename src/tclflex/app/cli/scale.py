@@ -20,7 +20,7 @@ def _cmd_scale(args: argparse.Namespace) -> int:
     district = synth.load(args.district)
     config = ScaleConfig(
         horizon_h=args.horizon, apportion=args.apportion, learn_parameters=args.learn_parameters,
-        parameter_spread=args.parameter_spread,
+        parameter_spread=args.parameter_spread, parameter_estimator=args.parameter_estimator,
     )  # fmt: skip
     job = ScaleJob(
         backend=args.backend,
@@ -85,6 +85,13 @@ def add_parsers(sub: Any) -> None:
         type=float,
         default=0.0,
         help="initial models = truth x Uniform(1 - s, 1 + s), drawn from --seed (default 0)",
+    )
+    sc.add_argument(
+        "--parameter-estimator",
+        choices=["adagrad", "least-squares"],
+        default="adagrad",
+        help="with --learn-parameters: an Adagrad step a day (the paper's) or least squares on each day's hours "
+        "(default adagrad)",
     )
     sc.add_argument(
         "--es-online",
