@@ -115,6 +115,29 @@ def test_an_lp_with_a_coefficient_that_is_not_finite_is_refused() -> None:
     rows, cols = _case(None, None, 1)
     with pytest.raises(NumericalError, match="not finite"):
         rows.highs_lp(np.full(cols.size, np.inf), lo, hi)
+    with pytest.raises(NumericalError, match="not finite"):
+        rows.pass_model(quiet_highs(), np.full(cols.size, np.nan), lo, hi)
+
+
+def test_pass_model_gives_highs_the_lp_of_highs_lp() -> None:
+    """The arrays handed to HiGHS make the same LP as the ``HighsLp``: the same optimal solution, bit for bit."""
+    import highspy
+
+    rows, cols = _case(np.array([2.0]), 4.0, 0)
+    lo, hi = bounds(cols, np.array([10.0]))
+    costs = np.zeros(cols.size)
+    costs[cols.r : cols.pos] = 0.3
+    costs[cols.pos : cols.pos + 3] = 1.0
+    costs[cols.p] = 0.5
+    solutions = []
+    for give in (lambda h: h.passModel(rows.highs_lp(costs, lo, hi)), lambda h: rows.pass_model(h, costs, lo, hi)):
+        h = quiet_highs()
+        give(h)
+        h.run()
+        assert h.getModelStatus() == highspy.HighsModelStatus.kOptimal
+        assert h.getLp().num_col_ == cols.size and h.getLp().num_row_ == rows.n_rows
+        solutions.append(np.array(h.getSolution().col_value))
+    np.testing.assert_array_equal(solutions[0], solutions[1])
 
 
 def test_compact_rows_with_a_pooled_tail_by_hand() -> None:
