@@ -229,19 +229,13 @@ def district_cost_rows(
     rows = SparseRows()
     add = rows.add
     hrs = np.arange(h_len)
-    # balances: u_low <= x[k,h] - a x[k,h-1] <= u_high (x[k,-1] = x0 moves to the bounds); district rows:
-    # e[h] - sum_k (x[k,h] - a x[k,h-1]) / eta = idle[h] (- sum_k a x0 / eta at h = 0)
-    inv = 1.0 / efficiency
-    terms = _storage_rows(rows, np.arange(n_k * h_len).reshape(n_k, h_len), decay, inv, 0, None)
-    offset = np.zeros((n_k, h_len))
-    if x0_kwh is not None:
-        offset[:, 0] = decay * x0_kwh
-    rows.close(u_low_kwh.ravel() + offset.ravel(), u_high_kwh.ravel() + offset.ravel())
+    # the district rows: e[h] - sum_k (x[k,h] - a x[k,h-1]) / eta = idle[h] (- sum_k a x0 / eta at h = 0)
+    terms, x0_shift = _tank_rows(rows, efficiency, u_low_kwh, u_high_kwh, decay, x0_kwh, None, h_len)
     r_e = rows.n_rows + hrs
     add(r_e, cols.e + hrs, np.ones(h_len))
     for hour, col, value in terms:
         add(r_e[hour], col, value)
-    rhs = idle_kwh - (offset * inv).sum(axis=0)
+    rhs = idle_kwh - x0_shift
     rows.close(rhs, rhs)
     # ramping: r[h] >= +-(e[h] - e[h-1]), e[-1] the previous metered hour (none: from h = 1)
     first = 0 if previous_net_kwh is not None else 1
@@ -263,6 +257,29 @@ def district_cost_rows(
         add(rr, cols.e + hrs, -np.ones(h_len))
         rows.close(np.zeros(h_len), np.full(h_len, np.inf))
     return rows, cols
+
+
+def _tank_rows(rows: SparseRows, efficiency: FloatArray, u_low_kwh: FloatArray, u_high_kwh: FloatArray,
+               decay: FloatArray, x0_kwh: FloatArray | None, tail: PooledTail | None, n_hours: int
+               ) -> tuple[list[tuple[IntArray, IntArray, FloatArray]], FloatArray]:  # fmt: skip
+    """The balance rows of the (K, T) tanks, columns 0 .. K T - 1 (u_low <= x[k,h] - a x[k,h-1] <= u_high, a x0
+    moved to the bounds), then the pools' of a ``tail`` (columns after the tanks'); returned, the storages' terms
+    in the district rows (``_storage_rows``) and (n_hours,) sum_k a x0 / eta, which leaves their first hour's
+    right-hand side."""
+    n_k, t_len = efficiency.shape
+    inv = 1.0 / efficiency
+    terms = _storage_rows(rows, np.arange(n_k * t_len).reshape(n_k, t_len), decay, inv, 0, None)
+    offset = np.zeros((n_k, t_len))
+    if x0_kwh is not None:
+        offset[:, 0] = decay * x0_kwh
+    rows.close(u_low_kwh.ravel() + offset.ravel(), u_high_kwh.ravel() + offset.ravel())
+    if tail is not None:
+        n_g = tail.decay.shape[0]
+        pooled = n_k * t_len + np.arange(n_g * (n_hours - t_len)).reshape(n_g, n_hours - t_len)
+        link = [np.flatnonzero(tail.pool == g) * t_len + t_len - 1 for g in range(n_g)]
+        terms += _storage_rows(rows, pooled, tail.decay, 1.0 / tail.efficiency, t_len, link)
+        rows.close(tail.u_low_kwh.ravel(), tail.u_high_kwh.ravel())
+    return terms, np.pad((offset * inv).sum(axis=0), (0, n_hours - t_len))
 
 
 def _storage_rows(rows: SparseRows, x_col: IntArray, decay: FloatArray, inv_eta: FloatArray, first_hour: int,
@@ -378,16 +395,7 @@ def compact_cost_rows(
     rows = SparseRows()
     add = rows.add
     hrs = np.arange(h_len)
-    terms = _storage_rows(rows, np.arange(n_k * t_len).reshape(n_k, t_len), decay, 1.0 / efficiency, 0, None)
-    offset = np.zeros((n_k, t_len))
-    if x0_kwh is not None:
-        offset[:, 0] = decay * x0_kwh
-    rows.close(u_low_kwh.ravel() + offset.ravel(), u_high_kwh.ravel() + offset.ravel())
-    if tail is not None:
-        pooled = cols.pooled + np.arange(n_g * (h_len - t_len)).reshape(n_g, h_len - t_len)
-        link = [np.flatnonzero(tail.pool == g) * t_len + t_len - 1 for g in range(n_g)]
-        terms += _storage_rows(rows, pooled, tail.decay, 1.0 / tail.efficiency, t_len, link)
-        rows.close(tail.u_low_kwh.ravel(), tail.u_high_kwh.ravel())
+    terms, x0_shift = _tank_rows(rows, efficiency, u_low_kwh, u_high_kwh, decay, x0_kwh, tail, h_len)
 
     def load(r: IntArray, h: IntArray, sign: float) -> None:  # sign * e[h] in the rows r
         add(r, cols.pos + h, sign)
@@ -397,7 +405,7 @@ def compact_cost_rows(
     load(r_e, hrs, 1.0)
     for hour, col, value in terms:
         add(r_e[hour], col, value)
-    rhs = idle_kwh - np.pad((offset * (1.0 / efficiency)).sum(axis=0), (0, h_len - t_len))
+    rhs = idle_kwh - x0_shift
     rows.close(rhs, rhs)
     hh = hrs[first:]
     rr = rows.n_rows + np.arange(hh.size)  # e[h] - e[h-1] - rp[h] + rn[h] = 0 (e[-1] the metered hour)
