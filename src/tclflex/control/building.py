@@ -32,6 +32,7 @@ from tclflex.control.parameters import (
 from tclflex.control.problem import DEFAULT_EPS, TrackingProblem, TrackingSolution
 from tclflex.control.qp import Solver, get_solver
 from tclflex.control.virtual_battery import input_bounds
+from tclflex.core.config import check_choice
 from tclflex.core.errors import ConfigError
 from tclflex.core.types import FloatArray
 
@@ -63,8 +64,7 @@ class ControllerConfig:
     estimator: str = "adagrad"
 
     def __post_init__(self) -> None:
-        if self.estimator not in ESTIMATORS:
-            raise ConfigError(f"estimator must be one of {', '.join(map(repr, ESTIMATORS))}, got {self.estimator!r}")
+        check_choice("estimator", self.estimator, ESTIMATORS)
         if self.horizon_h < 1:
             raise ConfigError(f"horizon_h must be at least 1, got {self.horizon_h}")
         if self.update_every_hours < 1:

@@ -67,6 +67,12 @@ def check_number(key: str, value: float, *, low: float | None = None, high: floa
         raise ConfigError(f"{key} must be a finite number {rule}{(' ' + unit) if unit else ''}, got {value!r}")
 
 
+def check_choice(key: str, value: object, choices: tuple[str, ...]) -> None:
+    """ConfigError unless ``value`` is one of ``choices``; the message names the key, the choices and the value."""
+    if value not in choices:
+        raise ConfigError(f"{key} must be one of {', '.join(map(repr, choices))}, got {value!r}")
+
+
 def from_dict(cls: type[T], values: Any, where: str = "") -> T:
     """An instance of the configuration dataclass ``cls`` from nested plain values: unknown keys, values of the
     wrong type and values outside a ``Literal`` field's choices are errors; nested dataclass fields are tables."""

@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from tclflex.control.building import ESTIMATORS, BuildingControllers, ControllerConfig
 from tclflex.control.parameters import AdagradConfig, ModelParameters
 from tclflex.control.problem import DEFAULT_EPS, Status, TrackingProblem
+from tclflex.core.config import check_choice
 from tclflex.core.errors import ConfigError
 from tclflex.core.types import FloatArray
 from tclflex.scale.synth import HourlyPhysics, SyntheticDistrict
@@ -72,9 +73,7 @@ class ScaleConfig:
     parameter_estimator: str = "adagrad"
 
     def __post_init__(self) -> None:
-        if self.parameter_estimator not in ESTIMATORS:
-            raise ConfigError(f"parameter_estimator must be one of {', '.join(map(repr, ESTIMATORS))}, "
-                              f"got {self.parameter_estimator!r}")  # fmt: skip
+        check_choice("parameter_estimator", self.parameter_estimator, ESTIMATORS)
         if self.horizon_h < 1:
             raise ConfigError(f"horizon_h must be at least 1, got {self.horizon_h}")
         if self.apportion not in ("fixed", "flexibility"):

@@ -19,7 +19,7 @@ from typing import Any, Literal
 
 from tclflex.aggregator.es import ESConfig
 from tclflex.control.building import ESTIMATORS
-from tclflex.core.config import check_number, from_dict, read_table
+from tclflex.core.config import check_choice, check_number, from_dict, read_table
 from tclflex.core.errors import ConfigError
 from tclflex.forecast.registry import ForecasterSpec
 
@@ -51,9 +51,7 @@ class BuildingsConfig:
     def __post_init__(self) -> None:
         check_number("buildings.parameter_spread", self.parameter_spread, low=0, high=1, high_open=True)
         check_number("buildings.pem_learning_rate", self.pem_learning_rate, low=0, low_open=True)
-        if self.parameter_estimator not in ESTIMATORS:
-            raise ConfigError(f"buildings.parameter_estimator must be one of {', '.join(map(repr, ESTIMATORS))}, "
-                              f"got {self.parameter_estimator!r}")  # fmt: skip
+        check_choice("buildings.parameter_estimator", self.parameter_estimator, ESTIMATORS)
         check_number("buildings.qp_eps", self.qp_eps, low=0, high=1)
 
 
