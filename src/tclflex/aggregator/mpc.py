@@ -194,10 +194,8 @@ class RecedingHorizonPlanner:
             raise NumericalError(f"run hour {i}: the forecast no-storage demand is not finite")
         vb = batteries
         n_b, h_len, _ = vb.efficiency.shape
-        tanks = [(b, k) for b in range(n_b) for k in range(2) if vb.has_tank[b, k]]
-        n_k = len(tanks)
-        tank_b = np.array([b for b, _ in tanks], dtype=np.int64)
-        tank_k = np.array([k for _, k in tanks], dtype=np.int64)
+        tank_b, tank_k = np.nonzero(vb.has_tank)  # the real tanks, building by building
+        n_k = tank_b.size
         eff = vb.efficiency[tank_b, :, tank_k]  # (K, H)
         u_lo = vb.u_low_kwh[tank_b, :, tank_k]
         # Where a building forecasts more load than its device supplies (u_high < 0: the tank would have to
@@ -316,10 +314,9 @@ class RecedingHorizonPlanner:
             start = np.bincount(tail.pool, x[:, -1])
             big_u = big_x - tail.decay[:, None] * np.concatenate([start[:, None], big_x[:, :-1]], axis=1)
             share = cap / pool_cap[tail.pool]
-        for k, (b, j) in enumerate(tanks):
-            u[b, :t_len, j] = x[k] - decay[k] * x_prev[k]
-            if tail is not None:
-                u[b, t_len:, j] = share[k] * big_u[tail.pool[k]]
+        u[tank_b, :t_len, tank_k] = x - decay[:, None] * x_prev
+        if tail is not None:
+            u[tank_b, t_len:, tank_k] = share[:, None] * big_u[tail.pool]
         return u
 
 
