@@ -6,8 +6,9 @@ import cvxpy as cp
 import numpy as np
 import pytest
 
-from tclflex.aggregator.mpc import CostReference, RecedingHorizonPlanner
+from tclflex.aggregator.mpc import CostReference, RecedingHorizonPlanner, pool_batteries
 from tclflex.baselines import rbc_actions
+from tclflex.control.problem import TrackingProblem
 from tclflex.core.errors import ConfigError
 from tclflex.data import load_zone
 from tclflex.forecast.base import OracleForecaster, no_storage_net_kwh
@@ -308,3 +309,81 @@ def test_a_forecast_that_is_not_finite_stops_the_planner(zone1) -> None:  # type
     _, finite = _batteries(district, np.zeros((district.n_buildings, 2)))
     with pytest.raises(NumericalError, match=r"^an LP coefficient or cost is not finite$"):
         RecedingHorizonPlanner(240, broken).plan(0, vb, finite)
+
+
+def test_pools_of_one_building_plan_as_the_buildings_do(zone1) -> None:  # type: ignore[no-untyped-def]
+    """Pooling by groups of one building each (``pool_batteries``) gives the LP of the buildings themselves: the
+    same optimum, and, the groups in the buildings' order, each tank its own plan back (the LP is degenerate: in
+    another order its columns reach another vertex of the same optimum)."""
+    _, district, ref = zone1
+    vb, idle = _batteries(district, np.full((district.n_buildings, 2), 0.3))
+    unpooled = RecedingHorizonPlanner(240, ref)
+    u = unpooled.plan(0, vb, idle)
+    assert u is not None
+    for labels in (np.arange(district.n_buildings) * 7 + 3, np.arange(district.n_buildings)[::-1]):
+        pooled = pool_batteries(vb, labels)
+        planner = RecedingHorizonPlanner(240, ref)
+        u_pool = planner.plan(0, pooled.batteries, idle)
+        assert u_pool is not None
+        assert planner.objective == pytest.approx(unpooled.objective, rel=1e-12)
+        if labels[0] < labels[-1]:
+            np.testing.assert_allclose(pooled.expand(u_pool), u, atol=1e-9)
+
+
+def test_two_copies_pooled_in_pairs_reach_the_copies_optimum(zone1) -> None:  # type: ignore[no-untyped-def]
+    """Two copies of the district, each building pooled with its copy: the pooled LP (half the storages) reaches
+    the optimum of the LP of all the tanks, and each copy is given the same plan."""
+    from dataclasses import fields, replace
+
+    _, district, ref = zone1
+    b = district.n_buildings
+    vb, idle = _batteries(district, np.full((b, 2), 0.4))
+    twice = {f.name: np.concatenate([getattr(vb, f.name)] * 2) for f in fields(vb) if f.name != "eps"}
+    vb2 = replace(vb, **twice)
+    full = RecedingHorizonPlanner(240, ref)
+    assert full.plan(0, vb2, 2 * idle) is not None
+    pooled = pool_batteries(vb2, np.tile(np.arange(b), 2))
+    assert pooled.batteries.n_problems == b
+    np.testing.assert_array_equal(pooled.batteries.has_tank, vb.has_tank)
+    np.testing.assert_allclose(pooled.batteries.capacity_kwh[vb.has_tank], 2 * vb.capacity_kwh[vb.has_tank])
+    planner = RecedingHorizonPlanner(240, ref)
+    u_pool = planner.plan(0, pooled.batteries, 2 * idle)
+    assert u_pool is not None
+    assert planner.objective == pytest.approx(full.objective, rel=1e-9)
+    u = pooled.expand(u_pool)
+    np.testing.assert_allclose(u[:b], u[b:], atol=1e-12)
+    np.testing.assert_allclose(u[:b] + u[b:], u_pool, atol=1e-9)
+
+
+def test_pooled_batteries_by_hand() -> None:
+    """Two heat-pump tanks in one pool (the hot-water slot empty): the pool's sums and weighted means by hand,
+    and its plan shared by what each tank can take (a charge) or give (a discharge), capped at that."""
+    eff = np.array([[[2.0, 1.0]] * 3, [[4.0, 1.0]] * 3])  # (2, 3, 2)
+    vb = TrackingProblem(
+        request_kwh=np.zeros((2, 3)), efficiency=eff,
+        u_low_kwh=np.array([[[-5.0, 0.0]] * 3, [[-30.0, 0.0]] * 3]),
+        u_high_kwh=np.array([[[50.0, 0.0]] * 3, [[-1.0, 0.0]] * 3]),  # the second device cannot meet its load
+        x0_kwh=np.array([[10.0, 0.0], [30.0, 0.0]]), capacity_kwh=np.array([[20.0, 1.0], [60.0, 1.0]]),
+        decay=np.array([[1.0, 1.0], [0.5, 1.0]]), has_tank=np.array([[True, False], [True, False]]),
+    )  # fmt: skip
+    pooled = pool_batteries(vb, np.array([3, 3]))
+    p = pooled.batteries
+    assert p.has_tank.tolist() == [[True, False]]
+    np.testing.assert_allclose(p.capacity_kwh[0], [80.0, 1.0])
+    np.testing.assert_allclose(p.x0_kwh[0, 0], 40.0)
+    np.testing.assert_allclose(p.decay[0, 0], 0.25 * 1.0 + 0.75 * 0.5)
+    np.testing.assert_allclose(p.efficiency[0, :, 0], 1.0 / (0.25 / 2.0 + 0.75 / 4.0))
+    np.testing.assert_allclose(p.u_low_kwh[0, :, 0], -35.0)
+    np.testing.assert_allclose(p.u_high_kwh[0, :, 0], 50.0)  # the negative bound floored at 0 first
+    # hour 0, a charge of 8: room 20 - 10 = 10 (device 50) and 60 - 15 = 45 (device 0): all to the first tank;
+    # hour 1, a charge of 20: the first tank can take 2 more, the second nothing: capped at 2;
+    # hour 2, a discharge of 25: the first holds 20 (its load 5), the second 30 x 0.5^3 = 3.75 (load 30)
+    u = pooled.expand(np.array([[[8.0, 0.0], [20.0, 0.0], [-25.0, 0.0]]]))
+    np.testing.assert_allclose(u[0, :, 0], [8.0, 2.0, -5.0])
+    np.testing.assert_allclose(u[1, :, 0], [0.0, 0.0, -3.75])
+    np.testing.assert_array_equal(u[:, :, 1], 0.0)
+    # a discharge within what the tanks can give is shared in proportion to it
+    u = pooled.expand(np.array([[[-10.0, 0.0], [0.0, 0.0], [0.0, 0.0]]]))
+    np.testing.assert_allclose(u[:, 0, 0], [-10.0 * 5 / 20, -10.0 * 15 / 20])
+    with pytest.raises(ConfigError, match="one entry per building"):
+        pool_batteries(vb, np.array([0, 1, 2]))

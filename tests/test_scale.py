@@ -399,3 +399,64 @@ def test_least_squares_learning_in_the_shards(small: synth.SyntheticDistrict) ->
     np.testing.assert_allclose(kappa[has], truth[has], rtol=1e-6)
     with pytest.raises(ConfigError, match="parameter_estimator must be one of 'adagrad', 'least-squares'"):
         ScaleConfig(parameter_estimator="adam")
+
+
+def test_sharded_mpc_equals_the_single_district_mpc(tmp_path: Path) -> None:
+    """Nine synthetic copies of zone 1 (no transformation), each its own class: the sharded coordinator's mpc
+    (its batteries pooled by class, so one building a pool, gathered from three shards) follows the trajectory of
+    run_scheme's mpc on the exported data (oracle forecasts, the same cost reference, tank by tank)."""
+    from tclflex.aggregator.mpc import CostReference
+    from tclflex.baselines import rbc_actions
+    from tclflex.scale.run import mpc_builder
+    from tclflex.scheme.offline_es import training_district
+    from tclflex.sim import simulate
+
+    district = synth.generate(9, 0, zones=(1,), options=IDENTITY)
+    district = synth.size_devices(replace(district, base_index=np.arange(9), attributes=district.base.attributes))
+    (folder,) = synth.export_csv(district, tmp_path)
+    data = load_folder(folder)
+    hours = slice(4344, 4368)
+    config = RunConfig(
+        forecaster="oracle", es_enabled=False, aggregator="mpc", mpc_horizon_h=24,
+        buildings=BuildingsConfig(learn_parameters=False, parameter_spread=0.0),
+    )  # fmt: skip
+    ref = run_scheme(build_district(data), hours, config, 0, training_net_demand(no_storage_net_kwh(data), data.month),
+                     training_data=data)  # fmt: skip
+    train = training_district(data)
+    reference = CostReference.from_rbc_load(simulate(train, rbc_actions(train.data.hour, 9)).district_net_kwh[0])
+    backend = make_backend("local", district, 3, ScaleConfig())
+    try:
+        builder = mpc_builder(reference, 24, None, np.random.default_rng(0), flexibility=False)
+        run = run_district(backend, ScaleConfig(), hours, 9, aggregator=builder)
+    finally:
+        backend.close()
+    assert run.aggregator.planner.failures == 0
+    # the same plans while the metered loads agree to the fixed-point sums' rounding; from then on the LP, whose
+    # optimum is degenerate, may reach another vertex of it: the trajectories stay within 0.5 % of each other (a
+    # battery, forecast or pool out of place moves them by 10-50 kWh from the first hour)
+    np.testing.assert_allclose(run.district_net_kwh[0, :2], ref.district_net_kwh[:2], rtol=1e-7)
+    np.testing.assert_allclose(run.district_net_kwh[0], ref.district_net_kwh, rtol=5e-3)
+    assert abs(run.scores[0] - ref.evaluation.score) < 0.2
+
+
+def test_the_rbc_over_the_training_months_is_the_runs_rbc_twin(small: synth.SyntheticDistrict) -> None:
+    """``Shard.rbc_training_net`` (the mpc's cost reference) over January, expanded a few hours at a time, is the
+    RBC twin a run from hour 0 meters; the sharded sum is the single shard's."""
+    from tclflex.scale.run import rbc_training_reference
+    from tclflex.scale.shard import Shard
+
+    shard = Shard(small, ScaleConfig(), len(small.base.names))
+    net = from_fixed(shard.rbc_training_net(chunk_h=7))
+    assert net.size == int((small.base.month % 2 == 1).sum())
+    backend = make_backend("local", small, 1, ScaleConfig())
+    try:
+        run = run_district(backend, ScaleConfig(), slice(0, 30), len(small.base.names))
+        one = rbc_training_reference(backend)
+    finally:
+        backend.close()
+    np.testing.assert_allclose(net[:30], run.rbc_net_kwh, rtol=1e-12)
+    backend = make_backend("local", small, 3, ScaleConfig())
+    try:
+        assert rbc_training_reference(backend) == one
+    finally:
+        backend.close()

@@ -31,6 +31,13 @@ pool's tanks by capacity.
 The LP is written in its compact form (``lp.compact_cost_rows``): e = pos - neg, each ramp one equality
 e[h] - e[h-1] = rp - rn, the peak above each day's peak; the same optimum with about a fifth fewer rows.
 
+With ``groups`` (a large district: ``tclflex scale``), the buildings' batteries are pooled before the LP: each
+group's tanks of a slot (a class of similar buildings' cooling, their hot water) become one battery of the summed
+capacities, states and bounds (``pool_batteries``, the pooled tail's rules over the whole window), so that the LP
+has 2 G storages whatever the number of buildings, and each tank is asked for its part of its pool's plan (in
+proportion to what it can take or give, ``PooledBatteries.expand``). Groups of one building each plan the district
+as without them.
+
 Each hour's LP is the last hour's window moved on by one hour, so HiGHS starts from the last optimal basis,
 mapped column by column and row by row onto the new window (``mpc_warm_start``, on by default), and runs primal
 simplex from it (the carried plan is nearly feasible; about 0.6x the time of dual simplex from it). A solve from
@@ -44,6 +51,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from tclflex.aggregator.base import DayOutcome, HourObservation, Requests
 from tclflex.aggregator.filter import FilterAggregator
@@ -320,21 +328,116 @@ class RecedingHorizonPlanner:
         return u
 
 
+@dataclass(frozen=True)
+class PooledBatteries:
+    """The buildings' virtual batteries pooled by group and slot (``pool_batteries``).
+
+    Attributes:
+        batteries: G rows, one per group (a slot without tanks in the group: ``has_tank`` False).
+        source: the buildings' batteries (B rows).
+        group_row: (B,) each building's row in ``batteries``.
+    """
+
+    batteries: TrackingProblem
+    source: TrackingProblem
+    group_row: IntArray
+
+    def expand(self, u_pool_kwh: FloatArray) -> FloatArray:
+        """(G, H, 2) the pools' planned net thermal energy -> (B, H, 2) each tank's part of it, hour by hour: a
+        charge in proportion to what each tank can still take (its room, at most its device's headroom), a
+        discharge to what each can give (its stored energy, at most its load), each tank's state carried on
+        from its part; in proportion to the capacities where no tank of the pool can move. A pool's plan within
+        its bounds thus keeps each of its tanks within its own, and a pool of one tank is given its plan."""
+        vb = self.source
+        tank_b, tank_k = np.nonzero(vb.has_tank)
+        out = np.zeros(vb.efficiency.shape)
+        if not tank_b.size:
+            return out
+        _, pool = np.unique(self.group_row[tank_b] * 2 + tank_k, return_inverse=True)
+        plan = u_pool_kwh[self.group_row[tank_b], :, tank_k]  # (K, H) each tank's pool's plan
+        cap, decay = vb.capacity_kwh[tank_b, tank_k], vb.decay[tank_b, tank_k]
+        lo, hi = vb.u_low_kwh[tank_b, :, tank_k], np.maximum(vb.u_high_kwh[tank_b, :, tank_k], 0.0)
+        x = vb.x0_kwh[tank_b, tank_k].astype(np.float64)
+        u = np.zeros(plan.shape)
+        for h in range(plan.shape[1]):
+            kept = decay * x
+            take = np.clip(np.minimum(cap - kept, hi[:, h]), 0.0, None)
+            give = np.clip(np.minimum(kept, -lo[:, h]), 0.0, None)
+            weight = np.where(plan[:, h] >= 0.0, take, give)
+            total = np.bincount(pool, weight)[pool]
+            part = np.minimum(np.abs(plan[:, h]) / np.where(total > 0.0, total, np.inf), 1.0)
+            u[:, h] = np.sign(plan[:, h]) * part * weight
+            x = kept + u[:, h]
+        out[tank_b, :, tank_k] = u
+        return out
+
+
+def pool_batteries(batteries: TrackingProblem, groups: IntArray) -> PooledBatteries:
+    """Pool the (B rows) ``batteries`` by (B,) ``groups`` and slot: a pool's capacity, stored energy and bounds
+    are its tanks' sums (the upper bound floored at 0 tank by tank first, as the planner floors it), its decay
+    the capacity-weighted mean of theirs, the inverse of its efficiency the capacity-weighted mean of their
+    inverses (``lp.PooledTail``'s rules over the whole window)."""
+    vb = batteries
+    groups = np.asarray(groups, dtype=np.int64)
+    if groups.shape != (vb.n_problems,):
+        raise ConfigError(f"groups must have one entry per building ({vb.n_problems}), got shape {groups.shape}")
+    names, group_row = np.unique(groups, return_inverse=True)
+    n_g, h_len = names.size, vb.horizon
+    tank_b, tank_k = np.nonzero(vb.has_tank)
+    used, pool = np.unique(group_row[tank_b] * 2 + tank_k, return_inverse=True)  # each real tank's (group, slot)
+    n_s = n_g * 2
+    efficiency, u_low, u_high = np.ones((n_s, h_len)), np.zeros((n_s, h_len)), np.zeros((n_s, h_len))
+    capacity, x0, decay = np.ones(n_s), np.zeros(n_s), np.ones(n_s)
+    if tank_b.size:
+        cap = vb.capacity_kwh[tank_b, tank_k]
+        tail = PooledTail.of(
+            0, pool, vb.efficiency[tank_b, :, tank_k], vb.u_low_kwh[tank_b, :, tank_k],
+            np.maximum(vb.u_high_kwh[tank_b, :, tank_k], 0.0), vb.decay[tank_b, tank_k], cap,
+        )  # fmt: skip
+        efficiency[used], u_low[used], u_high[used], decay[used] = (
+            tail.efficiency,
+            tail.u_low_kwh,
+            tail.u_high_kwh,
+            tail.decay,
+        )
+        capacity[used] = np.bincount(pool, cap)
+        x0[used] = np.bincount(pool, vb.x0_kwh[tank_b, tank_k])
+    has = np.zeros(n_s, dtype=bool)
+    has[used] = True
+
+    def slots(values: NDArray[Any]) -> NDArray[Any]:  # (2G, ...) -> (G, ..., 2)
+        return np.moveaxis(values.reshape(n_g, 2, *values.shape[1:]), 1, -1)
+
+    pooled = TrackingProblem(
+        request_kwh=np.zeros((n_g, h_len)), efficiency=slots(efficiency), u_low_kwh=slots(u_low),
+        u_high_kwh=slots(u_high), x0_kwh=slots(x0), capacity_kwh=slots(capacity), decay=slots(decay),
+        has_tank=slots(has), eps=vb.eps,
+    )  # fmt: skip
+    return PooledBatteries(pooled, vb, group_row.astype(np.int64))
+
+
 class MpcAggregator:
     """The receding-horizon LP as an aggregator (see the module docstring): each hour the buildings' virtual
-    batteries over ``horizon_h`` hours and the forecast district no-storage demand go into the LP; each building
-    is asked for the electricity its planned tank energy shifts over the QP's horizon. Where the LP fails, the
-    hour's requests are the ``fallback`` filter's (which keeps its own ES, if any)."""
+    batteries over ``horizon_h`` hours (pooled by ``groups`` if given) and the forecast district no-storage demand
+    go into the LP; each building is asked for the electricity its planned tank energy shifts over the QP's
+    horizon. Where the LP fails, the hour's requests are the ``fallback`` filter's (which keeps its own ES, if
+    any)."""
 
     needs_flexibility = True  # the fallback filter apportions by flexibility
 
     def __init__(
-        self, planner: RecedingHorizonPlanner, fallback: FilterAggregator, horizon_h: int, forecaster_name: str
+        self,
+        planner: RecedingHorizonPlanner,
+        fallback: FilterAggregator,
+        horizon_h: int,
+        forecaster_name: str,
+        groups: IntArray | None = None,
     ) -> None:
         self.planner = planner
         self.fallback = fallback
         self.horizon_h = horizon_h
         self.forecaster_name = forecaster_name
+        self.groups = None if groups is None else np.asarray(groups, dtype=np.int64)
 
     def plan(self, observation: HourObservation) -> Requests:
         self.fallback.start_hour(observation)
@@ -344,7 +447,12 @@ class MpcAggregator:
         if not np.isfinite(idle_forecast).all():
             raise ConfigError(f"the mpc aggregator needs {h_mpc} h of net-demand forecasts; {self.forecaster_name} "
                               "has fewer (use seq2seq+yesterday or seq2seq+weekly)")  # fmt: skip
-        u_plan = self.planner.plan(observation.run_hour, batteries, idle_forecast)
+        if self.groups is None:
+            u_plan = self.planner.plan(observation.run_hour, batteries, idle_forecast)
+        else:
+            pooled = pool_batteries(batteries, self.groups)
+            u_pool = self.planner.plan(observation.run_hour, pooled.batteries, idle_forecast)
+            u_plan = None if u_pool is None else pooled.expand(u_pool)
         if u_plan is None:  # the LP did not solve: the filter's requests
             return self.fallback.requests(observation)
         t_h = observation.district_past_net_kwh.shape[0]

@@ -1,11 +1,12 @@
 """``tclflex scale``: a synthetic district's closed loop on a backend, optional ES generations first, files out.
 
 The pass is the one closed loop (``scheme.loop.run_closed_loop``) over the shards' building layer
-(``scale.run.ShardedBuildings``), with the paper's filter (fixed theta, or learning online), or a user's
-aggregator. Writes into ``--out``: ``result.json`` (the score and the five metrics relative to the RBC,
-seconds per hourly step by part, message sizes, peak memory, the final theta, the configuration), ``net.csv``
-(hour, district net electricity, the RBC's) and, with ES generations, ``es.csv`` (one row per generation: its
-hours, the population's mean and best score).
+(``scale.run.ShardedBuildings``), with the paper's filter (fixed theta, or learning online), the receding-horizon
+LP over the buildings' batteries pooled by class (``mpc``: ``aggregator.mpc`` with ``groups``, the costs normalised
+by the RBC on the odd months, its fallback the filter), or a user's aggregator. Writes into ``--out``:
+``result.json`` (the score and the five metrics relative to the RBC, seconds per hourly step by part, message
+sizes, peak memory, the final theta, the configuration), ``net.csv`` (hour, district net electricity, the RBC's)
+and, with ES generations, ``es.csv`` (one row per generation: its hours, the population's mean and best score).
 """
 
 from __future__ import annotations
@@ -31,7 +32,15 @@ from tclflex.core.errors import ConfigError
 from tclflex.core.io import write_atomic
 from tclflex.core.progress import progress_bar
 from tclflex.scale.backends import make_backend
-from tclflex.scale.run import AggregatorBuilder, es_generation, online_filter, run_district, training_day_starts
+from tclflex.scale.run import (
+    AggregatorBuilder,
+    es_generation,
+    mpc_builder,
+    online_filter,
+    rbc_training_reference,
+    run_district,
+    training_day_starts,
+)
 from tclflex.scale.shard import ScaleConfig
 from tclflex.scale.synth import SyntheticDistrict
 from tclflex.scheme.parts import user_aggregator
@@ -50,7 +59,8 @@ class ScaleJob:
             ``es_days`` days of an odd (training) month, ``es.population`` perturbations as scenarios.
         es_online: the paper's online ES during the pass (a perturbation a day, an update every
             ``es.population`` days).
-        aggregator: ``filter`` (the paper's, with a per-class Phi) or a user's ``module:Class``.
+        aggregator: ``filter`` (the paper's, with a per-class Phi), ``mpc`` (the receding-horizon LP over
+            ``mpc_horizon_h`` hours, the batteries pooled by class and slot) or a user's ``module:Class``.
         seed: the ES's randomness and the buildings' initial kappa (``ScaleConfig.parameter_spread``).
     """
 
@@ -62,6 +72,7 @@ class ScaleJob:
     es_generations: int = 0
     es_online: bool = False
     aggregator: str = "filter"
+    mpc_horizon_h: int = 36
     es_days: int = 1
     es: es.ESConfig = field(
         default_factory=lambda: es.ESConfig(learning_rate=0.001, sigma=0.001, population=8, antithetic=True)
@@ -72,8 +83,11 @@ class ScaleJob:
 def run_job(district: SyntheticDistrict, config: ScaleConfig, job: ScaleJob, out: Path | None) -> dict[str, Any]:
     """Run the job (see the module docstring); returns what ``result.json`` holds."""
     n_classes = len(district.base.names)
-    if job.aggregator != "filter" and ":" not in job.aggregator:
-        raise ConfigError(f"aggregator must be 'filter' or module:Class at scale, got {job.aggregator!r}")
+    if job.aggregator not in ("filter", "mpc") and ":" not in job.aggregator:
+        raise ConfigError(f"aggregator must be 'filter', 'mpc' or module:Class at scale, got {job.aggregator!r}")
+    if job.aggregator == "mpc" and (job.es_online or job.mpc_horizon_h < config.horizon_h):
+        raise ConfigError(f"the mpc aggregator plans without the ES, over at least horizon_h ({config.horizon_h}) "
+                          f"hours; got es_online={job.es_online}, mpc_horizon_h={job.mpc_horizon_h}")  # fmt: skip
     c0 = time.perf_counter()
     backend = make_backend(
         job.backend, district, job.shards, config, threads_per_worker=job.threads_per_worker,
@@ -115,6 +129,11 @@ def run_job(district: SyntheticDistrict, config: ScaleConfig, job: ScaleJob, out
             def builder(context: AggregatorContext, _layout: ClassPolicyLayout) -> Aggregator:
                 return user_aggregator(spec, context)
 
+        elif job.aggregator == "mpc":
+            c2 = time.perf_counter()
+            reference = rbc_training_reference(backend)
+            log.info(f"the mpc's cost reference: the RBC over the training months ({time.perf_counter() - c2:.1f} s)")
+            builder = mpc_builder(reference, job.mpc_horizon_h, state.theta, es_rng, config.apportion == "flexibility")
         elif job.es_online:
             builder = online_filter(state.theta, job.es, es_rng, config.apportion == "flexibility")
         with progress_bar(job.hours.stop - job.hours.start, "h", "hours") as bar:

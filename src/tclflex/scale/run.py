@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from tclflex.aggregator import es
 from tclflex.aggregator.base import Aggregator, AggregatorContext, Apportioned, HourObservation, Requests
 from tclflex.aggregator.filter import FilterAggregator, ScenarioFilter
+from tclflex.aggregator.mpc import CostReference, MpcAggregator, RecedingHorizonPlanner
 from tclflex.aggregator.policy import ClassPolicyLayout
 from tclflex.control.parameters import ModelParameters
 from tclflex.control.problem import TrackingProblem
@@ -319,6 +320,30 @@ def online_filter(
     def build(context: AggregatorContext, layout: ClassPolicyLayout) -> Aggregator:
         start = layout.initial_theta() if theta is None else theta
         return FilterAggregator(layout, start, es_config, rng, flexibility=flexibility)
+
+    return build
+
+
+def rbc_training_reference(backend: Backend) -> CostReference:
+    """The ``mpc`` aggregator's cost reference: the RBC over the district's odd (training) months, each shard
+    simulating its buildings (``Shard.rbc_training_net``), summed exactly."""
+    net = from_fixed(np.sum(backend.call("rbc_training_net", [()] * backend.n_shards), axis=0))
+    return CostReference.from_rbc_load(net)
+
+
+def mpc_builder(
+    reference: CostReference, horizon_h: int, theta: FloatArray | None, rng: np.random.Generator, flexibility: bool
+) -> AggregatorBuilder:
+    """The receding-horizon LP (``aggregator.mpc``) over a sharded district: ``horizon_h`` hours, the buildings'
+    batteries pooled by class and slot (the LP's size set by the classes, not the buildings), the costs
+    normalised by ``reference``; where an LP fails, the paper's filter at ``theta`` plans the hour."""
+    fallback = online_filter(theta, None, rng, flexibility)
+
+    def build(context: AggregatorContext, layout: ClassPolicyLayout) -> Aggregator:
+        filt = fallback(context, layout)
+        assert isinstance(filt, FilterAggregator)
+        planner = RecedingHorizonPlanner(context.n_hours, reference)
+        return MpcAggregator(planner, filt, horizon_h, "oracle", groups=layout.classes)
 
     return build
 

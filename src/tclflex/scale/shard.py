@@ -324,6 +324,29 @@ class Shard:
         n = self._controllers.n_buildings
         return self._controllers.problem(self.soc_fraction().reshape(n, 2), np.zeros((n, hours)), loads, t_out)
 
+    def rbc_training_net(self, chunk_h: int = 168) -> NDArray[np.int64]:
+        """The RBC's net electricity over the odd (training) months, concatenated, from empty tanks: (M,) fixed-point
+        sums over the shard's buildings (the ``mpc`` aggregator's cost reference, as ``training_district``'s RBC
+        for a zone). Independent of the run; expanded ``chunk_h`` hours at a time."""
+        p = self.part
+        hours = np.flatnonzero(np.asarray(p.base.month) % 2 == 1).astype(np.int64)
+        soc = np.zeros((1, p.n_buildings, 2))
+        out = np.zeros(hours.size, dtype=np.int64)
+        for first in range(0, hours.size, chunk_h):
+            index = hours[first : first + chunk_h]
+            physics = p.physics(index)
+            actions = rbc_actions(np.asarray(p.base.hour)[index], p.n_buildings)
+            for m in range(index.size):
+                now = HourPhysics(
+                    thermal_load_kwh=physics.thermal_load_kwh[m], max_supply_kwh=physics.max_supply_kwh[m],
+                    efficiency=physics.efficiency[m], capacity_kwh=p.capacity_kwh, loss_per_h=p.loss_per_h,
+                    non_shiftable_kwh=physics.non_shiftable_kwh[m], pv_kwh=physics.pv_kwh[m], has_tank=p.has_tank,
+                )  # fmt: skip
+                result = step_physics(now, soc, actions[m : m + 1])
+                soc = result.soc_kwh
+                out[first + m] = fixed_sum(result.building_net_kwh, axis=1)[0]
+        return out
+
     def parameters(self) -> FloatArray:
         """(S x n, 7) the controllers' current kappa."""
         assert self._controllers is not None

@@ -31,6 +31,7 @@ def _cmd_scale(args: argparse.Namespace) -> int:
         es_generations=args.es_generations,
         es_online=args.es_online,
         aggregator=args.aggregator,
+        mpc_horizon_h=args.mpc_horizon,
         es_days=args.es_days,
         es=ESConfig(learning_rate=args.es_learning_rate, sigma=args.es_sigma, population=args.es_population,
                     antithetic=args.es_population % 2 == 0),
@@ -72,9 +73,11 @@ def add_parsers(sub: Any) -> None:
     sc.add_argument(
         "--aggregator",
         default="filter",
-        metavar="filter|module:Class",
-        help="the paper's filter with a per-class Phi, or an aggregator of your own (default filter)",
+        metavar="filter|mpc|module:Class",
+        help="the paper's filter with a per-class Phi, the receding-horizon LP over the batteries pooled by class "
+        "(mpc), or an aggregator of your own (default filter)",
     )
+    sc.add_argument("--mpc-horizon", type=int, default=36, help="the mpc's window [h] (default 36)")
     sc.add_argument(
         "--learn-parameters",
         action="store_true",
