@@ -373,8 +373,10 @@ def test_pooled_batteries_by_hand() -> None:
     np.testing.assert_allclose(p.x0_kwh[0, 0], 40.0)
     np.testing.assert_allclose(p.decay[0, 0], 0.25 * 1.0 + 0.75 * 0.5)
     np.testing.assert_allclose(p.efficiency[0, :, 0], 1.0 / (0.25 / 2.0 + 0.75 / 4.0))
-    np.testing.assert_allclose(p.u_low_kwh[0, :, 0], -35.0)
-    np.testing.assert_allclose(p.u_high_kwh[0, :, 0], 50.0)  # the negative bound floored at 0 first
+    # past the first hour the tanks' summed bounds (the negative upper one floored at 0 first); in the first, what
+    # they can give (10 kept, load 5; 15 kept, load 30) and take (room 10, device 50; room 45, device -1)
+    np.testing.assert_allclose(p.u_low_kwh[0, :, 0], [-20.0, -35.0, -35.0])
+    np.testing.assert_allclose(p.u_high_kwh[0, :, 0], [10.0, 50.0, 50.0])
     # hour 0, a charge of 8: room 20 - 10 = 10 (device 50) and 60 - 15 = 45 (device 0): all to the first tank;
     # hour 1, a charge of 20: the first tank can take 2 more, the second nothing: capped at 2;
     # hour 2, a discharge of 25: the first holds 20 (its load 5), the second 30 x 0.5^3 = 3.75 (load 30)

@@ -426,7 +426,7 @@ def test_sharded_mpc_equals_the_single_district_mpc(tmp_path: Path) -> None:
     reference = CostReference.from_rbc_load(simulate(train, rbc_actions(train.data.hour, 9)).district_net_kwh[0])
     backend = make_backend("local", district, 3, ScaleConfig())
     try:
-        builder = mpc_builder(reference, 24, None, np.random.default_rng(0), flexibility=False)
+        builder = mpc_builder(reference, 24, None, None, np.random.default_rng(0), flexibility=False)
         run = run_district(backend, ScaleConfig(), hours, 9, aggregator=builder)
     finally:
         backend.close()

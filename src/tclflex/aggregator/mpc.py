@@ -345,9 +345,9 @@ class PooledBatteries:
     def expand(self, u_pool_kwh: FloatArray) -> FloatArray:
         """(G, H, 2) the pools' planned net thermal energy -> (B, H, 2) each tank's part of it, hour by hour: a
         charge in proportion to what each tank can still take (its room, at most its device's headroom), a
-        discharge to what each can give (its stored energy, at most its load), each tank's state carried on
-        from its part; in proportion to the capacities where no tank of the pool can move. A pool's plan within
-        its bounds thus keeps each of its tanks within its own, and a pool of one tank is given its plan."""
+        discharge to what each can give (its stored energy, at most its load), each at most that, its state carried
+        on from its part. Each tank thus stays within its own bounds, and a pool of one tank is given its plan
+        (within those bounds)."""
         vb = self.source
         tank_b, tank_k = np.nonzero(vb.has_tank)
         out = np.zeros(vb.efficiency.shape)
@@ -355,28 +355,37 @@ class PooledBatteries:
             return out
         _, pool = np.unique(self.group_row[tank_b] * 2 + tank_k, return_inverse=True)
         plan = u_pool_kwh[self.group_row[tank_b], :, tank_k]  # (K, H) each tank's pool's plan
-        cap, decay = vb.capacity_kwh[tank_b, tank_k], vb.decay[tank_b, tank_k]
-        lo, hi = vb.u_low_kwh[tank_b, :, tank_k], np.maximum(vb.u_high_kwh[tank_b, :, tank_k], 0.0)
+        decay = vb.decay[tank_b, tank_k]
         x = vb.x0_kwh[tank_b, tank_k].astype(np.float64)
         u = np.zeros(plan.shape)
         for h in range(plan.shape[1]):
-            kept = decay * x
-            take = np.clip(np.minimum(cap - kept, hi[:, h]), 0.0, None)
-            give = np.clip(np.minimum(kept, -lo[:, h]), 0.0, None)
+            take, give = _take_and_give(vb, tank_b, tank_k, x, h)
             weight = np.where(plan[:, h] >= 0.0, take, give)
             total = np.bincount(pool, weight)[pool]
             part = np.minimum(np.abs(plan[:, h]) / np.where(total > 0.0, total, np.inf), 1.0)
             u[:, h] = np.sign(plan[:, h]) * part * weight
-            x = kept + u[:, h]
+            x = decay * x + u[:, h]
         out[tank_b, :, tank_k] = u
         return out
+
+
+def _take_and_give(vb: TrackingProblem, tank_b: IntArray, tank_k: IntArray, x_kwh: FloatArray,
+                   hour: int) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+    """What each (K) tank holding ``x_kwh`` before ``hour`` can take then (its room after the decay, at most its
+    device's headroom) and give (its kept energy, at most its load), both >= 0."""
+    kept = vb.decay[tank_b, tank_k] * x_kwh
+    room = vb.capacity_kwh[tank_b, tank_k] - kept
+    take = np.clip(np.minimum(room, vb.u_high_kwh[tank_b, hour, tank_k]), 0.0, None)
+    give = np.clip(np.minimum(kept, -vb.u_low_kwh[tank_b, hour, tank_k]), 0.0, None)
+    return take, give
 
 
 def pool_batteries(batteries: TrackingProblem, groups: IntArray) -> PooledBatteries:
     """Pool the (B rows) ``batteries`` by (B,) ``groups`` and slot: a pool's capacity, stored energy and bounds
     are its tanks' sums (the upper bound floored at 0 tank by tank first, as the planner floors it), its decay
     the capacity-weighted mean of theirs, the inverse of its efficiency the capacity-weighted mean of their
-    inverses (``lp.PooledTail``'s rules over the whole window)."""
+    inverses (``lp.PooledTail``'s rules over the whole window); in the first hour, whose states are known, its
+    bounds are what its tanks can take and give then (``PooledBatteries.expand``)."""
     vb = batteries
     groups = np.asarray(groups, dtype=np.int64)
     if groups.shape != (vb.n_problems,):
@@ -402,6 +411,11 @@ def pool_batteries(batteries: TrackingProblem, groups: IntArray) -> PooledBatter
         )
         capacity[used] = np.bincount(pool, cap)
         x0[used] = np.bincount(pool, vb.x0_kwh[tank_b, tank_k])
+        # the first hour's bounds exact: what the tanks can take or give now, from their own states (the sums of
+        # the tanks' bounds and the pool's room would let the pool plan more than its tanks can do)
+        take, give = _take_and_give(vb, tank_b, tank_k, vb.x0_kwh[tank_b, tank_k], 0)
+        u_low[used, 0] = -np.bincount(pool, give)
+        u_high[used, 0] = np.bincount(pool, take)
     has = np.zeros(n_s, dtype=bool)
     has[used] = True
 

@@ -28,9 +28,11 @@ from tclflex.aggregator.filter import FilterAggregator
 from tclflex.aggregator.policy import ClassPolicyLayout
 from tclflex.control.parameters import ModelParameters
 from tclflex.core import cost
+from tclflex.core.config import check_choice
 from tclflex.core.errors import ConfigError
 from tclflex.core.io import write_atomic
 from tclflex.core.progress import progress_bar
+from tclflex.core.types import IntArray
 from tclflex.scale.backends import make_backend
 from tclflex.scale.run import (
     AggregatorBuilder,
@@ -60,7 +62,11 @@ class ScaleJob:
         es_online: the paper's online ES during the pass (a perturbation a day, an update every
             ``es.population`` days).
         aggregator: ``filter`` (the paper's, with a per-class Phi), ``mpc`` (the receding-horizon LP over
-            ``mpc_horizon_h`` hours, the batteries pooled by class and slot) or a user's ``module:Class``.
+            ``mpc_horizon_h`` hours) or a user's ``module:Class``.
+        mpc_groups: how the ``mpc`` pools the buildings' batteries (by slot within each group): ``class-shift``
+            (the buildings of one base building and one shift of its profiles: scaled copies of each other, their
+            loads in step), ``class`` (of one base building) or ``building`` (none pooled: an LP of every tank).
+        mpc_tank_hours: the hours of the window planned pool by pool; past them the pools of a slot are one.
         seed: the ES's randomness and the buildings' initial kappa (``ScaleConfig.parameter_spread``).
     """
 
@@ -73,6 +79,8 @@ class ScaleJob:
     es_online: bool = False
     aggregator: str = "filter"
     mpc_horizon_h: int = 36
+    mpc_groups: str = "class-shift"
+    mpc_tank_hours: int = 12
     es_days: int = 1
     es: es.ESConfig = field(
         default_factory=lambda: es.ESConfig(learning_rate=0.001, sigma=0.001, population=8, antithetic=True)
@@ -80,14 +88,34 @@ class ScaleJob:
     seed: int = 0
 
 
+MPC_GROUPS: tuple[str, ...] = ("class-shift", "class", "building")
+
+
+def mpc_groups(district: SyntheticDistrict, name: str) -> IntArray:
+    """(N,) each building's pool label for the ``mpc`` (``ScaleJob.mpc_groups``), in the district's order (the
+    order of the shards' buildings)."""
+    check_choice("mpc_groups", name, MPC_GROUPS)
+    classes = np.asarray(district.base_index, dtype=np.int64)
+    if name == "building":
+        return np.arange(district.n_buildings, dtype=np.int64)
+    if name == "class":
+        return classes
+    shift = np.asarray(district.shift_h, dtype=np.int64)
+    return np.asarray(classes * (2 * int(np.abs(shift).max(initial=0)) + 1) + shift - shift.min(initial=0))
+
+
 def run_job(district: SyntheticDistrict, config: ScaleConfig, job: ScaleJob, out: Path | None) -> dict[str, Any]:
     """Run the job (see the module docstring); returns what ``result.json`` holds."""
     n_classes = len(district.base.names)
     if job.aggregator not in ("filter", "mpc") and ":" not in job.aggregator:
         raise ConfigError(f"aggregator must be 'filter', 'mpc' or module:Class at scale, got {job.aggregator!r}")
-    if job.aggregator == "mpc" and (job.es_online or job.mpc_horizon_h < config.horizon_h):
-        raise ConfigError(f"the mpc aggregator plans without the ES, over at least horizon_h ({config.horizon_h}) "
-                          f"hours; got es_online={job.es_online}, mpc_horizon_h={job.mpc_horizon_h}")  # fmt: skip
+    if job.aggregator == "mpc":
+        check_choice("mpc_groups", job.mpc_groups, MPC_GROUPS)
+        if job.es_online or not config.horizon_h <= job.mpc_tank_hours <= job.mpc_horizon_h:
+            raise ConfigError(f"the mpc aggregator plans without the ES, pool by pool over horizon_h "
+                              f"({config.horizon_h}) <= mpc_tank_hours <= mpc_horizon_h hours; got "
+                              f"es_online={job.es_online}, mpc_tank_hours={job.mpc_tank_hours}, "
+                              f"mpc_horizon_h={job.mpc_horizon_h}")  # fmt: skip
     c0 = time.perf_counter()
     backend = make_backend(
         job.backend, district, job.shards, config, threads_per_worker=job.threads_per_worker,
@@ -133,7 +161,10 @@ def run_job(district: SyntheticDistrict, config: ScaleConfig, job: ScaleJob, out
             c2 = time.perf_counter()
             reference = rbc_training_reference(backend)
             log.info(f"the mpc's cost reference: the RBC over the training months ({time.perf_counter() - c2:.1f} s)")
-            builder = mpc_builder(reference, job.mpc_horizon_h, state.theta, es_rng, config.apportion == "flexibility")
+            builder = mpc_builder(
+                reference, job.mpc_horizon_h, mpc_groups(district, job.mpc_groups), state.theta, es_rng,
+                config.apportion == "flexibility", tank_hours=job.mpc_tank_hours,
+            )  # fmt: skip
         elif job.es_online:
             builder = online_filter(state.theta, job.es, es_rng, config.apportion == "flexibility")
         with progress_bar(job.hours.stop - job.hours.start, "h", "hours") as bar:

@@ -37,7 +37,7 @@ from tclflex.control.parameters import ModelParameters
 from tclflex.control.problem import TrackingProblem
 from tclflex.core import cost
 from tclflex.core.errors import ConfigError
-from tclflex.core.types import FloatArray
+from tclflex.core.types import FloatArray, IntArray
 from tclflex.scale.backends import Backend
 from tclflex.scale.shard import ScaleConfig, ShardCommand, ShardOutcome, ShardReport, from_fixed, peak_memory_bytes
 from tclflex.scheme.loop import HourResult, run_closed_loop
@@ -332,18 +332,27 @@ def rbc_training_reference(backend: Backend) -> CostReference:
 
 
 def mpc_builder(
-    reference: CostReference, horizon_h: int, theta: FloatArray | None, rng: np.random.Generator, flexibility: bool
+    reference: CostReference,
+    horizon_h: int,
+    groups: IntArray | None,
+    theta: FloatArray | None,
+    rng: np.random.Generator,
+    flexibility: bool,
+    tank_hours: int | None = None,
 ) -> AggregatorBuilder:
     """The receding-horizon LP (``aggregator.mpc``) over a sharded district: ``horizon_h`` hours, the buildings'
-    batteries pooled by class and slot (the LP's size set by the classes, not the buildings), the costs
-    normalised by ``reference``; where an LP fails, the paper's filter at ``theta`` plans the hour."""
+    batteries pooled by (B,) ``groups`` and slot (None: by class), so that the LP's size is set by the groups, not
+    the buildings; the pools planned one by one over the first ``tank_hours`` hours and pooled by slot past them
+    (``RecedingHorizonPlanner``); the costs normalised by ``reference``; where an LP fails, the paper's filter at
+    ``theta`` plans the hour."""
     fallback = online_filter(theta, None, rng, flexibility)
 
     def build(context: AggregatorContext, layout: ClassPolicyLayout) -> Aggregator:
         filt = fallback(context, layout)
         assert isinstance(filt, FilterAggregator)
-        planner = RecedingHorizonPlanner(context.n_hours, reference)
-        return MpcAggregator(planner, filt, horizon_h, "oracle", groups=layout.classes)
+        planner = RecedingHorizonPlanner(context.n_hours, reference, tank_hours=tank_hours)
+        pools = layout.classes if groups is None else groups
+        return MpcAggregator(planner, filt, horizon_h, "oracle", groups=pools)
 
     return build
 

@@ -32,6 +32,8 @@ def _cmd_scale(args: argparse.Namespace) -> int:
         es_online=args.es_online,
         aggregator=args.aggregator,
         mpc_horizon_h=args.mpc_horizon,
+        mpc_groups=args.mpc_groups,
+        mpc_tank_hours=args.mpc_tank_hours,
         es_days=args.es_days,
         es=ESConfig(learning_rate=args.es_learning_rate, sigma=args.es_sigma, population=args.es_population,
                     antithetic=args.es_population % 2 == 0),
@@ -78,6 +80,15 @@ def add_parsers(sub: Any) -> None:
         "(mpc), or an aggregator of your own (default filter)",
     )
     sc.add_argument("--mpc-horizon", type=int, default=36, help="the mpc's window [h] (default 36)")
+    sc.add_argument(
+        "--mpc-groups",
+        choices=["class-shift", "class", "building"],
+        default="class-shift",
+        help="the mpc pools the batteries of the buildings of one base building and shift (default), of one base "
+        "building, or none",
+    )
+    sc.add_argument("--mpc-tank-hours", type=int, default=12,
+                    help="the hours the mpc plans pool by pool, the rest pooled by slot (default 12)")  # fmt: skip
     sc.add_argument(
         "--learn-parameters",
         action="store_true",
