@@ -1,7 +1,8 @@
 """Scale: seconds per hourly control step and memory for N = 1,000 / 10,000 / 100,000 buildings, per backend.
 
     python benchmarks/bench_scale.py [--sizes 1000,10000,100000] [--backends local,processes,ray]
-                                     [--steps 24] [--year N] [--forecaster-cost] [--es-population P]
+                                     [--aggregators filter,mpc] [--steps 24] [--year N] [--forecaster-cost]
+                                     [--es-population P]
 
 Each (N, backend) runs in a fresh process: load the synthetic district (generated once per N, seed 0, into a
 temporary folder), start the backend (local: one shard, numba on every core; processes and ray: one shard per
@@ -9,7 +10,10 @@ core, one numba thread each), warm up over 3 hours, then time ``--steps`` hourly
 paper's initial policy, fixed apportioning) from hour 4,000. Prints the seconds per step and their split
 (the coordinator's aggregator; the slowest shard's expansion + report, requests, QPs, simulator; the rest:
 messages and waiting), the backend's start-up, the peak resident memory of every process, and the pickled
-size of one shard's messages. ``--year N`` also runs a whole year (8,759 steps) of N buildings on the local
+size of one shard's messages. ``--aggregators filter,mpc`` runs each (N, backend) with the paper's filter and
+with ``tclflex scale --aggregator mpc`` (the receding-horizon LP over the batteries pooled by base building and
+shift, its defaults) side by side, and prints the ratio of their steps (the mpc's start-up, the RBC over the
+training months for its cost reference, is timed apart). ``--year N`` also runs a whole year (8,759 steps) of N buildings on the local
 backend. ``--forecaster-cost`` times the shipped seq2seq models per building-step (features + inference),
 which this benchmark's loop does not use (oracle forecasts). ``--es-population P`` also times one offline ES
 generation per (N, backend): P perturbations of the policy run as P scenarios of one training day.
@@ -18,6 +22,7 @@ generation per (N, backend): P perturbations of the policy run as P scenarios of
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import platform
@@ -28,14 +33,15 @@ import time
 from pathlib import Path
 
 
-def child(n: int, backend: str, folder: str, steps: int, start: int, population: int) -> None:
+def child(n: int, backend: str, folder: str, steps: int, start: int, population: int, aggregator: str) -> None:
     import numpy as np
 
     from tclflex.aggregator import es
     from tclflex.aggregator.policy import ClassPolicyLayout
     from tclflex.scale import synth
     from tclflex.scale.backends import make_backend
-    from tclflex.scale.run import es_generation, run_district, training_day_starts
+    from tclflex.scale.job import ScaleJob, mpc_groups
+    from tclflex.scale.run import es_generation, mpc_builder, rbc_training_reference, run_district, training_day_starts
     from tclflex.scale.shard import ScaleConfig
 
     district = synth.load(folder)
@@ -47,10 +53,20 @@ def child(n: int, backend: str, folder: str, steps: int, start: int, population:
     started = time.perf_counter() - c0
     n_classes = len(district.base.names)
     theta = ClassPolicyLayout(config.horizon_h, district.base_index, district.share_weight, n_classes).initial_theta()
+    reference_s = None
     try:
-        run_district(b, config, slice(start - 3, start), n_classes)  # warm-up (compilation, caches)
+        builder = None
+        if aggregator == "mpc":
+            c3 = time.perf_counter()
+            reference = rbc_training_reference(b)
+            reference_s = time.perf_counter() - c3
+            job = ScaleJob()
+            groups = mpc_groups(district, job.mpc_groups)
+            builder = mpc_builder(reference, job.mpc_horizon_h, groups, None, np.random.default_rng(0), False,
+                                  tank_hours=job.mpc_tank_hours)  # fmt: skip
+        run_district(b, config, slice(start - 3, start), n_classes, aggregator=builder)  # warm-up (compilation)
         c1 = time.perf_counter()
-        run = run_district(b, config, slice(start, start + steps), n_classes)
+        run = run_district(b, config, slice(start, start + steps), n_classes, aggregator=builder)
         wall = time.perf_counter() - c1
         es_s = None
         if population:
@@ -70,6 +86,8 @@ def child(n: int, backend: str, folder: str, steps: int, start: int, population:
             {
                 "n": n,
                 "backend": backend,
+                "aggregator": aggregator,
+                "reference_s": reference_s,
                 "shards": shards,
                 "start_s": started,
                 "wall_s": wall,
@@ -139,12 +157,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sizes", default="1000,10000,100000")
     parser.add_argument("--backends", default="local,processes,ray")
+    parser.add_argument("--aggregators", default="filter", help="filter, mpc or both, comma-separated")
     parser.add_argument("--steps", type=int, default=24)
     parser.add_argument("--start", type=int, default=4000)
     parser.add_argument("--year", type=int, default=0, help="also a whole year of this many buildings (local)")
     parser.add_argument("--forecaster-cost", action="store_true")
     parser.add_argument("--es-population", type=int, default=0, help="also time one ES generation per run")
-    parser.add_argument("--child", nargs=3, metavar=("N", "BACKEND", "DIR"), help=argparse.SUPPRESS)
+    parser.add_argument("--child", nargs=4, metavar=("N", "BACKEND", "DIR", "AGG"), help=argparse.SUPPRESS)
     parser.add_argument("--year-child", nargs=2, metavar=("N", "DIR"), help=argparse.SUPPRESS)
     parser.add_argument("--district", metavar="DIR", help="use this synthetic district (tclflex data synth) for --year")
     args = parser.parse_args()
@@ -155,7 +174,8 @@ def main() -> None:
         year(args.year, args.district)
         return
     if args.child:
-        child(int(args.child[0]), args.child[1], args.child[2], args.steps, args.start, args.es_population)
+        child(int(args.child[0]), args.child[1], args.child[2], args.steps, args.start, args.es_population,
+              args.child[3])  # fmt: skip
         return
     from tclflex.scale import synth
 
@@ -173,19 +193,20 @@ def main() -> None:
             print(f"N = {n}: generated and sized in {time.perf_counter() - c0:.1f} s, stored in {size / 2**20:.1f} MiB")
         rows = []
         for n in [x for x in sizes if str(x) in args.sizes.split(",")]:
-            for backend in args.backends.split(","):
+            for backend, aggregator in itertools.product(args.backends.split(","), args.aggregators.split(",")):
                 cmd = [sys.executable, __file__, "--steps", str(args.steps), "--start", str(args.start),
-                       "--es-population", str(args.es_population), "--child", str(n), backend, folders[n]]  # fmt: skip
+                       "--es-population", str(args.es_population), "--child", str(n), backend, folders[n],
+                       aggregator]  # fmt: skip
                 proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
                 lines = [x for x in proc.stdout.splitlines() if x.startswith("{")]
                 if proc.returncode != 0 or not lines:
-                    print(f"N = {n}, {backend}: FAILED\n{proc.stderr[-2000:]}")
+                    print(f"N = {n}, {backend}, {aggregator}: FAILED\n{proc.stderr[-2000:]}")
                     continue
                 r = json.loads(lines[-1])
                 rows.append(r)
                 p = r["per_step"]
                 print(
-                    f"N = {n:>6}, {backend:<9} x {r['shards']}: {p['wall']:.4f} s per step (aggregator "
+                    f"N = {n:>6}, {backend:<9} x {r['shards']}, {aggregator:<6}: {p['wall']:.4f} s per step (aggregator "
                     f"{p['aggregator']:.4f}, slowest shard {p['shards']:.4f} = expand+report "
                     f"{p['expand_and_report']:.4f} + requests {p['requests']:.4f} + QPs {p['qp']:.4f} + simulator "
                     f"{p['simulator']:.4f}; messages and waiting {p['overhead']:.4f}); start {r['start_s']:.1f} s; "
@@ -194,10 +215,20 @@ def main() -> None:
                     f"{r['message_bytes']['outcome']} B; score {r['score']:.2f}",
                     flush=True,
                 )
+                if r["reference_s"] is not None:
+                    print(f"    the mpc's cost reference (the RBC over the training months): {r['reference_s']:.1f} s")
                 if r["es_generation_s"] is not None:
                     print(f"    one ES generation ({r['population']} perturbations as scenarios, 24 h): "
                           f"{r['es_generation_s']:.1f} s = {r['es_generation_s'] / r['population'] / 24:.4f} s per "
                           "perturbation-step", flush=True)  # fmt: skip
+        filters = {(r["n"], r["backend"]): r for r in rows if r["aggregator"] == "filter"}
+        for r in rows:
+            base = filters.get((r["n"], r["backend"]))
+            if r["aggregator"] == "mpc" and base is not None:
+                ratio = r["per_step"]["wall"] / base["per_step"]["wall"]
+                print(f"mpc against the filter, N = {r['n']}, {r['backend']}: {r['per_step']['wall']:.4f} s against "
+                      f"{base['per_step']['wall']:.4f} s per step = {ratio:.1f}x")  # fmt: skip
+        rows = [r for r in rows if r["aggregator"] == "filter"]
         local = {r["n"]: r for r in rows if r["backend"] == "local"}
         for r in rows:
             if r["backend"] == "ray" and r["n"] in local:

@@ -146,3 +146,52 @@ def test_parametrised_cvxpy_agrees() -> None:
     param = ParametrisedCvxpy()(problem)
     assert param.optimal.all()
     assert np.abs(param.u_kwh - fast.u_kwh).max() <= 1e-3
+
+
+def test_fallback_by_hand() -> None:
+    """The fallback (``_fallback``): hour by hour the input nearest 0 within the device's bounds and the tank's,
+    NaN bounds ignored, the tank's own bounds where the two contradict each other."""
+    fallback = qp_active_set._fallback
+
+    def run(lo: list[float], hi: list[float], x0: float, cap: float = 100.0, decay: float = 1.0) -> list[float]:
+        out = np.zeros(len(lo))
+        fallback(np.array(lo), np.array(hi), x0, cap, decay, out)
+        return out.tolist()
+
+    assert run([-5.0], [8.0], 50.0) == [0.0]  # 0 allowed: nothing moves
+    assert run([5.0], [8.0], 50.0) == [5.0]  # the device must charge at least 5
+    assert run([-5.0, -5.0], [-3.0, -3.0], 10.0) == [-3.0, -3.0]  # ... or discharge at least 3, the tank holds 10
+    # 6 kWh, then 6 of the 4 left: the device contradicts the tank, 0 within the tank's own bounds
+    assert run([-9.0, -9.0], [-6.0, -6.0], 10.0) == [-6.0, 0.0]
+    # charging 5 into a tank with 2 of room (98 of 100): the device contradicts the tank; within the tank: 0
+    assert run([5.0], [50.0], 98.0) == [0.0]
+    assert run([30.0], [50.0], 80.0) == [0.0]  # 30 into 20 of room
+    assert run([30.0], [50.0], 80.0, decay=0.5) == [30.0]  # the tank kept 40 of its 80: 60 of room
+    assert run([np.nan, 4.0], [np.nan, np.nan], 50.0) == [0.0, 4.0]  # NaN bounds ignored
+    assert run([2.0], [3.0], np.nan) == [2.0]  # a NaN state read as an empty tank
+    assert run([-4.0], [np.inf], 10.0, cap=np.nan, decay=np.nan) == [0.0]
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("decay", 0.0), ("decay", -0.5), ("decay", 1.5), ("efficiency", 0.0), ("efficiency", -0.5),
+     ("u_low_kwh", np.nan), ("u_high_kwh", np.inf), ("x0_kwh", np.nan), ("capacity_kwh", -1.0)],
+)  # fmt: skip
+def test_each_invalid_input_is_refused(field: str, value: float) -> None:
+    """One invalid number in one problem of a batch: that problem's status is INVALID_INPUT (its fallback feasible
+    wherever its own bounds allow), the others' OPTIMAL, as CVXPY finds them."""
+    base = random_problems(np.random.default_rng(5), 3, horizon=4)
+    arrays = {name: getattr(base, name).copy() for name in ("efficiency", "u_low_kwh", "u_high_kwh", "x0_kwh",
+                                                            "capacity_kwh", "decay")}  # fmt: skip
+    target = arrays[field]
+    target[(1, 0) if target.ndim == 2 else (1, 2, 0)] = value  # the first tank of the second problem
+    problem = TrackingProblem(request_kwh=base.request_kwh, has_tank=base.has_tank, eps=base.eps, **arrays)
+    sol = solve(problem, "active-set")
+    assert sol.status.tolist() == [Status.OPTIMAL, Status.INVALID_INPUT, Status.OPTIMAL]
+    assert np.isfinite(sol.u_kwh).all()
+
+
+def test_iterations_count_the_active_set_steps() -> None:
+    """No bound met: the unconstrained minimum, no step; one device bound met: one step adds it."""
+    assert solve(one_tank([1.0, -0.5], lo=-100, hi=100, x0=50, cap=100), "active-set").iterations.tolist() == [0]
+    assert solve(one_tank([10.0], lo=-5, hi=8, x0=0, cap=100), "active-set").iterations.tolist() == [1]

@@ -460,3 +460,36 @@ def test_the_rbc_over_the_training_months_is_the_runs_rbc_twin(small: synth.Synt
         assert rbc_training_reference(backend) == one
     finally:
         backend.close()
+
+
+def test_the_sharded_step_time_counts_the_plan_once(small: synth.SyntheticDistrict) -> None:
+    """An aggregator that takes 20 ms to plan each hour: the step's split holds it in the aggregator's part, and the
+    wall per step, times the hours, is no more than the run took (the plan, timed between the observation and the
+    act, is not added to the wall a second time)."""
+    import time
+
+    class SlowZeros:
+        needs_flexibility = False
+
+        def plan(self, observation: object) -> np.ndarray:
+            time.sleep(0.02)
+            return np.zeros((1, small.n_buildings, 12))
+
+        def record(self, district_net_kwh: np.ndarray) -> None:
+            pass
+
+        def end_of_day(self, outcome: object) -> None:
+            pass
+
+    backend = make_backend("local", small, 2, ScaleConfig())
+    try:
+        t0 = time.perf_counter()
+        run = run_district(backend, ScaleConfig(), slice(4344, 4354), len(small.base.names),
+                           aggregator=lambda _context, _layout: SlowZeros())  # fmt: skip
+        elapsed = time.perf_counter() - t0
+    finally:
+        backend.close()
+    per_step = run.seconds_per_step
+    assert per_step["aggregator"] >= 0.02
+    assert per_step["wall"] >= per_step["aggregator"] + per_step["shards"] - 1e-9
+    assert 10 * per_step["wall"] <= elapsed

@@ -114,6 +114,8 @@ class ShardedBuildings:
         self.qp_not_optimal = 0
         self._hours = 0
         self._c_observe = 0.0
+        self._c_observed = 0.0  # when the last observation was handed to the aggregator
+        self._planning_s = 0.0  # the aggregators' plans, between observe and act (in the loop's aggregator time)
 
     def _gather(self, method: str, *args: Any) -> list[Any]:
         return self.backend.call(method, [args] * self.backend.n_shards)
@@ -141,6 +143,7 @@ class ShardedBuildings:
             return window
 
         s_count = self.n_scenarios
+        self._c_observed = time.perf_counter()
         return HourObservation(
             run_hour,
             t,
@@ -157,6 +160,7 @@ class ShardedBuildings:
 
     def act(self, hour: int, requests: Requests) -> HourResult:
         c1 = time.perf_counter()
+        self._planning_s += c1 - self._c_observed
         reports = self._reports
         k = self.backend.n_shards
         if isinstance(requests, Apportioned):
@@ -206,7 +210,9 @@ class ShardedBuildings:
         n = max(1, self._hours)
         per_step = {key: v / n for key, v in self.totals.items()}
         per_step["aggregator"] += loop_aggregator_s / n
-        per_step["wall"] += loop_aggregator_s / n
+        # the wall from each observation to its act's end holds the plan already; add the loop's bookkeeping after
+        # act (metering, the end of a day) alone
+        per_step["wall"] += max(0.0, loop_aggregator_s - self._planning_s) / n
         per_step["overhead"] = max(0.0, per_step["wall"] - per_step["aggregator"] - per_step["shards"])
         return per_step
 
