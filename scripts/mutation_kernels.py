@@ -2,7 +2,7 @@
 explained.
 
     python scripts/mutation_kernels.py [--config cosmic-ray.toml] [--equivalent tests/mutation_equivalent_kernels.txt]
-                                       [--workers N] [--report-only]
+                                       [--workers N] [--retest-survivors] [--report-only]
 
 mutmut (``make mutation``) cannot mutate a numba kernel: it skips decorated functions, and numba cannot compile the
 wrapper it puts around an undecorated one. cosmic-ray writes each mutant into the source file itself and runs the
@@ -11,6 +11,9 @@ tree (``mutants/kernels`` for ``cosmic-ray.toml``, ``mutants/<config's name>`` f
 the working tree, and removes numba's cache of the mutated module before each test run (a stale cache would test the
 previous mutant). With ``--workers N`` the mutants run N at a time, each worker (cosmic-ray's ``http-worker``) in a
 copy of its own under the session's folder, since each writes its mutant into its copy's file.
+
+``--retest-survivors`` runs the survivors of the last session again with the working tree's tests (written for
+them since), copied into the session's folders; the mutated module must be the one the session was made from.
 
 Steps: copy the tree, ``cosmic-ray baseline`` (the tests pass on the copy unmutated), ``cosmic-ray init``,
 ``cr-filter-operators`` (the config's excluded operators), ``cosmic-ray exec`` (resumes a session left
@@ -27,6 +30,7 @@ import argparse
 import json
 import os
 import shutil
+import sqlite3
 import subprocess
 import sys
 import time
@@ -96,6 +100,23 @@ def _env(tree: Path) -> dict[str, str]:
 
 def _run(args: list[str], work: Path) -> None:
     subprocess.run(args, cwd=work, env=_env(work), check=True)
+
+
+def _retest_survivors(session: Path, work: Path, workers: int) -> int:
+    """Refresh the session's copies of the tests from the working tree and forget the survivors' results, so that
+    ``cosmic-ray exec`` runs them again; returns how many. Refuses if a mutated module changed since the session."""
+    cfg = tomllib.loads((work / "cosmic-ray.toml").read_text(encoding="utf-8"))["cosmic-ray"]
+    paths = [cfg["module-path"]] if isinstance(cfg["module-path"], str) else list(cfg["module-path"])
+    for path in paths:
+        if (ROOT / path).read_bytes() != (work / path).read_bytes():
+            raise SystemExit(f"{path} changed since the session was made: its mutants are not these; start anew")
+    for tree in [work, *_worker_dirs(work, workers)]:
+        if tree.exists():
+            shutil.rmtree(tree / "tests")
+            shutil.copytree(ROOT / "tests", tree / "tests", ignore=shutil.ignore_patterns("__pycache__"))
+    with sqlite3.connect(session) as db:
+        n = db.execute("DELETE FROM work_results WHERE test_outcome = 'survived'").rowcount
+    return int(n)
 
 
 def _exec(session: Path, work: Path, workers: int, first_port: int) -> None:
@@ -168,6 +189,8 @@ def main() -> int:
     parser.add_argument("--equivalent", type=Path, default=ROOT / "tests" / "mutation_equivalent_kernels.txt")
     parser.add_argument("--workers", type=int, default=1, help="mutants run at a time (default 1)")
     parser.add_argument("--port", type=int, default=9876, help="the first worker's port, with --workers > 1")
+    parser.add_argument("--retest-survivors", action="store_true",
+                        help="run the last session's survivors again with the working tree's tests")  # fmt: skip
     parser.add_argument("--report-only", action="store_true", help="the report of the last session, nothing run")
     args = parser.parse_args()
     if args.workers < 1:
@@ -182,6 +205,8 @@ def main() -> int:
             _run([_tool("cosmic-ray"), "baseline", str(config)], work)
             _run([_tool("cosmic-ray"), "init", str(config), str(session)], work)
             _run([_tool("cr-filter-operators"), str(session), str(config)], work)
+        elif args.retest_survivors:
+            print(f"{_retest_survivors(session, work, args.workers)} survivors to run again", file=sys.stderr)
         _session_config(args.config, work, ports)
         _exec(session, work, args.workers, args.port)
     if not session.exists():

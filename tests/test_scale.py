@@ -493,3 +493,28 @@ def test_the_sharded_step_time_counts_the_plan_once(small: synth.SyntheticDistri
     assert per_step["aggregator"] >= 0.02
     assert per_step["wall"] >= per_step["aggregator"] + per_step["shards"] - 1e-9
     assert 10 * per_step["wall"] <= elapsed
+
+
+def test_cli_scale_with_the_mpc(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``tclflex scale --aggregator mpc``: a day of a small district beats the RBC and writes its files; every
+    grouping runs; the ES with it, a window shorter than its pool-by-pool hours and an unknown grouping are refused
+    with one line and exit code 2."""
+    folder = tmp_path / "district"
+    synth.save(synth.generate(30, 5), folder)
+    argv = ["scale", "--district", str(folder), "--hours", "4344:4368", "--aggregator", "mpc", "--json"]
+    scores = {}
+    for groups in ("class-shift", "class", "building"):
+        out = tmp_path / groups
+        assert main([*argv, "--mpc-groups", groups, "--out", str(out)]) == 0
+        result = json.loads((out / "result.json").read_text())
+        assert result["job"]["aggregator"] == "mpc" and result["job"]["mpc_groups"] == groups
+        scores[groups] = result["score"]
+        capsys.readouterr()
+    assert max(scores.values()) < 100.0, scores
+    for extra, message in ((["--es-online"], "without the ES"), (["--mpc-horizon", "6"], "mpc_tank_hours"),
+                           (["--mpc-tank-hours", "40"], "mpc_tank_hours")):  # fmt: skip
+        assert main([*argv, *extra]) == 2
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err and err.count("\n") == 1, err
+    with pytest.raises(SystemExit):
+        main([*argv, "--mpc-groups", "street"])
