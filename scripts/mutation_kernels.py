@@ -115,7 +115,7 @@ def _retest_survivors(session: Path, work: Path, workers: int) -> int:
             shutil.rmtree(tree / "tests")
             shutil.copytree(ROOT / "tests", tree / "tests", ignore=shutil.ignore_patterns("__pycache__"))
     with sqlite3.connect(session) as db:
-        n = db.execute("DELETE FROM work_results WHERE test_outcome = 'survived'").rowcount
+        n = db.execute("DELETE FROM work_results WHERE lower(test_outcome) = 'survived'").rowcount
     return int(n)
 
 

@@ -168,7 +168,9 @@ def test_fallback_by_hand() -> None:
     assert run([30.0], [50.0], 80.0) == [0.0]  # 30 into 20 of room
     assert run([30.0], [50.0], 80.0, decay=0.5) == [30.0]  # the tank kept 40 of its 80: 60 of room
     assert run([np.nan, 4.0], [np.nan, np.nan], 50.0) == [0.0, 4.0]  # NaN bounds ignored
-    assert run([2.0], [3.0], np.nan) == [2.0]  # a NaN state read as an empty tank
+    assert run([2.0], [3.0], np.nan) == [2.0]  # a NaN state read as an empty tank:
+    assert run([-5.0], [-1.0], np.nan) == [0.0]  # it cannot discharge the 1 asked, so 0 within the tank
+    assert run([3.0], [3.0], 50.0) == [3.0]  # bounds that meet: that input
     assert run([-4.0], [np.inf], 10.0, cap=np.nan, decay=np.nan) == [0.0]
 
 
@@ -195,3 +197,54 @@ def test_iterations_count_the_active_set_steps() -> None:
     """No bound met: the unconstrained minimum, no step; one device bound met: one step adds it."""
     assert solve(one_tank([1.0, -0.5], lo=-100, hi=100, x0=50, cap=100), "active-set").iterations.tolist() == [0]
     assert solve(one_tank([10.0], lo=-5, hi=8, x0=0, cap=100), "active-set").iterations.tolist() == [1]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_small_tanks_and_large_requests_agree_with_cvxpy(seed: int) -> None:
+    """Tanks of 0.1-10 kWh, empty, half full or full, and requests up to 20x the usual: the active set still ends at
+    CVXPY's optimum (its tolerances scale with the problem's bounds, a capacity below 1 kWh is a tank)."""
+    rng = np.random.default_rng(100 + seed)
+    base = random_problems(rng, 30, 6)
+    cap = base.capacity_kwh * rng.choice([0.01, 0.05], size=(30, 1))
+    x0 = rng.choice([0.0, 0.5, 1.0], size=cap.shape) * cap
+    request = base.request_kwh * rng.choice([1.0, 5.0, 20.0], size=(30, 1))
+    assert (cap[base.has_tank] < 1.0).any()
+    assert_agree(TrackingProblem(request, base.efficiency, base.u_low_kwh, base.u_high_kwh, x0, cap, base.decay,
+                                 base.has_tank, base.eps))  # fmt: skip
+
+
+def test_a_heater_whose_efficiency_varies_by_the_hour_agrees_with_cvxpy() -> None:
+    """Both devices' efficiencies varying hour by hour (the hourly 2x2 blocks read each tank's own)."""
+    rng = np.random.default_rng(31)
+    base = random_problems(rng, 20, 6)
+    eff = base.efficiency.copy()
+    eff[..., 1] = rng.uniform(0.6, 3.0, eff[..., 1].shape)
+    assert_agree(TrackingProblem(base.request_kwh, eff, base.u_low_kwh, base.u_high_kwh, base.x0_kwh,
+                                 base.capacity_kwh, base.decay, base.has_tank, base.eps))  # fmt: skip
+
+
+def test_buildings_without_tanks_in_a_batch() -> None:
+    """A building without tanks has nothing to plan (OPTIMAL, u = 0) and does not stop the batch: the problems after
+    it are solved as alone; bounds that meet (lo = hi) are a fixed input, not a contradiction."""
+    base = random_problems(np.random.default_rng(41), 3)
+    has = base.has_tank.copy()
+    has[1] = False
+    problem = TrackingProblem(base.request_kwh, base.efficiency, base.u_low_kwh, base.u_high_kwh, base.x0_kwh,
+                              base.capacity_kwh, base.decay, has, base.eps)  # fmt: skip
+    sol = solve(problem, "active-set")
+    assert sol.status.tolist() == [Status.OPTIMAL] * 3
+    np.testing.assert_array_equal(sol.u_kwh[1], 0.0)
+    ref = solve(problem, "cvxpy")
+    assert np.abs(sol.u_kwh - ref.u_kwh).max() <= 1e-3
+    assert np.abs(sol.u_kwh[2]).max() > 1.0
+    fixed = solve(one_tank([5.0, 5.0], lo=2.0, hi=2.0, x0=0, cap=100), "active-set")
+    assert fixed.status.tolist() == [Status.OPTIMAL]
+    np.testing.assert_allclose(fixed.u_kwh[0, :, 0], 2.0)
+
+
+def test_a_problem_that_cannot_be_solved_gets_the_fallback() -> None:
+    """A NaN request: INVALID_INPUT, and the hour's inputs are the fallback's (the input nearest 0 within the
+    bounds: the 2 kWh the device must charge), not the solver's."""
+    sol = solve(one_tank([np.nan, 1.0], lo=2.0, hi=10.0, x0=0, cap=100), "active-set")
+    assert sol.status.tolist() == [Status.INVALID_INPUT]
+    np.testing.assert_allclose(sol.u_kwh[0, :, 0], [2.0, 2.0])
