@@ -248,3 +248,12 @@ def test_a_problem_that_cannot_be_solved_gets_the_fallback() -> None:
     sol = solve(one_tank([np.nan, 1.0], lo=2.0, hi=10.0, x0=0, cap=100), "active-set")
     assert sol.status.tolist() == [Status.INVALID_INPUT]
     np.testing.assert_allclose(sol.u_kwh[0, :, 0], [2.0, 2.0])
+
+
+def test_a_tank_that_runs_dry_is_proved_infeasible() -> None:
+    """The device must discharge 5 kWh an hour from a tank holding 6: no input keeps the tank's floor, the dual
+    method's step is infinite (INFEASIBLE), and the fallback gives the 5 kWh, then nothing (the 1 kWh left cannot
+    meet the device's 5)."""
+    sol = solve(one_tank([-3.0, -3.0], lo=-50, hi=-5, x0=6, cap=100), "active-set")
+    assert sol.status.tolist() == [Status.INFEASIBLE]
+    np.testing.assert_allclose(sol.u_kwh[0, :, 0], [-5.0, 0.0])
