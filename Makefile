@@ -8,7 +8,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test lint typecheck docs docs-serve pytest bench mutation mutation-kernels clean
+.PHONY: demo test lint typecheck docs docs-serve pytest bench mutation mutation-kernels mutation-qp clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -60,6 +60,12 @@ mutation-kernels: $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[dev,mutation]'
 	rm -rf mutants/kernels
 	$(BIN)/python scripts/mutation_kernels.py
+
+# the QP's active-set kernel (cosmic-ray-qp.toml), its mutants run interpreted, two at a time (about 45 minutes)
+mutation-qp: $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e '.[dev,mutation]'
+	rm -rf mutants/cosmic-ray-qp
+	$(BIN)/python scripts/mutation_kernels.py --config cosmic-ray-qp.toml --equivalent tests/mutation_equivalent_qp.txt --workers 2
 
 clean:
 	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache .hypothesis mutants
