@@ -257,3 +257,17 @@ def test_a_tank_that_runs_dry_is_proved_infeasible() -> None:
     sol = solve(one_tank([-3.0, -3.0], lo=-50, hi=-5, x0=6, cap=100), "active-set")
     assert sol.status.tolist() == [Status.INFEASIBLE]
     np.testing.assert_allclose(sol.u_kwh[0, :, 0], [-5.0, 0.0])
+
+
+def test_hard_random_batches_agree_with_cvxpy() -> None:
+    """43 batches of 4 problems of 1-12 hours, tanks of 0.2 kWh and up, empty, half full or full, requests up to 20x
+    the usual: the active set ends at CVXPY's optimum on every one. Among them, a problem whose optimum a purely
+    absolute stopping tolerance (1e-12 kWh) misses, and one that takes 65 steps (an iteration cap of 60 stops it)."""
+    rng = np.random.default_rng(0)
+    for _ in range(43):
+        base = random_problems(rng, 4, int(rng.integers(1, 13)))
+        cap = base.capacity_kwh * rng.choice([1.0, 0.05, 0.01, 0.002])
+        x0 = rng.choice([0.0, 1.0, 0.5], size=cap.shape) * cap
+        request = base.request_kwh * rng.choice([1, 5, 20])
+        assert_agree(TrackingProblem(request, base.efficiency, base.u_low_kwh, base.u_high_kwh, x0, cap, base.decay,
+                                     base.has_tank, base.eps))  # fmt: skip
