@@ -13,10 +13,11 @@ messages and waiting), the backend's start-up, the peak resident memory of every
 size of one shard's messages. ``--aggregators filter,mpc`` runs each (N, backend) with the paper's filter and
 with ``tclflex scale --aggregator mpc`` (the receding-horizon LP over the batteries pooled by base building and
 shift, its defaults) side by side, and prints the ratio of their steps (the mpc's start-up, the RBC over the
-training months for its cost reference, is timed apart). ``--year N`` also runs a whole year (8,759 steps) of N buildings on the local
-backend. ``--forecaster-cost`` times the shipped seq2seq models per building-step (features + inference),
-which this benchmark's loop does not use (oracle forecasts). ``--es-population P`` also times one offline ES
-generation per (N, backend): P perturbations of the policy run as P scenarios of one training day.
+training months for its cost reference, is timed apart). ``--year N`` also runs a whole year (8,759 steps) of N
+buildings on the local backend. ``--forecaster-cost`` times the shipped seq2seq models per building-step
+(features + inference), which this benchmark's loop does not use (oracle forecasts). ``--es-population P`` also
+times one offline ES generation per (N, backend): P perturbations of the policy run as P scenarios of one
+training day.
 """
 
 from __future__ import annotations
@@ -206,8 +207,8 @@ def main() -> None:
                 rows.append(r)
                 p = r["per_step"]
                 print(
-                    f"N = {n:>6}, {backend:<9} x {r['shards']}, {aggregator:<6}: {p['wall']:.4f} s per step (aggregator "
-                    f"{p['aggregator']:.4f}, slowest shard {p['shards']:.4f} = expand+report "
+                    f"N = {n:>6}, {backend:<9} x {r['shards']}, {aggregator:<6}: {p['wall']:.4f} s per step "
+                    f"(aggregator {p['aggregator']:.4f}, slowest shard {p['shards']:.4f} = expand+report "
                     f"{p['expand_and_report']:.4f} + requests {p['requests']:.4f} + QPs {p['qp']:.4f} + simulator "
                     f"{p['simulator']:.4f}; messages and waiting {p['overhead']:.4f}); start {r['start_s']:.1f} s; "
                     f"peak memory {r['memory_total_bytes'] / 2**20:.0f} MiB; messages per shard and step: report "
