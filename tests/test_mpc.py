@@ -387,5 +387,17 @@ def test_pooled_batteries_by_hand() -> None:
     # a discharge within what the tanks can give is shared in proportion to it
     u = pooled.expand(np.array([[[-10.0, 0.0], [0.0, 0.0], [0.0, 0.0]]]))
     np.testing.assert_allclose(u[:, 0, 0], [-10.0 * 5 / 20, -10.0 * 15 / 20])
+    assert p.has_tank.dtype == np.bool_
     with pytest.raises(ConfigError, match="one entry per building"):
         pool_batteries(vb, np.array([0, 1, 2]))
+    # a discharge of 3 from a pool of a tank that can give 5 and one whose device must charge 2 (it gives nothing):
+    # 3 from the first; a plan of 0 for a pool whose one tank is full (it can take nothing): 0
+    vb = TrackingProblem(
+        request_kwh=np.zeros((3, 1)), efficiency=np.full((3, 1, 2), 2.0),
+        u_low_kwh=np.array([[[-5.0, 0.0]], [[2.0, 0.0]], [[-5.0, 0.0]]]),
+        u_high_kwh=np.array([[[5.0, 0.0]], [[6.0, 0.0]], [[5.0, 0.0]]]),
+        x0_kwh=np.array([[10.0, 0.0], [10.0, 0.0], [20.0, 0.0]]), capacity_kwh=np.full((3, 2), 20.0),
+        decay=np.ones((3, 2)), has_tank=np.array([[True, False]] * 3),
+    )  # fmt: skip
+    u = pool_batteries(vb, np.array([0, 0, 1])).expand(np.array([[[-3.0, 0.0]], [[0.0, 0.0]]]))
+    np.testing.assert_array_equal(u[:, 0, 0], [-3.0, 0.0, 0.0])
