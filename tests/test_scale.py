@@ -14,7 +14,7 @@ import pytest
 from tclflex.aggregator.policy import ClassPolicyLayout
 from tclflex.app.cli import main
 from tclflex.core.errors import BackendError, ConfigError, DataError
-from tclflex.data import load_folder
+from tclflex.data import DistrictData, load_folder
 from tclflex.forecast.base import no_storage_net_kwh
 from tclflex.scale import synth
 from tclflex.scale.backends import make_backend
@@ -127,15 +127,21 @@ def test_fixed_point_sums_are_exact_and_order_free() -> None:
         fixed_sum(np.array([np.nan]))
 
 
+def _zone1_copies(folder: Path) -> tuple[synth.SyntheticDistrict, DistrictData]:
+    """Nine untransformed synthetic copies of zone 1's buildings, each its own class, and their data exported to
+    ``folder`` and read back (what ``run_scheme`` runs on)."""
+    district = synth.generate(9, 0, zones=(1,), options=IDENTITY)
+    district = synth.size_devices(replace(district, base_index=np.arange(9), attributes=district.base.attributes))
+    (exported,) = synth.export_csv(district, folder)
+    return district, load_folder(exported)
+
+
 @pytest.mark.parametrize(("apportion", "learn"), [("fixed", False), ("flexibility", False), ("fixed", True)])
 def test_sharded_scheme_equals_the_single_district_scheme(tmp_path: Path, apportion: str, learn: bool) -> None:
     """Nine synthetic copies of zone 1 (no transformation), run by the sharded coordinator, follow the same
     trajectory as the closed loop of run_scheme on the exported data (oracle, no ES, parameters known or
     learned from the truth by prediction error)."""
-    district = synth.generate(9, 0, zones=(1,), options=IDENTITY)
-    district = synth.size_devices(replace(district, base_index=np.arange(9), attributes=district.base.attributes))
-    (folder,) = synth.export_csv(district, tmp_path)
-    data = load_folder(folder)
+    district, data = _zone1_copies(tmp_path)
     hours = slice(4344, 4392)
     config = RunConfig(
         forecaster="oracle", es_enabled=False, apportion=apportion,
@@ -411,10 +417,7 @@ def test_sharded_mpc_equals_the_single_district_mpc(tmp_path: Path) -> None:
     from tclflex.scheme.offline_es import training_district
     from tclflex.sim import simulate
 
-    district = synth.generate(9, 0, zones=(1,), options=IDENTITY)
-    district = synth.size_devices(replace(district, base_index=np.arange(9), attributes=district.base.attributes))
-    (folder,) = synth.export_csv(district, tmp_path)
-    data = load_folder(folder)
+    district, data = _zone1_copies(tmp_path)
     hours = slice(4344, 4368)
     config = RunConfig(
         forecaster="oracle", es_enabled=False, aggregator="mpc", mpc_horizon_h=24,
