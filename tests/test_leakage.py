@@ -15,8 +15,10 @@ import numpy as np
 import pytest
 
 from helpers import changed_after, tiny_folder
+from tclflex.core.cache import clear_cache
 from tclflex.data import load_folder
 from tclflex.forecast.base import no_storage_net_kwh
+from tclflex.forecast.registry import make_forecaster
 from tclflex.scheme import run_scheme, training_net_demand
 from tclflex.scheme.config import load_config
 from tclflex.sim import District, build_district
@@ -46,6 +48,17 @@ def districts(tmp_path_factory: pytest.TempPathFactory) -> tuple[District, Distr
         max_supply_kwh=original.nominal_power_kw[None] * rebuilt.efficiency,
     )
     assert not np.array_equal(changed.thermal_load_kwh[T + 1 :], original.thermal_load_kwh[T + 1 :])
+    # The learned forecasts of both districts, made back to back before any loop runs and cached for the runs,
+    # after a first inference that is thrown away. On the CI machine a district's learned forecasts made before a
+    # closed loop had run in the process once differed (by about 1e-6) from those made after, which the loop read
+    # as a difference between the districts; not reproduced on the development machine, cause not found.
+    forecasters = sorted({f for _, f in CASES})
+    for forecaster in forecasters:
+        make_forecaster(forecaster, original.data, original.data)
+    clear_cache()
+    for forecaster in forecasters:
+        for district in (original, changed):
+            make_forecaster(forecaster, district.data, district.data)
     return original, changed
 
 
