@@ -175,7 +175,8 @@ class RecedingHorizonPlanner:
         self.ref = reference
         self.n_days = -(-n_hours // cost.DAY_HOURS)
         self.n_blocks = -(-n_hours // cost.LOAD_FACTOR_BLOCK_HOURS)
-        self._realised: list[float] = []
+        self._realised = np.zeros(n_hours)  # the metered district load, hour by hour
+        self._n_realised = 0
         self.failures = 0  # hours whose LP did not solve
         self.objective = float("nan")  # the last optimum's window cost (the module docstring's objective)
         self.simplex_iterations = 0  # over the run so far
@@ -184,7 +185,10 @@ class RecedingHorizonPlanner:
 
     def record(self, district_net_kwh: float) -> None:
         """The metered district load of the hour just simulated."""
-        self._realised.append(float(district_net_kwh))
+        if self._n_realised == self.n_hours:
+            raise ConfigError(f"a run of {self.n_hours} hours has no hour {self.n_hours + 1} to record")
+        self._realised[self._n_realised] = float(district_net_kwh)
+        self._n_realised += 1
 
     def plan(self, i: int, batteries: TrackingProblem, idle_forecast_kwh: FloatArray) -> FloatArray | None:
         """(B, H, 2) the planned net thermal energy into every tank at run hour i (H = the batteries' horizon),
@@ -196,8 +200,8 @@ class RecedingHorizonPlanner:
         """
         import highspy
 
-        if len(self._realised) != i:
-            raise ConfigError(f"plan({i}) after {len(self._realised)} recorded hours")
+        if self._n_realised != i:
+            raise ConfigError(f"plan({i}) after {self._n_realised} recorded hours")
         if not np.isfinite(idle_forecast_kwh).all():
             raise NumericalError(f"run hour {i}: the forecast no-storage demand is not finite")
         vb = batteries
@@ -220,7 +224,7 @@ class RecedingHorizonPlanner:
         block = run_hour // cost.LOAD_FACTOR_BLOCK_HOURS
         days = np.unique(day)
         blocks = np.unique(block)
-        prev = self._realised[-1] if self._realised else None
+        prev = float(self._realised[i - 1]) if i else None
         tail, pool_cap, kinds = None, np.zeros(0), np.zeros(0, dtype=np.int64)
         if t_len < h_len:  # the hours past tank_hours: each slot's tanks pooled (lp.PooledTail)
             kinds, pool = np.unique(tank_k, return_inverse=True)
@@ -244,7 +248,7 @@ class RecedingHorizonPlanner:
             _keys(4, 0, run_hour), _keys(7, 0, run_hour), _keys(5, 0, days),
         ])  # fmt: skip
 
-        realised = np.asarray(self._realised)
+        realised = self._realised[:i]
         col_lo, col_hi = compact_bounds(cols, cap, pool_cap)
         for j, d in enumerate(days):  # today's peak so far
             seen = realised[d * cost.DAY_HOURS : i]
