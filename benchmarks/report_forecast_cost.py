@@ -1,0 +1,131 @@
+"""Where the learned forecasts cost the best controller: its leads 1-12 (the seq2seq models) or 13-36 (the filler).
+
+    python benchmarks/report_forecast_cost.py [--zones 1,2,3,4] [--protocol full-year] [--seed 0]
+
+Runs ``configs/mpc_weekly.toml`` (the receding-horizon LP over 36 h) once per zone with four forecasters:
+
+- ``seq2seq+weekly``: as shipped (leads 1-12 the seq2seq models, 13-36 the mean of a day and a week before);
+- ``near-oracle``: the actual no-storage demand at leads 0-12, the weekly filler past them;
+- ``far-oracle``: the seq2seq models at leads 1-12, the actual demand past them;
+- ``debiased``: ``seq2seq+weekly`` with each building's leads 1-12 less their mean error over the training (odd)
+  months.
+
+The three variants are forecasters of this script, registered by name (``tclflex.forecast.registry.register_model``),
+the way a user adds one. Prints each run's score and the zones' means.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+
+from tclflex.app.experiment import jobs_for, run_job
+from tclflex.data import DistrictData
+from tclflex.forecast.base import (
+    WEEKLY_LAGS_H,
+    Forecaster,
+    LaggedBeyondHorizon,
+    OracleForecaster,
+    no_storage_net_kwh,
+)
+from tclflex.forecast.learned import Seq2SeqForecaster
+from tclflex.forecast.registry import ForecasterSpec, register_model
+from tclflex.scheme.config import load_config
+
+NEAR_H = 13  # leads 0..12: lead 0 the metered hour, 1..12 the seq2seq models'
+
+
+class Spliced:
+    """``near``'s net demand and loads at leads 0..12, ``far``'s past them; ``near``'s outdoor temperature."""
+
+    def __init__(self, near: Forecaster, far: Forecaster) -> None:
+        self.near, self.far = near, far
+
+    def net_demand_kwh(self, hour: int, horizon: int) -> np.ndarray:
+        out = np.array(self.near.net_demand_kwh(hour, horizon))
+        if horizon > NEAR_H:
+            out[:, NEAR_H:] = self.far.net_demand_kwh(hour, horizon)[:, NEAR_H:]
+        return out
+
+    def thermal_loads_kwh(self, hour: int, horizon: int) -> np.ndarray:
+        out = np.array(self.near.thermal_loads_kwh(hour, horizon))
+        if horizon > NEAR_H:
+            out[:, NEAR_H:] = self.far.thermal_loads_kwh(hour, horizon)[:, NEAR_H:]
+        return out
+
+    def outdoor_temperature_c(self, hour: int, horizon: int) -> np.ndarray:
+        return np.asarray(self.near.outdoor_temperature_c(hour, horizon))
+
+
+class Debiased:
+    """``seq2seq+weekly`` with each building's net demand at leads 1..12 less its mean error over the training
+    (odd) months of the full data."""
+
+    def __init__(self, data: DistrictData, full: DistrictData) -> None:
+        self.inner = LaggedBeyondHorizon(Seq2SeqForecaster(data, full), data, full, WEEKLY_LAGS_H)
+        on_full = Seq2SeqForecaster(full, full)
+        actual = no_storage_net_kwh(full)  # (H, B)
+        origins = np.flatnonzero(full.month[: full.n_hours - NEAR_H] % 2 == 1)
+        errors = [on_full.net_demand_kwh(int(t), NEAR_H) - actual[t : t + NEAR_H].T for t in origins]
+        self.bias_kwh = np.mean(errors, axis=0)  # (B, 13); lead 0 is exact
+
+    def net_demand_kwh(self, hour: int, horizon: int) -> np.ndarray:
+        out = np.array(self.inner.net_demand_kwh(hour, horizon))
+        m = min(horizon, NEAR_H)
+        out[:, 1:m] -= self.bias_kwh[:, 1:m]
+        return out
+
+    def thermal_loads_kwh(self, hour: int, horizon: int) -> np.ndarray:
+        return np.asarray(self.inner.thermal_loads_kwh(hour, horizon))
+
+    def outdoor_temperature_c(self, hour: int, horizon: int) -> np.ndarray:
+        return np.asarray(self.inner.outdoor_temperature_c(hour, horizon))
+
+
+def _near_oracle(data: DistrictData, full: DistrictData, spec: ForecasterSpec) -> Forecaster:
+    weekly = LaggedBeyondHorizon(Seq2SeqForecaster(data, full), data, full, WEEKLY_LAGS_H)
+    return Spliced(OracleForecaster(data), weekly)
+
+
+def _far_oracle(data: DistrictData, full: DistrictData, spec: ForecasterSpec) -> Forecaster:
+    return Spliced(Seq2SeqForecaster(data, full), OracleForecaster(data))
+
+
+def _debiased(data: DistrictData, full: DistrictData, spec: ForecasterSpec) -> Forecaster:
+    return Debiased(data, full)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--zones", default="1,2,3,4")
+    parser.add_argument("--protocol", default="full-year", choices=["full-year", "test-split"])
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    register_model("near-oracle", _near_oracle)
+    register_model("far-oracle", _far_oracle)
+    register_model("debiased", _debiased)
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    print(f"commit {commit}, {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
+    config = load_config(Path(__file__).parent.parent / "configs" / "mpc_weekly.toml")
+    names = ("seq2seq+weekly", "near-oracle", "far-oracle", "debiased")
+    scores: dict[str, list[float]] = {name: [] for name in names}
+    for zone in args.zones.split(","):
+        job = jobs_for([zone], [args.protocol], args.seed + 1, None)[args.seed]
+        for name in names:
+            t0 = time.perf_counter()
+            result = run_job(job, config.replace(forecaster=name), None, None)
+            scores[name].append(float(result["score"]))
+            print(f"zone {zone}, {args.protocol}, seed {args.seed}, {name}: {result['score']:.2f} "
+                  f"({time.perf_counter() - t0:.0f} s)", flush=True)  # fmt: skip
+    for name in names:
+        print(f"mean over zones {args.zones}, {name}: {np.mean(scores[name]):.2f}")
+
+
+if __name__ == "__main__":
+    main()
