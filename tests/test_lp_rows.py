@@ -113,9 +113,9 @@ def test_an_lp_with_a_coefficient_that_is_not_finite_is_refused() -> None:
     with pytest.raises(NumericalError, match=r"^an LP coefficient or cost is not finite$"):
         rows.highs_lp(np.zeros(cols.size), lo, hi)
     rows, cols = _case(None, None, 1)
-    with pytest.raises(NumericalError, match="not finite"):
+    with pytest.raises(NumericalError, match=r"^an LP coefficient or cost is not finite$"):
         rows.highs_lp(np.full(cols.size, np.inf), lo, hi)
-    with pytest.raises(NumericalError, match="not finite"):
+    with pytest.raises(NumericalError, match=r"^an LP coefficient or cost is not finite$"):
         rows.pass_model(quiet_highs(), np.full(cols.size, np.nan), lo, hi)
 
 

@@ -43,6 +43,68 @@ def _batteries(district, soc_fraction, hour=HOUR):  # type: ignore[no-untyped-de
     ), fc.net_demand_kwh(hour, WINDOW).sum(axis=0)
 
 
+def _assert_feasible_and_optimal(district, vb, idle, u, realised, i, n_run, ref, objective=None):  # type: ignore[no-untyped-def]
+    """The plan u of the window at run hour i, after the metered hours ``realised`` (none at the run's start), is
+    feasible in the batteries and reaches the optimum CVXPY (Clarabel) finds for the objective written
+    independently: the ramps from the last metered hour (none without one), the day's and the run's peaks
+    against what was metered, the load factor's linearisation, the stored energy's worth; the planner's
+    ``objective``, if given, is that optimum (the sum of the five costs, not their mean)."""
+    has = vb.has_tank
+    # feasible in the batteries: bounds, state of charge inside [0, capacity]
+    assert np.all(u[~has[:, None, :].repeat(WINDOW, 1)] == 0)
+    x = vb.x0_kwh.copy()
+    for h in range(WINDOW):
+        assert np.all(u[:, h][has] >= vb.u_low_kwh[:, h][has] - 1e-6)
+        assert np.all(u[:, h][has] <= np.maximum(vb.u_high_kwh[:, h], 0.0)[has] + 1e-6)
+        x = vb.decay * x + u[:, h]
+        assert np.all(x[has] >= -1e-6) and np.all(x[has] <= vb.capacity_kwh[has] + 1e-6)
+
+    # the same objective, written with CVXPY
+    tanks = [(b, k) for b in range(district.n_buildings) for k in range(2) if has[b, k]]
+    xs = cp.Variable((len(tanks), WINDOW))
+    cons, e = [], idle.copy().astype(object)
+    inv = np.array([1.0 / vb.efficiency[b, :, k] for b, k in tanks])
+    for j, (b, k) in enumerate(tanks):
+        prev = cp.hstack([vb.x0_kwh[b, k], xs[j, :-1]])
+        uj = xs[j] - vb.decay[b, k] * prev
+        cons += [xs[j] >= 0, xs[j] <= vb.capacity_kwh[b, k], uj >= vb.u_low_kwh[b, :, k],
+                 uj <= np.maximum(vb.u_high_kwh[b, :, k], 0.0)]  # fmt: skip
+        e = e + cp.multiply(inv[j], uj)
+    e = cp.hstack([e[h] for h in range(WINDOW)])
+    run_hours = i + np.arange(WINDOW)
+    days = run_hours // 24
+    ramps = cp.hstack([e[0] - realised[-1], e[1:] - e[:-1]]) if realised.size else e[1:] - e[:-1]
+    obj = cp.sum(cp.abs(ramps)) / (ref.ramping_per_h * n_run)
+    obj += cp.sum(cp.pos(e)) / (ref.consumption_per_h * n_run)
+    n_days = -(-n_run // 24)
+    for d in np.unique(days):
+        seen = realised[d * 24 : i]
+        day_peak = cp.maximum(cp.max(e[days == d]), seen.max()) if seen.size else cp.max(e[days == d])
+        obj += day_peak / (n_days * ref.daily_peak)
+    peak = cp.maximum(cp.max(e), realised.max()) if realised.size else cp.max(e)
+    obj += peak / ref.peak
+    lf = 1.0 / ref.one_minus_load_factor  # one block of 730 h in a 240-hour run
+    max0 = max(realised.max(), idle.max()) if realised.size else idle.max()
+    mean0 = np.concatenate([realised, idle]).mean()
+    obj += lf * (-cp.sum(e) / (max0 * n_run) + mean0 / max0**2 * peak)
+    obj -= cp.sum(cp.multiply(inv.mean(axis=1), xs[:, -1])) / (ref.consumption_per_h * n_run)
+    problem = cp.Problem(cp.Minimize(obj * n_run), cons)  # scaled to order 1 for the solver's tolerances
+    problem.solve(solver=cp.CLARABEL)
+
+    plan_x = np.zeros((len(tanks), WINDOW))
+    for j, (b, k) in enumerate(tanks):
+        x_now = vb.x0_kwh[b, k]
+        for h in range(WINDOW):
+            x_now = vb.decay[b, k] * x_now + u[b, h, k]
+            plan_x[j, h] = x_now
+    optimum = float(problem.value) / n_run / 5
+    xs.value = plan_x
+    ours = float(obj.value) / 5
+    assert ours == pytest.approx(optimum, rel=1e-5, abs=1e-7)
+    if objective is not None:
+        assert objective / 5 == pytest.approx(optimum, rel=1e-5, abs=1e-7)
+
+
 @pytest.mark.parametrize("warm_start", [False, True])
 def test_window_lp_is_optimal_against_cvxpy(zone1, warm_start: bool) -> None:  # type: ignore[no-untyped-def]
     """The planner's plan after 30 metered hours is feasible in the buildings' models and reaches the optimum
@@ -68,56 +130,19 @@ def test_window_lp_is_optimal_against_cvxpy(zone1, warm_start: bool) -> None:  #
             cold.record(e)
         assert cold.plan(i, vb, idle) is not None
         assert 0 < planner.simplex_iterations - before < cold.simplex_iterations / 2
-    has = vb.has_tank
-    # feasible in the batteries: bounds, state of charge inside [0, capacity]
-    assert np.all(u[~has[:, None, :].repeat(WINDOW, 1)] == 0)
-    x = vb.x0_kwh.copy()
-    for h in range(WINDOW):
-        assert np.all(u[:, h][has] >= vb.u_low_kwh[:, h][has] - 1e-6)
-        assert np.all(u[:, h][has] <= np.maximum(vb.u_high_kwh[:, h], 0.0)[has] + 1e-6)
-        x = vb.decay * x + u[:, h]
-        assert np.all(x[has] >= -1e-6) and np.all(x[has] <= vb.capacity_kwh[has] + 1e-6)
+    _assert_feasible_and_optimal(district, vb, idle, u, realised, i, n_run, ref, planner.objective)
 
-    # the same objective, written with CVXPY
-    tanks = [(b, k) for b in range(district.n_buildings) for k in range(2) if has[b, k]]
-    xs = cp.Variable((len(tanks), WINDOW))
-    cons, e = [], idle.copy().astype(object)
-    inv = np.array([1.0 / vb.efficiency[b, :, k] for b, k in tanks])
-    for j, (b, k) in enumerate(tanks):
-        prev = cp.hstack([vb.x0_kwh[b, k], xs[j, :-1]])
-        uj = xs[j] - vb.decay[b, k] * prev
-        cons += [xs[j] >= 0, xs[j] <= vb.capacity_kwh[b, k], uj >= vb.u_low_kwh[b, :, k],
-                 uj <= np.maximum(vb.u_high_kwh[b, :, k], 0.0)]  # fmt: skip
-        e = e + cp.multiply(inv[j], uj)
-    e = cp.hstack([e[h] for h in range(WINDOW)])
-    run_hours = i + np.arange(WINDOW)
-    days = run_hours // 24
-    obj = cp.sum(cp.abs(cp.hstack([e[0] - realised[-1], e[1:] - e[:-1]]))) / (ref.ramping_per_h * n_run)
-    obj += cp.sum(cp.pos(e)) / (ref.consumption_per_h * n_run)
-    n_days = -(-n_run // 24)
-    for d in np.unique(days):
-        seen = realised[d * 24 : i]
-        day_peak = cp.maximum(cp.max(e[days == d]), seen.max()) if seen.size else cp.max(e[days == d])
-        obj += day_peak / (n_days * ref.daily_peak)
-    obj += cp.maximum(cp.max(e), realised.max()) / ref.peak
-    lf = 1.0 / ref.one_minus_load_factor  # one block of 730 h in a 240-hour run
-    max0 = max(realised.max(), idle.max())
-    mean0 = np.concatenate([realised, idle]).mean()
-    obj += lf * (-cp.sum(e) / (max0 * n_run) + mean0 / max0**2 * cp.maximum(cp.max(e), realised.max()))
-    obj -= cp.sum(cp.multiply(inv.mean(axis=1), xs[:, -1])) / (ref.consumption_per_h * n_run)
-    problem = cp.Problem(cp.Minimize(obj * n_run), cons)  # scaled to order 1 for the solver's tolerances
-    problem.solve(solver=cp.CLARABEL)
 
-    plan_x = np.zeros((len(tanks), WINDOW))
-    for j, (b, k) in enumerate(tanks):
-        x_now = vb.x0_kwh[b, k]
-        for h in range(WINDOW):
-            x_now = vb.decay[b, k] * x_now + u[b, h, k]
-            plan_x[j, h] = x_now
-    optimum = float(problem.value) / n_run / 5
-    xs.value = plan_x
-    ours = float(obj.value) / 5
-    assert ours == pytest.approx(optimum, rel=1e-5, abs=1e-7)
+def test_the_first_window_of_a_run_is_optimal_against_cvxpy(zone1) -> None:  # type: ignore[no-untyped-def]
+    """At run hour 0 nothing is metered: no ramp into the window's first hour, the peaks and the load factor from
+    the forecast alone; the plan is CVXPY's optimum of that objective."""
+    _, district, ref = zone1
+    vb, idle = _batteries(district, np.full((district.n_buildings, 2), 0.6), 4411)  # the load falls 92 kWh at first
+    n_run = 24 * 10
+    planner = RecedingHorizonPlanner(n_run, ref)
+    u = planner.plan(0, vb, idle)
+    assert u is not None
+    _assert_feasible_and_optimal(district, vb, idle, u, np.zeros(0), 0, n_run, ref, planner.objective)
 
 
 def test_mpc_aggregator_in_closed_loop_beats_the_filter(zone1) -> None:  # type: ignore[no-untyped-def]
@@ -278,6 +303,10 @@ def test_planner_counts_from_zero(zone1) -> None:  # type: ignore[no-untyped-def
     assert isinstance(planner.objective, float) and np.isnan(planner.objective)  # no optimum yet
     assert planner.warm_start
     assert RecedingHorizonPlanner(2, ref).n_days == 1  # the shortest run
+    for _ in range(30):
+        planner.record(1.0)
+    with pytest.raises(ConfigError, match=r"^a run of 30 hours has no hour 31 to record$"):
+        planner.record(1.0)
 
 
 def test_highspy_infinity_is_numpys() -> None:

@@ -207,7 +207,7 @@ def district_cost_rows(
     *,
     x0_kwh: FloatArray | None = None,
     previous_net_kwh: float | None = None,
-    ramp_from: int = 0,
+    ramp_from: int,
 ) -> tuple[SparseRows, CostColumns]:
     """The rows of the district-cost LP over H hours of K tanks (the perfect-foresight plan, ``aggregator.oracle``,
     and each hour's window of the receding-horizon aggregator, ``aggregator.mpc``), and where its columns sit:
