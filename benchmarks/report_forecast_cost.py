@@ -2,13 +2,14 @@
 
     python benchmarks/report_forecast_cost.py [--zones 1,2,3,4] [--protocol full-year] [--seed 0]
 
-Runs ``configs/mpc_weekly.toml`` (the receding-horizon LP over 36 h) once per zone with four forecasters:
+Runs ``configs/mpc_weekly.toml`` (the receding-horizon LP over 36 h) once per zone with five forecasters:
 
 - ``seq2seq+weekly``: as shipped (leads 1-12 the seq2seq models, 13-36 the mean of a day and a week before);
 - ``near-oracle``: the actual no-storage demand at leads 0-12, the weekly filler past them;
 - ``far-oracle``: the seq2seq models at leads 1-12, the actual demand past them;
 - ``debiased``: ``seq2seq+weekly`` with each building's leads 1-12 less their mean error over the training (odd)
-  months.
+  months;
+- ``oracle``: every lead exact.
 
 The three variants are forecasters of this script, registered by name (``tclflex.forecast.registry.register_model``),
 the way a user adds one. Prints each run's score and the zones' means. ``--errors``: instead, the district
@@ -138,6 +139,7 @@ def main() -> None:
     parser.add_argument("--protocol", default="full-year", choices=["full-year", "test-split"])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--errors", action="store_true", help="the forecasts' errors by lead, no runs")
+    parser.add_argument("--forecasters", default="seq2seq+weekly,near-oracle,far-oracle,debiased,oracle")
     args = parser.parse_args()
     if args.errors:
         for zone in args.zones.split(","):
@@ -149,7 +151,7 @@ def main() -> None:
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     print(f"commit {commit}, {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
     config = load_config(Path(__file__).parent.parent / "configs" / "mpc_weekly.toml")
-    names = ("seq2seq+weekly", "near-oracle", "far-oracle", "debiased")
+    names = tuple(args.forecasters.split(","))
     scores: dict[str, list[float]] = {name: [] for name in names}
     for zone in args.zones.split(","):
         job = jobs_for([zone], [args.protocol], args.seed + 1, None)[args.seed]
