@@ -185,6 +185,9 @@ def test_mpc_configuration_errors(zone1) -> None:  # type: ignore[no-untyped-def
         planner.plan(5, *_batteries(district, np.zeros((district.n_buildings, 2))))
     with pytest.raises(ConfigError, match=r"^a run needs at least 2 hours, got 1$"):
         RecedingHorizonPlanner(1, ref)
+    assert RecedingHorizonPlanner(48, ref, tank_hours=1).tank_hours == 1  # the shortest tank-by-tank part
+    with pytest.raises(ConfigError, match=r"^tank_hours must be at least 1, got 0$"):
+        RecedingHorizonPlanner(48, ref, tank_hours=0)
 
 
 def test_window_lp_stays_feasible_when_a_forecast_exceeds_the_device(zone1) -> None:  # type: ignore[no-untyped-def]
@@ -250,16 +253,19 @@ def test_cost_reference_by_hand() -> None:
 
 def test_lp_columns_and_rows_each_stand_for_one_thing(zone1) -> None:  # type: ignore[no-untyped-def]
     """The warm start maps the last optimum by what each column and row stands for: every key unique, one per
-    column and row, at the run's first hour (day 0, block 0, no metered hour) and later."""
+    column and row, at the run's first hour (day 0, block 0, no metered hour) and later, tank by tank and with the
+    tanks pooled past 12 hours (the pools' own columns and rows)."""
     _, district, ref = zone1
-    planner = RecedingHorizonPlanner(24 * 40, ref)
-    for i in range(3):
-        assert planner.plan(i, *_batteries(district, np.full((district.n_buildings, 2), 0.2), HOUR + i)) is not None
-        assert planner._basis is not None
-        (cols, rows), col_status, row_status = planner._basis
-        assert np.unique(cols).size == cols.size == col_status.size == planner._highs.getNumCol()
-        assert np.unique(rows).size == rows.size == row_status.size == planner._highs.getNumRow()
-        planner.record(float(i))
+    for tank_hours in (None, 12):
+        planner = RecedingHorizonPlanner(24 * 40, ref, tank_hours=tank_hours)
+        for i in range(3):
+            vb, idle = _batteries(district, np.full((district.n_buildings, 2), 0.2), HOUR + i)
+            assert planner.plan(i, vb, idle) is not None
+            assert planner._basis is not None
+            (cols, rows), col_status, row_status = planner._basis
+            assert np.unique(cols).size == cols.size == col_status.size == planner._highs.getNumCol()
+            assert np.unique(rows).size == rows.size == row_status.size == planner._highs.getNumRow()
+            planner.record(float(i))
 
 
 def test_a_district_without_tanks_plans_nothing(zone1) -> None:  # type: ignore[no-untyped-def]
