@@ -119,6 +119,15 @@ def test_an_lp_with_a_coefficient_that_is_not_finite_is_refused() -> None:
         rows.pass_model(quiet_highs(), np.full(cols.size, np.nan), lo, hi)
 
 
+def test_an_lp_highs_refuses_stops_with_its_status() -> None:
+    """A coefficient in a row the LP does not have: HiGHS refuses the model, and pass_model says so."""
+    rows, cols = _case(None, None, 1)
+    lo, hi = bounds(cols, np.array([10.0]))
+    rows.add(np.array([rows.n_rows + 3]), np.array([0]), 1.0)
+    with pytest.raises(NumericalError, match=r"^HiGHS refused the LP \(HighsStatus.kError\)$"):
+        rows.pass_model(quiet_highs(), np.zeros(cols.size), lo, hi)
+
+
 def test_pass_model_gives_highs_the_lp_of_highs_lp() -> None:
     """The arrays handed to HiGHS make the same LP as the ``HighsLp``: the same optimal solution, bit for bit."""
     import highspy

@@ -212,9 +212,11 @@ def test_window_with_pooled_tanks_matches_cvxpy(zone1: tuple[Any, CostReference]
     assert float(objective.value) == pytest.approx(float(problem.value) / N_RUN, rel=1e-5, abs=1e-8)
 
 
-def test_a_failing_lp_falls_back_to_the_filter(zone1: tuple[Any, CostReference]) -> None:
+@pytest.mark.parametrize("pooled", [False, True])
+def test_a_failing_lp_falls_back_to_the_filter(zone1: tuple[Any, CostReference], pooled: bool) -> None:
     """HiGHS stopped at once (an iteration limit of 0) every hour: the loop runs the fallback filter's requests,
-    and the district's load is the filter's own run's, hour for hour."""
+    and the district's load is the filter's own run's, hour for hour; the same with the batteries pooled (one
+    building a group), whose failed plan is not expanded."""
     district, ref = zone1
     hours = slice(4344, 4392)
     n = hours.stop - hours.start
@@ -232,7 +234,8 @@ def test_a_failing_lp_falls_back_to_the_filter(zone1: tuple[Any, CostReference])
     planner._highs = quiet_highs()  # the planner's solver, set up to stop before any iteration
     planner._highs.setOptionValue("simplex_iteration_limit", 0)
     fallback = FilterAggregator(layout, theta, None, np.random.default_rng(0), flexibility=True)
-    mpc = MpcAggregator(planner, fallback, 24, "oracle")
+    groups = np.arange(district.n_buildings) if pooled else None
+    mpc = MpcAggregator(planner, fallback, 24, "oracle", groups=groups)
     fallen = run(mpc)
     alone = run(FilterAggregator(layout, theta, None, np.random.default_rng(0), flexibility=True))
     assert planner.failures == n
