@@ -139,6 +139,27 @@ def test_learned_forecaster_has_no_leakage(tiny_weights: Path, tmp_path: Path, m
     assert np.isfinite(net[:, :13]).all() and np.isnan(net[:, 13:]).all()  # 12 model leads, then truncation
 
 
+def test_forecasts_do_not_depend_on_the_process_thread_count(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """torch's float32 sums depend on its thread count (3 threads against 1 move this district's forecasts by about
+    3e-5 kWh): the learned forecasts are made on a fixed count, and the caller's count is restored after."""
+    from helpers import tiny_folder
+    from tclflex.data import load_folder
+    from tclflex.forecast.learned import predict_all_hours
+
+    data = load_folder(tiny_folder(tmp_path / "district", 1, 3, 60, 181))  # 4,320 windows: two batches
+    before = torch.get_num_threads()
+    forecasts = []
+    try:
+        for threads in (1, 3):
+            monkeypatch.setenv("TCLFLEX_CACHE_DIR", str(tmp_path / f"cache{threads}"))
+            torch.set_num_threads(threads)
+            forecasts.append(predict_all_hours(data))
+            assert torch.get_num_threads() == threads
+    finally:
+        torch.set_num_threads(before)
+    np.testing.assert_array_equal(forecasts[0], forecasts[1])
+
+
 def test_weights_of_an_older_format_are_refused(tiny_weights: Path, tmp_path: Path) -> None:
     """Weights trained on format 2's interpolated weather features are not fed format 3's."""
     from tclflex.forecast.train import WEIGHTS_FORMAT

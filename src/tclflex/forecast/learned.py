@@ -40,9 +40,10 @@ CACHE_KIND = "forecasts"
 
 def _fingerprint(weights_dir: Path, data: DistrictData, stats: BuildingStats, boosted_dir: Path | None = None) -> str:
     from tclflex.forecast.boosted import MODEL_FILE
+    from tclflex.forecast.train import INFERENCE_THREADS
     from tclflex.forecast.weights import weight_files
 
-    digest = hashlib.sha256()
+    digest = hashlib.sha256(f"inference threads {INFERENCE_THREADS}".encode())  # forecasts made on that many
     for path in weight_files(weights_dir):
         if not path.is_file():
             raise ConfigError(f"{path}: no forecaster weights; run `tclflex forecast train` to make them")

@@ -344,17 +344,29 @@ def _evaluate_loss(
     return total / n if loss == "mse" else total / max(scored, 1)
 
 
+INFERENCE_THREADS = 2
+"""torch's threads for ``predict``, whatever the machine or the process set before: torch's float32 sums depend on
+how many threads share them (a zone's year of forecasts moves by up to 6e-4 kWh between 1 and 2 threads), so a
+fixed count makes the same weights give the same forecasts on every machine and in every process."""
+
+
 def predict(model: Any, w: dict[str, FloatArray], batch: int = 4096) -> FloatArray:
-    """(N, H, K) predictions in physical units."""
+    """(N, H, K) predictions in physical units, computed on ``INFERENCE_THREADS`` threads (the caller's thread
+    count is restored after)."""
     import torch
 
     model.eval()
     out = []
-    with torch.no_grad():
-        for start in range(0, len(w["last"]), batch):
-            idx = np.arange(start, min(len(w["last"]), start + batch))
-            wp, wf, bld, last, lags, _ = _model_inputs(w, idx)
-            out.append(model(wp, wf, bld, last, lags).numpy())
+    threads = torch.get_num_threads()
+    torch.set_num_threads(INFERENCE_THREADS)
+    try:
+        with torch.no_grad():
+            for start in range(0, len(w["last"]), batch):
+                idx = np.arange(start, min(len(w["last"]), start + batch))
+                wp, wf, bld, last, lags, _ = _model_inputs(w, idx)
+                out.append(model(wp, wf, bld, last, lags).numpy())
+    finally:
+        torch.set_num_threads(threads)
     pred = np.concatenate(out).astype(np.float64)
     return np.asarray(pred * w["target_std"][:, None, :] + w["target_mean"][:, None, :])
 
