@@ -216,7 +216,7 @@ class LocalBuildings:
         if flexibility:
             stored = self.soc * self.keep  # what each tank holds after this hour's loss, kWh_th
             cop_now = district.efficiency[t]  # the building's own device model (known to it)
-            room = np.minimum(cap - stored, np.maximum(district.max_supply_kwh[t] - district.thermal_load_kwh[t], 0.0))
+            room = np.minimum(cap - stored, np.maximum(district.headroom_kwh[t], 0.0))
             flex = np.where(
                 district.has_tank[:, :, None],
                 np.stack([room, np.minimum(stored, district.thermal_load_kwh[t])], -1) / cop_now[:, :, None],

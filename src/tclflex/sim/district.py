@@ -7,6 +7,7 @@ data given (SPEC.md): build the district from the protocol's data, never from a 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import TypeVar
 
@@ -64,10 +65,11 @@ class District:
     def name(self) -> str:
         return self.data.name
 
-    @property
+    @functools.cached_property
     def headroom_kwh(self) -> FloatArray:
-        """(H, B, 2) what each device can deliver beyond the hour's load: the most a tank can be charged."""
-        return self.max_supply_kwh - self.thermal_load_kwh
+        """(H, B, 2) what each device can deliver beyond the hour's load: the most a tank can be charged (computed
+        once, read-only)."""
+        return _frozen(self.max_supply_kwh - self.thermal_load_kwh)
 
     @property
     def n_tanks(self) -> NDArray[np.int64]:
