@@ -10,8 +10,11 @@ from tclflex.aggregator.mpc import CostReference, RecedingHorizonPlanner, pool_b
 from tclflex.baselines import rbc_actions
 from tclflex.control.problem import TrackingProblem
 from tclflex.core.errors import ConfigError
+from tclflex.core.types import FloatArray
 from tclflex.data import load_zone
+from tclflex.forecast import registry
 from tclflex.forecast.base import OracleForecaster, no_storage_net_kwh
+from tclflex.forecast.registry import register_model
 from tclflex.scheme import run_scheme, training_net_demand
 from tclflex.scheme.config import BuildingsConfig, RunConfig
 from tclflex.scheme.offline_es import training_district
@@ -161,7 +164,17 @@ def test_mpc_aggregator_in_closed_loop_beats_the_filter(zone1) -> None:  # type:
     assert mpc.lp_failures == 0 and mpc.lp_simplex_iterations > 0 and flex.lp_simplex_iterations == 0
 
 
-def test_mpc_configuration_errors(zone1) -> None:  # type: ignore[no-untyped-def]
+class _TwelveHours(OracleForecaster):
+    """The truth for leads 0..12 and nothing after (NaN), the horizon of the seq2seq models without a filler
+    (torch-free: mutmut's forked workers cannot run torch)."""
+
+    def net_demand_kwh(self, hour: int, horizon: int) -> FloatArray:
+        out = super().net_demand_kwh(hour, horizon)
+        out[:, 13:] = np.nan
+        return out
+
+
+def test_mpc_configuration_errors(zone1, monkeypatch: pytest.MonkeyPatch) -> None:  # type: ignore[no-untyped-def]
     data, district, _ = zone1
     with pytest.raises(ConfigError, match="aggregator"):
         RunConfig(aggregator="lp")
@@ -174,10 +187,12 @@ def test_mpc_configuration_errors(zone1) -> None:  # type: ignore[no-untyped-def
     training = training_net_demand(no_storage_net_kwh(data), data.month)
     with pytest.raises(ConfigError, match="training_data"):
         run_scheme(district, slice(0, 24), RunConfig(es_enabled=False, aggregator="mpc"), 0, training)
-    with pytest.raises(ConfigError, match=r"^the mpc aggregator needs 48 h of net-demand forecasts; seq2seq has "
-                       r"fewer \(use seq2seq\+yesterday or seq2seq\+weekly\)$"):  # fmt: skip
-        run_scheme(district, slice(100, 124), RunConfig(forecaster="seq2seq", es_enabled=False, aggregator="mpc"),
-                   0, training, training_data=data)  # fmt: skip
+    monkeypatch.setattr(registry, "_MODELS", dict(registry._MODELS))  # the registration ends with the test
+    register_model("twelve-hours", lambda data, full, spec: _TwelveHours(data))  # as seq2seq: NaN past lead 12
+    with pytest.raises(ConfigError, match=r"^the mpc aggregator needs 48 h of net-demand forecasts; twelve-hours "
+                       r"has fewer \(use seq2seq\+yesterday or seq2seq\+weekly\)$"):  # fmt: skip
+        run_scheme(district, slice(100, 124), RunConfig(forecaster="twelve-hours", es_enabled=False,
+                   aggregator="mpc"), 0, training, training_data=data)  # fmt: skip
     _, ref = district, zone1[2]
     planner = RecedingHorizonPlanner(48, ref)
     planner.record(1.0)
