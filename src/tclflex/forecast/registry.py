@@ -3,10 +3,11 @@ a model, what its total load is blended with, what fills the leads past its hori
 
 The models registered here: ``oracle``, ``persistence`` and ``yesterday`` (computed from the data), and the
 shipped learned models ``seq2seq`` (the paper's loss) and ``seq2seq-mape`` (fine-tuned on the MAPE, beyond the
-paper). A learned model may be blended with the shipped boosted trees (``gbm``) and filled past its 12 hours
-(``yesterday``: the same hour the day before; ``weekly``: the mean of the same hour a day and a week before, looked
-up in the full data). A configuration names a forecaster by its spec's name, ``model[+gbm][+filler]``
-(``seq2seq+gbm+weekly``). ``register_model`` adds a user's model.
+paper). A learned model may be blended with the shipped boosted trees (``gbm``), its district total at leads 1..12
+corrected (``district``: ``forecast.correction``, fitted on the full data's training months) and filled past its 12
+hours (``yesterday``: the same hour the day before; ``weekly``: the mean of the same hour a day and a week before,
+looked up in the full data). A configuration names a forecaster by its spec's name,
+``model[+gbm][+district][+filler]`` (``seq2seq+district+weekly``). ``register_model`` adds a user's model.
 """
 
 from __future__ import annotations
@@ -22,8 +23,10 @@ from tclflex.forecast.base import FORECASTERS, WEEKLY_LAGS_H, Forecaster, Lagged
 from tclflex.forecast.weights import SEQ2SEQ_MODELS
 
 Blend = Literal["", "gbm"]
+Correction = Literal["", "district"]
 Filler = Literal["", "yesterday", "weekly"]
 BLENDS: tuple[str, ...] = get_args(Blend)
+CORRECTIONS: tuple[str, ...] = get_args(Correction)
 FILLERS: tuple[str, ...] = get_args(Filler)
 
 ModelFactory = Callable[[DistrictData, DistrictData, "ForecasterSpec"], Forecaster]
@@ -53,6 +56,8 @@ class ForecasterSpec:
     Attributes:
         model: a registered model (``model_names()``).
         blend: ``gbm``: the model's total-load forecast averaged with the shipped boosted trees' (beyond the paper).
+        correction: ``district``: the district total at leads 1..12 corrected by ``forecast.correction`` (beyond
+            the paper).
         filler: what fills the net demand and loads past the model's horizon: ``yesterday`` or ``weekly``.
         weights: a learned model's weights folder (``tclflex forecast train --out``); empty: the shipped ones.
     """
@@ -61,28 +66,31 @@ class ForecasterSpec:
     blend: Blend = ""
     filler: Filler = ""
     weights: str = ""
+    correction: Correction = ""
 
     def __post_init__(self) -> None:
         if self.model not in _MODELS:
             raise ConfigError(f"forecasting model must be one of {', '.join(model_names())}; got {self.model!r}")
-        if self.blend not in BLENDS or self.filler not in FILLERS:
-            raise ConfigError(f"forecaster {self.name!r}: blend must be one of {BLENDS}, filler one of {FILLERS}")
-        if (self.blend or self.filler or self.weights) and not _MODELS[self.model].composable:
-            raise ConfigError(f"forecaster {self.name!r}: {self.model} takes no blend, filler or weights")
+        if self.blend not in BLENDS or self.filler not in FILLERS or self.correction not in CORRECTIONS:
+            raise ConfigError(f"forecaster {self.name!r}: blend must be one of {BLENDS}, correction one of "
+                              f"{CORRECTIONS}, filler one of {FILLERS}")  # fmt: skip
+        if (self.blend or self.correction or self.filler or self.weights) and not _MODELS[self.model].composable:
+            raise ConfigError(f"forecaster {self.name!r}: {self.model} takes no blend, correction, filler or weights")
 
     @property
     def name(self) -> str:
-        """``model[+gbm][+filler]``, as a configuration names it."""
-        return "+".join(p for p in (self.model, self.blend, self.filler) if p)
+        """``model[+gbm][+district][+filler]``, as a configuration names it."""
+        return "+".join(p for p in (self.model, self.blend, self.correction, self.filler) if p)
 
     @classmethod
     def parse(cls, name: str) -> ForecasterSpec:
-        """The spec a name stands for (``seq2seq-mape+gbm+weekly``)."""
+        """The spec a name stands for (``seq2seq-mape+gbm+district+weekly``)."""
         model, *options = name.split("+")
         blend = "gbm" if "gbm" in options else ""
-        filler = next((o for o in options if o != "gbm"), "")
+        correction = "district" if "district" in options else ""
+        filler = next((o for o in options if o not in ("gbm", "district")), "")
         known = model in _MODELS and blend in BLENDS and filler in FILLERS
-        spec = cls(model, blend, filler) if known else None  # type: ignore[arg-type]
+        spec = cls(model, blend, filler, correction=correction) if known else None  # type: ignore[arg-type]
         if spec is None or spec.name != name:  # unknown, or options repeated or misordered
             raise ConfigError(f"forecaster must be one of {', '.join(forecaster_names())}; got {name!r}")
         return spec
@@ -97,8 +105,8 @@ def forecaster_names() -> tuple[str, ...]:
     """Every forecaster name the closed loop accepts (each model with each blend and filler it takes)."""
     names: list[str] = []
     for model, entry in _MODELS.items():
-        options = [(b, f) for b in BLENDS for f in FILLERS] if entry.composable else [("", "")]
-        names += [ForecasterSpec(model, b, f).name for b, f in options]  # type: ignore[arg-type]
+        options = [(b, c, f) for b in BLENDS for c in CORRECTIONS for f in FILLERS] if entry.composable else []
+        names += [ForecasterSpec(model, b, f, correction=c).name for b, c, f in options or [("", "", "")]]  # type: ignore[arg-type]
     return tuple(names)
 
 
@@ -112,12 +120,32 @@ def make_forecaster(
     if weights:
         spec = dataclasses.replace(spec, weights=weights)
     full = full_data if full_data is not None else data
-    forecaster = _MODELS[spec.model].factory(data, full, spec)
+    factory = _MODELS[spec.model].factory
+    forecaster = factory(data, full, spec)
+    if spec.correction == "district":
+        from tclflex.forecast.correction import DistrictCorrected
+
+        on_full = forecaster if data is full else factory(full, full, spec)
+        forecaster = DistrictCorrected(forecaster, data, full, on_full, _training_months(spec, full))
     if spec.filler == "weekly":
         return LaggedBeyondHorizon(forecaster, data, full, WEEKLY_LAGS_H)
     if spec.filler == "yesterday":
         return YesterdayBeyondHorizon(forecaster, data)
     return forecaster
+
+
+def _training_months(spec: ForecasterSpec, full: DistrictData) -> tuple[int, ...]:
+    """The months a model was trained on: those its weights folder records for a learned model (the odd ones
+    for the shipped weights), the odd ones for a user's."""
+    from pathlib import Path
+
+    from tclflex.forecast.features import ODD_MONTHS
+    from tclflex.forecast.learned import check_trained_on
+    from tclflex.forecast.weights import shipped_weights_dir
+
+    if spec.model not in SEQ2SEQ_MODELS:
+        return ODD_MONTHS
+    return check_trained_on(Path(spec.weights) if spec.weights else shipped_weights_dir(spec.model), full)
 
 
 def _data_model(name: str) -> ModelFactory:

@@ -1,0 +1,134 @@
+"""The district correction of a model's near leads (forecast/correction.py): its inputs written out by hand, an error
+it must learn, what it reads, and the ``+district`` forecasters of the registry (torch-free: a stand-in model)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tclflex.core.errors import ConfigError
+from tclflex.core.types import FloatArray
+from tclflex.data import load_zone
+from tclflex.forecast import registry
+from tclflex.forecast.base import OracleForecaster, no_storage_net_kwh
+from tclflex.forecast.correction import (
+    MIN_FIT_ORIGINS,
+    N_FEATURES,
+    NEAR_LEADS,
+    DistrictCorrection,
+    district_features,
+    district_forecasts_kwh,
+)
+from tclflex.forecast.registry import ForecasterSpec, make_forecaster, register_model
+
+ODD = (1, 3, 5, 7, 9, 11)
+
+
+def _series(n_hours: int = 24 * 120, seed: int = 0) -> tuple[FloatArray, FloatArray, np.ndarray, np.ndarray]:
+    """A district's actual demand y (a daily shape and noise), forecasts F_t(k) = y_(t+k) + 4 + 0.5 (y_t -
+    y_(t-1)) (an error the correction's inputs explain exactly), the hour of day and a month of 30 days."""
+    rng = np.random.default_rng(seed)
+    hours = np.arange(n_hours)
+    y = 150 + 40 * np.sin(2 * np.pi * hours / 24) + rng.normal(0, 10, n_hours)
+    drift = 4 + 0.5 * (y - np.concatenate([y[:1], y[:-1]]))
+    lead_hours = np.clip(hours[:, None] + np.arange(NEAR_LEADS + 1)[None, :], 0, n_hours - 1)
+    forecast = y[lead_hours] + drift[:, None]
+    forecast[:, 0] = y  # lead 0 is the metered hour
+    return forecast, y, hours % 24, 1 + (hours // (24 * 30)) % 12
+
+
+def test_the_inputs_as_written_by_hand() -> None:
+    forecast, y, hour, _ = _series()
+    t, lead = 500, 5
+    error = [forecast[s - 1, 1] - y[s] for s in (t, t - 1, t - 2)]  # e_t, e_(t-1), e_(t-2)
+    hand = [forecast[t, 5], forecast[t, 4], forecast[t, 6], *error, y[t], y[t - 1], y[t + 5 - 24], y[t + 5 - 48]]
+    hand += [y[t + 5 - 168], *np.eye(24)[(t + 5) % 24]]
+    got = district_features(forecast, y, hour, np.array([t]), lead)
+    assert got.shape == (1, N_FEATURES)
+    np.testing.assert_array_equal(got[0], hand)
+    first = district_features(forecast, y, hour, np.array([0, 1]), NEAR_LEADS)  # hours before the start: hour 0
+    np.testing.assert_array_equal(first[:, 1:3], forecast[[0, 1]][:, [11, 12]])
+    np.testing.assert_array_equal(first[:, 3], [0.0, forecast[0, 1] - y[1]])
+    np.testing.assert_array_equal(first[:, 7:11], [[y[0]] * 4, [y[0]] * 4])
+
+
+def test_the_correction_learns_an_error_its_inputs_explain() -> None:
+    forecast, y, hour, month = _series()
+    correction = DistrictCorrection.fit(forecast, y, hour, month, ODD)
+    corrected = correction.corrected(forecast, y, hour)
+    np.testing.assert_array_equal(corrected[:, 0], y)  # lead 0 untouched
+    t = np.arange(200, 24 * 90)
+    for lead in range(1, NEAR_LEADS + 1):
+        raw = np.abs(forecast[t, lead] - y[t + lead]).mean()
+        fixed = np.abs(corrected[t, lead] - y[t + lead]).mean()
+        # the ridge penalty shrinks each hour's intercept of 4 kWh, fitted on 60 days, by 1/61: 0.066 kWh left
+        assert raw > 4 and fixed < 0.08, (lead, raw, fixed)
+
+
+def test_the_correction_reads_nothing_after_its_origin_and_fits_on_training_hours() -> None:
+    """Nothing after an origin moves its corrected forecasts; lead 1's weights are the ridge solution over the
+    origins t where t and t + 1 are training-month hours, solved here on its own."""
+    forecast, y, hour, month = _series()
+    correction = DistrictCorrection.fit(forecast, y, hour, month, ODD)
+    s = 1000
+    later_y, later_f = y.copy(), forecast.copy()
+    later_y[s + 1 :] += 50.0
+    later_f[s + 1 :] -= 30.0
+    a = correction.corrected(forecast, y, hour)
+    b = correction.corrected(later_f, later_y, hour)
+    np.testing.assert_array_equal(a[: s + 1], b[: s + 1])
+    assert not np.array_equal(a[s + 1 :], b[s + 1 :])
+    only_training = np.isin(month, ODD)
+    origins = np.flatnonzero(only_training[:-1] & only_training[1:])
+    x = district_features(forecast, y, hour, origins, 1)
+    expected = np.linalg.solve(x.T @ x + np.eye(N_FEATURES), x.T @ y[origins + 1])
+    np.testing.assert_allclose(correction.weights_by_lead[0], expected, rtol=1e-12, atol=1e-12)
+
+
+def test_too_few_training_hours_are_refused() -> None:
+    forecast, y, hour, _ = _series(n_hours=24 * 30)
+    short = np.where(np.arange(y.size) < MIN_FIT_ORIGINS + 5, 1, 2)
+    with pytest.raises(ConfigError, match=rf"^the district correction needs at least {MIN_FIT_ORIGINS} training-month"):
+        DistrictCorrection.fit(forecast, y, hour, short, (1,))
+
+
+class _Biased(OracleForecaster):
+    """The truth plus 5 kWh a building at leads 1..12 and NaN after (a learned model's horizon)."""
+
+    def net_demand_kwh(self, hour: int, horizon: int) -> FloatArray:
+        out = super().net_demand_kwh(hour, horizon)
+        out[:, 1:13] += 5.0
+        out[:, 13:] = np.nan
+        return out
+
+
+def test_the_district_forecasters_of_the_registry(monkeypatch: pytest.MonkeyPatch) -> None:
+    assert ForecasterSpec.parse("seq2seq+gbm+district+weekly") == ForecasterSpec(
+        "seq2seq", "gbm", "weekly", correction="district"
+    )
+    assert "seq2seq+district+weekly" in registry.FORECASTER_NAMES
+    for bad in ("seq2seq+weekly+district", "seq2seq+district+district", "persistence+district", "oracle+district"):
+        with pytest.raises(ConfigError, match="forecaster"):
+            ForecasterSpec.parse(bad)
+    monkeypatch.setattr(registry, "_MODELS", dict(registry._MODELS))  # the registration ends with the test
+    register_model("biased", lambda data, full, spec: _Biased(data), composable=True)
+    full = load_zone(3)
+    district = full.take_hours(np.flatnonzero(full.month % 2 == 0))  # the test split's even months
+    plain = make_forecaster("biased+weekly", district, full)
+    fixed = make_forecaster("biased+district+weekly", district, full)
+    truth = no_storage_net_kwh(district).sum(axis=1)
+    t = np.arange(200, district.n_hours - 40)
+    raw_f = district_forecasts_kwh(plain, district.n_hours)
+    new_f = district_forecasts_kwh(fixed, district.n_hours)
+    for lead in (1, 6, 12):
+        raw = np.abs(raw_f[t, lead] - truth[t + lead]).mean()
+        new = np.abs(new_f[t, lead] - truth[t + lead]).mean()
+        assert raw == pytest.approx(5.0 * district.n_buildings) and new < 0.2 * raw, (lead, raw, new)
+    hour = 700
+    a, b = plain.net_demand_kwh(hour, 36), fixed.net_demand_kwh(hour, 36)
+    np.testing.assert_array_equal(a[:, 0], b[:, 0])  # lead 0, the metered hour
+    np.testing.assert_array_equal(a[:, 13:], b[:, 13:])  # the filler's leads
+    share = b[:, 1:13] - a[:, 1:13]
+    np.testing.assert_allclose(share, np.broadcast_to(share[:1], share.shape), rtol=0, atol=1e-9)  # equal shares
+    np.testing.assert_array_equal(plain.thermal_loads_kwh(hour, 12), fixed.thermal_loads_kwh(hour, 12))
+    np.testing.assert_array_equal(plain.outdoor_temperature_c(hour, 12), fixed.outdoor_temperature_c(hour, 12))
