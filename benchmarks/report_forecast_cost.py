@@ -13,8 +13,9 @@ Runs ``configs/mpc_weekly.toml`` (the receding-horizon LP over 36 h) once per zo
 
 The three variants are forecasters of this script, registered by name (``tclflex.forecast.registry.register_model``),
 the way a user adds one. Prints each run's score and the zones' means. ``--errors``: instead, the district
-forecast's bias and mean absolute error by lead (odd and even months) and, per lead 1-12, the least-squares blend
-of the seq2seq with persistence fitted on the odd months, with its error on the even ones.
+forecast's bias and mean absolute error by lead (odd and even months), of ``seq2seq+weekly`` and of
+``seq2seq+district+weekly`` (its district total at leads 1-12 corrected), and, per lead 1-12, the least-squares
+blend of the seq2seq with persistence fitted on the odd months, with its error on the even ones.
 """
 
 from __future__ import annotations
@@ -106,31 +107,34 @@ def _debiased(data: DistrictData, full: DistrictData, spec: ForecasterSpec) -> F
 
 def _errors(zone: int) -> None:
     from tclflex.data import load_zone
+    from tclflex.forecast.registry import make_forecaster
 
     data = load_zone(zone)
-    seq2seq = Seq2SeqForecaster(data, data)
-    weekly = LaggedBeyondHorizon(seq2seq, data, data, WEEKLY_LAGS_H)
     actual = no_storage_net_kwh(data).sum(axis=1)
     horizon = 36
     origins = np.arange(24, data.n_hours - horizon)
-    forecast = np.stack([weekly.net_demand_kwh(int(t), horizon).sum(axis=0) for t in origins])
     target = np.stack([actual[t : t + horizon] for t in origins])
-    error = forecast - target
     odd = data.month[origins] % 2 == 1
     leads = [1, 2, 4, 8, 12, 13, 18, 24, 35]
     print(f"zone {zone}: the district's mean no-storage load {actual.mean():.1f} kWh")
-    for name, months in (("odd", odd), ("even", ~odd)):
-        bias, mae = error[months].mean(axis=0), np.abs(error[months]).mean(axis=0)
-        print(f"  {name} months, leads {leads}: bias {np.round(bias[leads], 1).tolist()} kWh, "
-              f"MAE {np.round(mae[leads], 1).tolist()} kWh")  # fmt: skip
-    persistence = np.repeat(actual[origins][:, None], NEAR_H, axis=1)
-    blends = []
-    for lead in range(1, NEAR_H):
-        x = np.stack([forecast[:, lead], persistence[:, lead]], axis=1)
-        w = np.linalg.lstsq(x[odd], target[odd, lead], rcond=None)[0]
-        mae = np.abs(x[~odd] @ w - target[~odd, lead]).mean()
-        blends.append(f"{lead}: {w[0]:.2f}/{w[1]:.2f} -> {mae:.1f}")
-    print(f"  seq2seq/persistence weights per lead (odd months) -> even months' MAE [kWh]: {'; '.join(blends)}")
+    for name in ("seq2seq+weekly", "seq2seq+district+weekly"):
+        forecaster = make_forecaster(name, data, data)
+        forecast = np.stack([forecaster.net_demand_kwh(int(t), horizon).sum(axis=0) for t in origins])
+        error = forecast - target
+        for months_name, months in (("odd", odd), ("even", ~odd)):
+            bias, mae = error[months].mean(axis=0), np.abs(error[months]).mean(axis=0)
+            print(f"  {name}, {months_name} months, leads {leads}: bias {np.round(bias[leads], 1).tolist()} kWh, "
+                  f"MAE {np.round(mae[leads], 1).tolist()} kWh; leads 1-12 {mae[1:NEAR_H].mean():.2f}")  # fmt: skip
+        if name != "seq2seq+weekly":
+            continue
+        persistence = np.repeat(actual[origins][:, None], NEAR_H, axis=1)
+        blends = []
+        for lead in range(1, NEAR_H):
+            x = np.stack([forecast[:, lead], persistence[:, lead]], axis=1)
+            w = np.linalg.lstsq(x[odd], target[odd, lead], rcond=None)[0]
+            mae = np.abs(x[~odd] @ w - target[~odd, lead]).mean()
+            blends.append(f"{lead}: {w[0]:.2f}/{w[1]:.2f} -> {mae:.1f}")
+        print(f"  seq2seq/persistence weights per lead (odd months) -> even months' MAE [kWh]: {'; '.join(blends)}")
 
 
 def main() -> None:

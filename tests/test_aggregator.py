@@ -214,7 +214,10 @@ def test_shipped_configurations_load() -> None:
     from tclflex.app.reproduce import default_methods
 
     rows = {m.name: m.config for m in default_methods(quick=True)}
-    assert rows["mpc_seq2seq_weekly"] == weekly  # the report's best row is the file's configuration
+    assert rows["mpc_seq2seq_weekly"] == weekly  # the report's rows are the files' configurations
+    assert (
+        rows["mpc_seq2seq_district"] == configs["mpc_district"] == weekly.replace(forecaster="seq2seq+district+weekly")
+    )
     assert rows["ours_seq2seq"] == configs["paper"] == RunConfig(forecaster="seq2seq")  # the paper's defaults
     assert rows["ours_oracle"] == RunConfig()
     assert rows["flex_no_es_seq2seq_yday"] == RunConfig(

@@ -74,6 +74,7 @@ def test_quick_report_numbers_match_csv(quick: tuple[Path, subprocess.CompletedP
         "flex_no_es_seq2seq_yday",
         "mpc_oracle",
         "mpc_seq2seq_weekly",
+        "mpc_seq2seq_district",
         "ppo",
     }
     for r in rows:
@@ -86,7 +87,7 @@ def test_quick_report_numbers_match_csv(quick: tuple[Path, subprocess.CompletedP
     assert by["ours_oracle"]["score"] < 90 and all(p["hours"] == 336 for p in results["passes"])
     assert by["perfect_foresight"]["score"] < by["ours_oracle"]["score"]  # the bound is below every controller
     assert by["perfect_foresight"]["score"] < by["mpc_oracle"]["score"] < by["ours_oracle"]["score"]
-    assert by["mpc_seq2seq_weekly"]["score"] < by["ours_seq2seq"]["score"]
+    assert max(by["mpc_seq2seq_weekly"]["score"], by["mpc_seq2seq_district"]["score"]) < by["ours_seq2seq"]["score"]
     # seed 0's trace is the replay of its actions: its district load scores what the pass scored
     from tclflex.app.files import read_trace
 

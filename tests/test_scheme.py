@@ -188,19 +188,20 @@ def test_hindsight_replays_the_day_as_it_happened(zone1: District) -> None:
 
 
 def test_tclflex_run_without_a_configuration_runs_the_best_one(tmp_path: Path) -> None:
-    """No --config: mpc_weekly (the receding-horizon LP with the learned seq2seq+weekly forecasts), written as the
-    run's resolved configuration; --config paper: the paper's scheme as published. --help names both."""
+    """No --config: mpc_district (the receding-horizon LP with the learned seq2seq+district+weekly forecasts),
+    written as the run's resolved configuration; --config paper: the paper's scheme as published. --help names both."""
     from tclflex.app.cli import main
     from tclflex.scheme.config import load_config
 
-    for extra, name in (([], "mpc_weekly"), (["--config", "paper"], "paper")):
+    for extra, name in (([], "mpc_district"), (["--config", "paper"], "paper")):
         out = tmp_path / name
         assert (
             main(["run", "--zone", "1", "--seeds", "1", "--hours", "4344:4368", "--out", str(out), "-q", *extra]) == 0
         )
         written = json.loads((out / "config.json").read_text())["config"]
         assert written == json.loads(json.dumps(load_config(name).to_dict()))
-    assert load_config("mpc_weekly").aggregator == "mpc" and load_config("mpc_weekly").forecaster == "seq2seq+weekly"
+    best = load_config("mpc_district")
+    assert best.aggregator == "mpc" and best.forecaster == "seq2seq+district+weekly"
     assert load_config("paper").aggregator == "filter" and load_config("paper").es_enabled
     text = run_cli("run", "--help").stdout
-    assert "Without --config: mpc_weekly" in " ".join(text.split()) and "--config paper" in text
+    assert "Without --config: mpc_district" in " ".join(text.split()) and "--config paper" in text

@@ -37,9 +37,10 @@ TARGET_LABELS = {
 }
 MONTHS = ("Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec")
 OURS = ("ours_seq2seq", "ours_oracle", "ours_flex_seq2seq", "ours_flex_oracle", "flex_no_es_seq2seq",
-        "flex_no_es_oracle", "flex_no_es_seq2seq_yday", "mpc_oracle", "mpc_seq2seq_weekly")  # fmt: skip
-FIGURE_4 = ("perfect_foresight", "ours_seq2seq", "ours_flex_seq2seq", "flex_no_es_seq2seq", "mpc_seq2seq_weekly")
-NET_LOAD = ("perfect_foresight", "ours_seq2seq", "mpc_seq2seq_weekly")  # beside no storage and the RBC
+        "flex_no_es_oracle", "flex_no_es_seq2seq_yday", "mpc_oracle", "mpc_seq2seq_weekly",
+        "mpc_seq2seq_district")  # fmt: skip
+FIGURE_4 = ("perfect_foresight", "ours_seq2seq", "ours_flex_seq2seq", "flex_no_es_seq2seq", "mpc_seq2seq_district")
+NET_LOAD = ("perfect_foresight", "ours_seq2seq", "mpc_seq2seq_district")  # beside no storage and the RBC
 LEARNING = ("ours_seq2seq", "ours_flex_seq2seq", "flex_no_es_seq2seq")
 
 

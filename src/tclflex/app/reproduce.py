@@ -98,7 +98,8 @@ def default_methods(quick: bool, weights: str = "") -> tuple[Method, ...]:
 
     rl = RLConfig(ppo=PPOConfig(n_steps=96, batch_size=32, n_epochs=2)) if quick else RLConfig()
     paper, flexibility = load_config("paper"), load_config("flexibility")
-    flex_no_es, mpc_weekly = load_config("flexibility_no_es"), load_config("mpc_weekly")  # the best online one
+    flex_no_es, mpc_weekly = load_config("flexibility_no_es"), load_config("mpc_weekly")
+    mpc_district = load_config("mpc_district")  # the best online one
     methods = [
         Method("perfect_foresight", "Perfect foresight (LP bound)", "oracle"),
         Method("no_storage", "No storage", "none"),
@@ -146,6 +147,12 @@ def default_methods(quick: bool, weights: str = "") -> tuple[Method, ...]:
             "Receding-horizon LP aggregator, 36 h (learned forecasts, weekly beyond 12 h)",
             "scheme",
             mpc_weekly,
+        ),
+        Method(
+            "mpc_seq2seq_district",
+            "Receding-horizon LP aggregator, 36 h (learned forecasts, district-corrected, weekly beyond 12 h)",
+            "scheme",
+            mpc_district,
         ),
         Method("ppo", "PPO", "ppo", rl),
     ]

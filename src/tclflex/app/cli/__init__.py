@@ -26,7 +26,7 @@ __all__ = ["build_parser", "configure_logging", "console_main", "main"]
 EXAMPLES: dict[str, str] = {
     "evaluate": "tclflex evaluate --zone all --policy rbc --protocol test-split",
     "oracle": "tclflex oracle --zone 1 --hours 0:336 --out results/oracle",
-    "run": "tclflex run --config mpc_weekly --zone 1 --seeds 1 --out results/mpc",
+    "run": "tclflex run --config mpc_district --zone 1 --seeds 1 --out results/mpc",
     "baseline": "tclflex baseline ppo --zone 1 --seeds 1 --hours 0:336",
     "forecast train": "tclflex forecast train --out weights --max-minutes 10",
     "forecast ensemble": "tclflex forecast ensemble weights/a weights/b --out weights/ensemble",

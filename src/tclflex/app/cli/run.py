@@ -16,7 +16,7 @@ from tclflex.scheme.config import AGGREGATORS, named_configs
 
 #: What ``tclflex run`` runs without ``--config``: the best online configuration measured (docs/results.md), the
 #: receding-horizon LP aggregator with the learned forecasters (a user has no oracle).
-DEFAULT_CONFIG = "mpc_weekly"
+DEFAULT_CONFIG = "mpc_district"
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -57,7 +57,8 @@ def add_parsers(sub: Any) -> None:
         f"configuration measured, {DEFAULT_CONFIG}; --config paper: the paper's scheme)",
         description="Run an aggregator and the building controllers (tracking QP, parameter learning) online over "
         f"one pass, for each seed. Without --config: {DEFAULT_CONFIG}, the best online configuration measured (the "
-        "receding-horizon LP aggregator over 36 h with the learned seq2seq+weekly forecasts). --config paper: the "
+        "receding-horizon LP aggregator over 36 h with the learned seq2seq+district+weekly forecasts). --config "
+        "paper: the "
         "paper's scheme as published (the filter and apportioning trained by the evolution strategy, seq2seq "
         "forecasts).",
     )
