@@ -4,9 +4,10 @@
 
 The paper's configuration (ES on, kappa learned from a perturbed start), oracle forecasts, full year. Prints
 the seconds of one pass and their split (simulator, forecasts, QPs, aggregator, parameter learning), then the
-wall time of 4 zones x 5 seeds run in one worker process per core. ``--mpc``: instead, one full-year pass of
-zone 1 with the receding-horizon LP aggregator (configs/mpc_weekly.toml with oracle forecasts), its hourly LPs
-warm-started (the default) and from scratch, side by side.
+wall time of 4 zones x 5 seeds run in one worker process per core. ``--mpc``: instead, full-year passes of zone 1
+side by side with learned forecasts: the paper's scheme (configs/paper.toml), the best controller
+(configs/mpc_district.toml), configs/mpc_weekly.toml (the same without the district correction) and it tank by
+tank; ``--cold`` adds its hourly LPs from scratch.
 """
 
 from __future__ import annotations
@@ -52,11 +53,13 @@ def main() -> None:
 
 def _mpc(cold: bool) -> None:
     folder = Path(__file__).parent.parent / "configs"
-    paper, best = load_config(folder / "paper.toml"), load_config(folder / "mpc_weekly.toml")
-    runs = [("the paper's scheme (paper.toml)", paper), ("the best controller (mpc_weekly.toml)", best),
-            ("mpc_weekly tank by tank over 36 h (mpc_tank_hours = 0)", best.replace(mpc_tank_hours=0))]  # fmt: skip
+    paper, best = load_config(folder / "paper.toml"), load_config(folder / "mpc_district.toml")
+    weekly = load_config(folder / "mpc_weekly.toml")
+    runs = [("the paper's scheme (paper.toml)", paper), ("the best controller (mpc_district.toml)", best),
+            ("mpc_weekly.toml (no district correction)", weekly),
+            ("mpc_weekly tank by tank over 36 h (mpc_tank_hours = 0)", weekly.replace(mpc_tank_hours=0))]  # fmt: skip
     if cold:
-        runs.append(("mpc_weekly, LPs from scratch (mpc_warm_start = false)", best.replace(mpc_warm_start=False)))
+        runs.append(("mpc_weekly, LPs from scratch (mpc_warm_start = false)", weekly.replace(mpc_warm_start=False)))
     job = jobs_for(["1"], ["full-year"], 1, None)[0]
     seconds = []
     for name, config in runs:
