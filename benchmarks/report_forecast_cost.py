@@ -6,6 +6,8 @@ Runs ``configs/mpc_weekly.toml`` (the receding-horizon LP over 36 h) once per zo
 
 - ``seq2seq+weekly``: as shipped (leads 1-12 the seq2seq models, 13-36 the mean of a day and a week before);
 - ``near-oracle``: the actual no-storage demand at leads 0-12, the weekly filler past them;
+- ``near-net-oracle`` / ``near-thermal-oracle``: only the net demand (what the LP plans on) or only the thermal
+  loads (what the buildings' QPs read) exact at leads 0-12, the rest (and the temperature) as shipped;
 - ``far-oracle``: the seq2seq models at leads 1-12, the actual demand past them;
 - ``debiased``: ``seq2seq+weekly`` with each building's leads 1-12 less their mean error over the training (odd)
   months;
@@ -97,6 +99,32 @@ def _near_oracle(data: DistrictData, full: DistrictData, spec: ForecasterSpec) -
     return Spliced(OracleForecaster(data), weekly)
 
 
+class _Parts:
+    """``net``'s net demand, ``thermal``'s loads, ``shipped``'s outdoor temperature."""
+
+    def __init__(self, net: Forecaster, thermal: Forecaster, shipped: Forecaster) -> None:
+        self.net, self.thermal, self.shipped = net, thermal, shipped
+
+    def net_demand_kwh(self, hour: int, horizon: int) -> np.ndarray:
+        return np.asarray(self.net.net_demand_kwh(hour, horizon))
+
+    def thermal_loads_kwh(self, hour: int, horizon: int) -> np.ndarray:
+        return np.asarray(self.thermal.thermal_loads_kwh(hour, horizon))
+
+    def outdoor_temperature_c(self, hour: int, horizon: int) -> np.ndarray:
+        return np.asarray(self.shipped.outdoor_temperature_c(hour, horizon))
+
+
+def _near_net_oracle(data: DistrictData, full: DistrictData, spec: ForecasterSpec) -> Forecaster:
+    weekly = LaggedBeyondHorizon(Seq2SeqForecaster(data, full), data, full, WEEKLY_LAGS_H)
+    return _Parts(Spliced(OracleForecaster(data), weekly), weekly, weekly)
+
+
+def _near_thermal_oracle(data: DistrictData, full: DistrictData, spec: ForecasterSpec) -> Forecaster:
+    weekly = LaggedBeyondHorizon(Seq2SeqForecaster(data, full), data, full, WEEKLY_LAGS_H)
+    return _Parts(weekly, Spliced(OracleForecaster(data), weekly), weekly)
+
+
 def _far_oracle(data: DistrictData, full: DistrictData, spec: ForecasterSpec) -> Forecaster:
     return Spliced(Seq2SeqForecaster(data, full), OracleForecaster(data))
 
@@ -150,6 +178,8 @@ def main() -> None:
             _errors(int(zone))
         return
     register_model("near-oracle", _near_oracle)
+    register_model("near-net-oracle", _near_net_oracle)
+    register_model("near-thermal-oracle", _near_thermal_oracle)
     register_model("far-oracle", _far_oracle)
     register_model("debiased", _debiased)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()

@@ -132,3 +132,19 @@ def test_the_district_forecasters_of_the_registry(monkeypatch: pytest.MonkeyPatc
     np.testing.assert_allclose(share, np.broadcast_to(share[:1], share.shape), rtol=0, atol=1e-9)  # equal shares
     np.testing.assert_array_equal(plain.thermal_loads_kwh(hour, 12), fixed.thermal_loads_kwh(hour, 12))
     np.testing.assert_array_equal(plain.outdoor_temperature_c(hour, 12), fixed.outdoor_temperature_c(hour, 12))
+
+
+def test_a_district_too_short_for_the_fit_is_forecast_without_it(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Four days of a training month: a warning, and the model's forecasts as they are."""
+    monkeypatch.setattr(registry, "_MODELS", dict(registry._MODELS))
+    register_model("biased", lambda data, full, spec: _Biased(data), composable=True)
+    full = load_zone(1)
+    short = full.take_hours(np.arange(24 * 9, 24 * 13))  # 10-13 January
+    with caplog.at_level("WARNING", logger="tclflex.forecast.correction"):
+        fixed = make_forecaster("biased+district", short)
+    assert f"needs at least {MIN_FIT_ORIGINS} training-month hours" in caplog.text
+    assert "forecasting without the district correction" in caplog.text
+    plain = make_forecaster("biased", short)
+    np.testing.assert_array_equal(fixed.net_demand_kwh(10, 13), plain.net_demand_kwh(10, 13))

@@ -19,6 +19,7 @@ temperature are the model's.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -28,6 +29,8 @@ from tclflex.core.errors import ConfigError
 from tclflex.core.types import FloatArray, IntArray
 from tclflex.data import DistrictData
 from tclflex.forecast.base import Forecaster, no_storage_net_kwh, window
+
+log = logging.getLogger(__name__)
 
 NEAR_LEADS = 12  #: the leads corrected, 1..12 (the learned models' horizon)
 RIDGE = 1.0  #: the ridge penalty on the weights (the features are in kWh, so it barely shrinks them)
@@ -114,7 +117,8 @@ class DistrictCorrected:
     """``inner``'s forecasts with the district total at leads 1..12 corrected (the module docstring).
 
     ``on_full`` is the same model over ``full`` (the data the district was taken from), where the correction is
-    fitted on ``train_months`` and computed at every hour; the district's hours read it at their source hours."""
+    fitted on ``train_months`` and computed at every hour; the district's hours read it at their source hours. Where
+    the full data has too few training-month hours for the fit, a warning says so and the forecasts are ``inner``'s."""
 
     def __init__(
         self,
@@ -128,9 +132,17 @@ class DistrictCorrected:
         forecast = district_forecasts_kwh(on_full, full.n_hours)
         actual = no_storage_net_kwh(full).sum(axis=1)
         hour_of_day = np.asarray(full.hour, dtype=np.int64) % 24
-        self.correction = DistrictCorrection.fit(forecast, actual, hour_of_day, full.month, train_months)
+        self._share_kwh = np.zeros((data.n_hours, NEAR_LEADS + 1))  # (H, 13), lead 0 stays 0
+        try:
+            self.correction: DistrictCorrection | None = DistrictCorrection.fit(
+                forecast, actual, hour_of_day, full.month, train_months
+            )
+        except ConfigError as error:
+            log.warning(f"{full.name}: {error}; forecasting without the district correction")
+            self.correction = None
+            return
         change = self.correction.corrected(forecast, actual, hour_of_day) - forecast  # (H_full, 13)
-        self._share_kwh = change[data.hours_in_source] / data.n_buildings  # (H, 13), lead 0 is 0
+        self._share_kwh = change[data.hours_in_source] / data.n_buildings
 
     def net_demand_kwh(self, hour: int, horizon: int) -> FloatArray:
         out = np.array(self.inner.net_demand_kwh(hour, horizon))
