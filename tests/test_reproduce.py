@@ -101,7 +101,7 @@ def test_rerun_reuses_passes(quick: tuple[Path, subprocess.CompletedProcess[str]
     (out / "figures" / "learning_of_a_method_no_longer_run.png").write_bytes(b"stale")
     again = _reproduce(out)
     assert again.returncode == 0, again.stderr
-    assert again.stderr.count("1 of 1 passes already done") == 10  # every learning method of the quick plan
+    assert again.stderr.count("1 of 1 passes already done") == 11  # every learning method of the quick plan
     assert "1 of 1 LPs already solved" in again.stderr
     md = (out / "report.md").read_text()
     drawn = {Path(x).name for x in re.findall(r"\(figures/([^)]+)\)", md)}
