@@ -48,18 +48,25 @@ def districts(tmp_path_factory: pytest.TempPathFactory) -> tuple[District, Distr
         max_supply_kwh=original.nominal_power_kw[None] * rebuilt.efficiency,
     )
     assert not np.array_equal(changed.thermal_load_kwh[T + 1 :], original.thermal_load_kwh[T + 1 :])
-    # The learned forecasts of both districts, made back to back before any loop runs and cached for the runs,
-    # after a first inference that is thrown away. On the CI machine a district's learned forecasts made before a
-    # closed loop had run in the process once differed (by about 1e-6) from those made after, which the loop read
-    # as a difference between the districts; not reproduced on the development machine, cause not found.
-    forecasters = sorted({f for _, f in CASES})
+    return original, changed
+
+
+@pytest.fixture(scope="module")
+def learned_forecasts(districts: tuple[District, District]) -> None:
+    """The learned forecasts of both districts, made back to back and cached for the runs, after a first inference
+    that is thrown away. On the CI machine a district's learned forecasts made before a closed loop had run in the
+    process once differed (by about 1e-6) from those made after, which the loop read as a difference between the
+    districts (one district's were made in one test, the other's in the next); not reproduced on the development
+    machine, cause not found. Only the learned cases ask for it: the others stay free of torch (mutmut's forked
+    workers hang in torch once their parent has used it)."""
+    original, changed = districts
+    forecasters = sorted({f for _, f in CASES if f.startswith("seq2seq")})
     for forecaster in forecasters:
         make_forecaster(forecaster, original.data, original.data)
     clear_cache()
     for forecaster in forecasters:
         for district in (original, changed):
             make_forecaster(forecaster, district.data, district.data)
-    return original, changed
 
 
 def _run(district: District, config_name: str, forecaster: str) -> tuple[np.ndarray, np.ndarray]:
@@ -85,8 +92,10 @@ CASES = [
 
 @pytest.mark.parametrize(("config_name", "forecaster"), CASES)
 def test_nothing_after_t_changes_the_loop_up_to_t(
-    districts: tuple[District, District], config_name: str, forecaster: str
+    districts: tuple[District, District], config_name: str, forecaster: str, request: pytest.FixtureRequest
 ) -> None:
+    if forecaster.startswith("seq2seq"):
+        request.getfixturevalue("learned_forecasts")
     original, changed = districts
     actions_a, net_a = _run(original, config_name, forecaster)
     actions_b, net_b = _run(changed, config_name, forecaster)
