@@ -15,6 +15,7 @@ from tclflex.forecast.correction import (
     MIN_FIT_ORIGINS,
     N_FEATURES,
     NEAR_LEADS,
+    DistrictCorrected,
     DistrictCorrection,
     district_features,
     district_forecasts_kwh,
@@ -46,6 +47,12 @@ def test_the_inputs_as_written_by_hand() -> None:
     got = district_features(forecast, y, hour, np.array([t]), lead)
     assert got.shape == (1, N_FEATURES)
     np.testing.assert_array_equal(got[0], hand)
+    lead_one = district_features(forecast, y, hour, np.array([t]), 1)[0]
+    np.testing.assert_array_equal(lead_one[:3], [forecast[t, 1], forecast[t, 1], forecast[t, 2]])  # no lead 0
+    last = y.size - 1  # the last origin reads its own hour, and the one-hot the last hour of the data
+    end = district_features(forecast, y, hour, np.array([last]), 3)[0]
+    np.testing.assert_array_equal(end[[3, 6, 7]], [forecast[last - 1, 1] - y[last], y[last], y[last - 1]])
+    np.testing.assert_array_equal(end[11:], np.eye(24)[hour[last]])
     first = district_features(forecast, y, hour, np.array([0, 1]), NEAR_LEADS)  # hours before the start: hour 0
     np.testing.assert_array_equal(first[:, 1:3], forecast[[0, 1]][:, [11, 12]])
     np.testing.assert_array_equal(first[:, 3], [0.0, forecast[0, 1] - y[1]])
@@ -87,9 +94,11 @@ def test_the_correction_reads_nothing_after_its_origin_and_fits_on_training_hour
 
 def test_too_few_training_hours_are_refused() -> None:
     forecast, y, hour, _ = _series(n_hours=24 * 30)
-    short = np.where(np.arange(y.size) < MIN_FIT_ORIGINS + 5, 1, 2)
+    short = np.where(np.arange(y.size) < MIN_FIT_ORIGINS + NEAR_LEADS - 1, 1, 2)  # lead 12: one origin too few
     with pytest.raises(ConfigError, match=rf"^the district correction needs at least {MIN_FIT_ORIGINS} training-month"):
         DistrictCorrection.fit(forecast, y, hour, short, (1,))
+    enough = np.where(np.arange(y.size) < MIN_FIT_ORIGINS + NEAR_LEADS, 1, 2)  # lead 12: just enough
+    assert DistrictCorrection.fit(forecast, y, hour, enough, (1,)).weights_by_lead.shape == (NEAR_LEADS, N_FEATURES)
 
 
 class _Biased(OracleForecaster):
@@ -120,6 +129,7 @@ def test_the_district_forecasters_of_the_registry(monkeypatch: pytest.MonkeyPatc
     t = np.arange(200, district.n_hours - 40)
     raw_f = district_forecasts_kwh(plain, district.n_hours)
     new_f = district_forecasts_kwh(fixed, district.n_hours)
+    assert raw_f.shape == new_f.shape == (district.n_hours, NEAR_LEADS + 1)  # leads 0..12
     for lead in (1, 6, 12):
         raw = np.abs(raw_f[t, lead] - truth[t + lead]).mean()
         new = np.abs(new_f[t, lead] - truth[t + lead]).mean()
@@ -146,5 +156,6 @@ def test_a_district_too_short_for_the_fit_is_forecast_without_it(
         fixed = make_forecaster("biased+district", short)
     assert f"needs at least {MIN_FIT_ORIGINS} training-month hours" in caplog.text
     assert "forecasting without the district correction" in caplog.text
+    assert isinstance(fixed, DistrictCorrected) and fixed.correction is None
     plain = make_forecaster("biased", short)
     np.testing.assert_array_equal(fixed.net_demand_kwh(10, 13), plain.net_demand_kwh(10, 13))

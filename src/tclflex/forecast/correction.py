@@ -100,7 +100,7 @@ class DistrictCorrection:
 
     def corrected(self, forecast_kwh: FloatArray, actual_kwh: FloatArray, hour_of_day: IntArray) -> FloatArray:
         """(H, 13) the corrected district forecasts made at every hour (lead 0 as given)."""
-        out = np.array(forecast_kwh, dtype=float)
+        out = np.array(forecast_kwh)
         origins = np.arange(actual_kwh.shape[0])
         for lead in range(1, NEAR_LEADS + 1):
             x = district_features(forecast_kwh, actual_kwh, hour_of_day, origins, lead)
@@ -131,7 +131,7 @@ class DistrictCorrected:
         self.inner = inner
         forecast = district_forecasts_kwh(on_full, full.n_hours)
         actual = no_storage_net_kwh(full).sum(axis=1)
-        hour_of_day = np.asarray(full.hour, dtype=np.int64) % 24
+        hour_of_day = full.hour % 24
         self._share_kwh = np.zeros((data.n_hours, NEAR_LEADS + 1))  # (H, 13), lead 0 stays 0
         try:
             self.correction: DistrictCorrection | None = DistrictCorrection.fit(
