@@ -49,10 +49,10 @@ def test_the_inputs_as_written_by_hand() -> None:
     np.testing.assert_array_equal(got[0], hand)
     lead_one = district_features(forecast, y, hour, np.array([t]), 1)[0]
     np.testing.assert_array_equal(lead_one[:3], [forecast[t, 1], forecast[t, 1], forecast[t, 2]])  # no lead 0
-    last = y.size - 1  # the last origin reads its own hour, and the one-hot the last hour of the data
+    last = y.size - 1  # the last origin reads its own hour; its one-hot is the hour of day 3 hours later
     end = district_features(forecast, y, hour, np.array([last]), 3)[0]
     np.testing.assert_array_equal(end[[3, 6, 7]], [forecast[last - 1, 1] - y[last], y[last], y[last - 1]])
-    np.testing.assert_array_equal(end[11:], np.eye(24)[hour[last]])
+    np.testing.assert_array_equal(end[11:], np.eye(24)[(hour[last] + 3) % 24])
     first = district_features(forecast, y, hour, np.array([0, 1]), NEAR_LEADS)  # hours before the start: hour 0
     np.testing.assert_array_equal(first[:, 1:3], forecast[[0, 1]][:, [11, 12]])
     np.testing.assert_array_equal(first[:, 3], [0.0, forecast[0, 1] - y[1]])
@@ -95,7 +95,10 @@ def test_the_correction_reads_nothing_after_its_origin_and_fits_on_training_hour
 def test_too_few_training_hours_are_refused() -> None:
     forecast, y, hour, _ = _series(n_hours=24 * 30)
     short = np.where(np.arange(y.size) < MIN_FIT_ORIGINS + NEAR_LEADS - 1, 1, 2)  # lead 12: one origin too few
-    with pytest.raises(ConfigError, match=rf"^the district correction needs at least {MIN_FIT_ORIGINS} training-month"):
+    with pytest.raises(
+        ConfigError,
+        match=rf"^the district correction needs at least {MIN_FIT_ORIGINS} hours t with t and t \+ 12 in the",
+    ):
         DistrictCorrection.fit(forecast, y, hour, short, (1,))
     enough = np.where(np.arange(y.size) < MIN_FIT_ORIGINS + NEAR_LEADS, 1, 2)  # lead 12: just enough
     assert DistrictCorrection.fit(forecast, y, hour, enough, (1,)).weights_by_lead.shape == (NEAR_LEADS, N_FEATURES)
@@ -154,8 +157,21 @@ def test_a_district_too_short_for_the_fit_is_forecast_without_it(
     short = full.take_hours(np.arange(24 * 9, 24 * 13))  # 10-13 January
     with caplog.at_level("WARNING", logger="tclflex.forecast.correction"):
         fixed = make_forecaster("biased+district", short)
-    assert f"needs at least {MIN_FIT_ORIGINS} training-month hours" in caplog.text
+    assert f"needs at least {MIN_FIT_ORIGINS} hours t with t and t + 1 in the training months" in caplog.text
     assert "forecasting without the district correction" in caplog.text
     assert isinstance(fixed, DistrictCorrected) and fixed.correction is None
     plain = make_forecaster("biased", short)
     np.testing.assert_array_equal(fixed.net_demand_kwh(10, 13), plain.net_demand_kwh(10, 13))
+
+
+def test_hours_taken_from_a_year_are_their_own_full_data_without_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    """February to April of zone 1 with no full data given: the correction is fitted on its March and read at its
+    own hours (not at the hours of the year they came from)."""
+    monkeypatch.setattr(registry, "_MODELS", dict(registry._MODELS))
+    register_model("biased", lambda data, full, spec: _Biased(data), composable=True)
+    spring = load_zone(1).take_hours(np.arange(24 * 31, 24 * 120))
+    fixed = make_forecaster("biased+district", spring)
+    truth = no_storage_net_kwh(spring).sum(axis=1)
+    t = np.arange(200, spring.n_hours - 20)
+    lead_one = district_forecasts_kwh(fixed, spring.n_hours)[t, 1]
+    assert np.abs(lead_one - truth[t + 1]).mean() < 0.2 * 5.0 * spring.n_buildings

@@ -7,12 +7,14 @@ to hour (on zone 1 the lead-1 error's autocorrelation is 0.34 at a lag of one ho
 model per lead k, fitted by ridge least squares on the training months of the full data (an origin t counts when
 the hours t and t + k both lie in them):
 
-    y_(t+k) ~ w_k . [F_t(k), F_t(k-1), F_t(k+1), e_t, e_(t-1), e_(t-2), y_t, y_(t-1), y_(t+k-24), y_(t+k-48),
-                     y_(t+k-168), one-hot hour of t+k]
+    y_(t+k) ~ w_k . [F_t(k), F_t(max(k-1, 1)), F_t(min(k+1, 12)), e_t, e_(t-1), e_(t-2), y_t, y_(t-1),
+                     y_(t+k-24), y_(t+k-48), y_(t+k-168), one-hot hour of day of t+k]
 
-where F_t(k) is the model's district forecast made at t for lead k (F_t(0) is the metered hour), y the district's
-actual no-storage net demand and e_t = F_(t-1)(1) - y_t the last lead-1 error, known at t once hour t is metered.
-Every input is known at hour t (hours before the data's start are its first hour). The corrected total less the
+where F_t(k) is the model's district forecast made at t for lead k, y the district's actual no-storage net demand
+and e_t = F_(t-1)(1) - y_t the last lead-1 error, known at t once hour t is metered. Every input is known at hour t
+(hours before the data's start are its first hour); the inputs of a training origin may reach back into the month
+before it. On the full-year protocol the correction, like the learned models, was fitted on the odd months it is
+then run on. The corrected total less the
 model's is shared equally among the buildings (the aggregators read the district's sum); the thermal loads and the
 temperature are the model's.
 """
@@ -36,7 +38,7 @@ NEAR_LEADS = 12  #: the leads corrected, 1..12 (the learned models' horizon)
 RIDGE = 1.0  #: the ridge penalty on the weights (the features are in kWh, so it barely shrinks them)
 _LAGS_H = (24, 48, 168)  # the same hour a day, two days and a week before the forecast hour
 N_FEATURES = 8 + len(_LAGS_H) + 24
-MIN_FIT_ORIGINS = 4 * N_FEATURES  #: the fewest training origins a lead's fit accepts
+MIN_FIT_ORIGINS = 10 * N_FEATURES  #: the fewest origins a lead's fit accepts (350, about 15 days)
 
 
 def district_features(
@@ -64,7 +66,7 @@ def district_features(
         at(actual_kwh, t - 1),
         *(at(actual_kwh, t + lead - lag) for lag in _LAGS_H),
     ]
-    hour_one_hot = np.eye(24)[at(hour_of_day, t + lead)]
+    hour_one_hot = np.eye(24)[(at(hour_of_day, t) + lead) % 24]  # the hour of day of t + lead, also past the end
     return np.column_stack([*columns, hour_one_hot])
 
 
@@ -91,8 +93,9 @@ class DistrictCorrection:
             t = np.arange(n - lead)
             origins = t[in_training[t] & in_training[t + lead]]
             if origins.size < MIN_FIT_ORIGINS:
-                raise ConfigError(f"the district correction needs at least {MIN_FIT_ORIGINS} training-month hours "
-                                  f"(months {list(train_months)}); the data has {origins.size}")  # fmt: skip
+                raise ConfigError(f"the district correction needs at least {MIN_FIT_ORIGINS} hours t with t and "
+                                  f"t + {lead} in the training months {list(train_months)}; the data has "
+                                  f"{origins.size}")  # fmt: skip
             x = district_features(forecast_kwh, actual_kwh, hour_of_day, origins, lead)
             gram = x.T @ x + RIDGE * np.eye(N_FEATURES)
             weights[lead - 1] = np.linalg.solve(gram, x.T @ actual_kwh[origins + lead])
@@ -142,7 +145,8 @@ class DistrictCorrected:
             self.correction = None
             return
         change = self.correction.corrected(forecast, actual, hour_of_day) - forecast  # (H_full, 13)
-        self._share_kwh = change[data.hours_in_source] / data.n_buildings
+        source = np.arange(data.n_hours) if full is data else data.hours_in_source
+        self._share_kwh = change[source] / data.n_buildings
 
     def net_demand_kwh(self, hour: int, horizon: int) -> FloatArray:
         out = np.array(self.inner.net_demand_kwh(hour, horizon))
