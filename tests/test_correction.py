@@ -8,7 +8,7 @@ import pytest
 
 from tclflex.core.errors import ConfigError
 from tclflex.core.types import FloatArray
-from tclflex.data import load_zone
+from tclflex.data import DistrictData, load_zone
 from tclflex.forecast import registry
 from tclflex.forecast.base import OracleForecaster, no_storage_net_kwh
 from tclflex.forecast.correction import (
@@ -105,11 +105,16 @@ def test_too_few_training_hours_are_refused() -> None:
 
 
 class _Biased(OracleForecaster):
-    """The truth plus 5 kWh a building at leads 1..12 and NaN after (a learned model's horizon)."""
+    """The truth plus a bias a building at leads 1..12 that drifts over the year (5 to 15 kWh, 5 + 10 x the year's
+    fraction gone at the district's source hour), NaN after (a learned model's horizon)."""
+
+    def __init__(self, data: DistrictData) -> None:
+        super().__init__(data)
+        self.bias_kwh = 5.0 + 10.0 * data.hours_in_source / 8760.0
 
     def net_demand_kwh(self, hour: int, horizon: int) -> FloatArray:
         out = super().net_demand_kwh(hour, horizon)
-        out[:, 1:13] += 5.0
+        out[:, 1:13] += self.bias_kwh[min(hour, self.bias_kwh.size - 1)]
         out[:, 13:] = np.nan
         return out
 
@@ -136,7 +141,7 @@ def test_the_district_forecasters_of_the_registry(monkeypatch: pytest.MonkeyPatc
     for lead in (1, 6, 12):
         raw = np.abs(raw_f[t, lead] - truth[t + lead]).mean()
         new = np.abs(new_f[t, lead] - truth[t + lead]).mean()
-        assert raw == pytest.approx(5.0 * district.n_buildings) and new < 0.2 * raw, (lead, raw, new)
+        assert raw > 5.0 * district.n_buildings and new < 0.1 * raw, (lead, raw, new)
     hour = 700
     a, b = plain.net_demand_kwh(hour, 36), fixed.net_demand_kwh(hour, 36)
     np.testing.assert_array_equal(a[:, 0], b[:, 0])  # lead 0, the metered hour

@@ -46,11 +46,12 @@ def district_features(
 ) -> FloatArray:
     """(len(origins), N_FEATURES) the inputs of lead ``lead``'s model at each origin t (the module docstring):
     ``forecast_kwh`` (H, 13) the district forecasts made at every hour (lead 0 the metered hour), ``actual_kwh``
-    (H,) the district's actual no-storage net demand, ``hour_of_day`` (H,) 0..23."""
+    (H,) the district's actual no-storage net demand, ``hour_of_day`` (H,) the clock hour (modulo 24: 0..23 or
+    1..24)."""
     n = actual_kwh.shape[0]
 
     def at(series: np.ndarray, idx: IntArray) -> np.ndarray:
-        return np.asarray(series[np.clip(idx, 0, n - 1)])
+        return np.asarray(series[np.maximum(idx, 0)])  # hours before the start: the first (origins are <= H-1)
 
     last_error = np.zeros(n)
     last_error[1:] = forecast_kwh[:-1, 1] - actual_kwh[1:]  # e_t: the lead-1 forecast of hour t, less hour t
@@ -134,7 +135,7 @@ class DistrictCorrected:
         self.inner = inner
         forecast = district_forecasts_kwh(on_full, full.n_hours)
         actual = no_storage_net_kwh(full).sum(axis=1)
-        hour_of_day = full.hour % 24
+        hour_of_day = full.hour  # taken modulo 24 by district_features
         self._share_kwh = np.zeros((data.n_hours, NEAR_LEADS + 1))  # (H, 13), lead 0 stays 0
         try:
             self.correction: DistrictCorrection | None = DistrictCorrection.fit(

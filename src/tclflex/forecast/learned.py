@@ -56,20 +56,26 @@ def _fingerprint(weights_dir: Path, data: DistrictData, stats: BuildingStats, bo
     return digest.hexdigest()[:24]
 
 
+def training_months(weights_dir: Path) -> tuple[int, ...]:
+    """The training months of a weights folder (the odd ones for weights that record none, as the shipped ones)."""
+    from tclflex.forecast.train import trained_on
+
+    districts = trained_on(weights_dir)
+    return tuple(int(m) for m in districts[0].get("train_months", ODD_MONTHS)) if districts else ODD_MONTHS
+
+
 def check_trained_on(weights_dir: Path, data: DistrictData) -> tuple[int, ...]:
-    """The training months of a weights folder (the odd ones for weights that record none, as the shipped ones);
-    a warning when the folder records the districts it was trained on and ``data`` is none of them."""
+    """The training months of a weights folder (``training_months``); a warning when the folder records the
+    districts it was trained on and ``data`` is none of them."""
     from tclflex.data import data_fingerprint
     from tclflex.forecast.train import trained_on
 
     districts = trained_on(weights_dir)
-    if not districts:
-        return ODD_MONTHS
-    if data_fingerprint(data) not in {d.get("fingerprint") for d in districts}:
+    if districts and data_fingerprint(data) not in {d.get("fingerprint") for d in districts}:
         names = ", ".join(str(d.get("name")) for d in districts)
         log.warning(f"{weights_dir}: trained on {names}, not on district {data.name}; its forecasts there may be "
                     f"poor (tclflex forecast train --data DIR trains on a district)")  # fmt: skip
-    return tuple(int(m) for m in districts[0].get("train_months", ODD_MONTHS))
+    return training_months(weights_dir)
 
 
 def zone_index(data: DistrictData, weights_dir: Path | None = None) -> int:

@@ -126,7 +126,7 @@ def make_forecaster(
         from tclflex.forecast.correction import DistrictCorrected
 
         on_full = forecaster if data is full else factory(full, full, spec)
-        forecaster = DistrictCorrected(forecaster, data, full, on_full, _training_months(spec, full))
+        forecaster = DistrictCorrected(forecaster, data, full, on_full, _training_months(spec))
     if spec.filler == "weekly":
         return LaggedBeyondHorizon(forecaster, data, full, WEEKLY_LAGS_H)
     if spec.filler == "yesterday":
@@ -134,18 +134,18 @@ def make_forecaster(
     return forecaster
 
 
-def _training_months(spec: ForecasterSpec, full: DistrictData) -> tuple[int, ...]:
+def _training_months(spec: ForecasterSpec) -> tuple[int, ...]:
     """The months a model was trained on: those its weights folder records for a learned model (the odd ones
     for the shipped weights), the odd ones for a user's."""
     from pathlib import Path
 
     from tclflex.forecast.features import ODD_MONTHS
-    from tclflex.forecast.learned import check_trained_on
+    from tclflex.forecast.learned import training_months
     from tclflex.forecast.weights import shipped_weights_dir
 
     if spec.model not in SEQ2SEQ_MODELS:
         return ODD_MONTHS
-    return check_trained_on(Path(spec.weights) if spec.weights else shipped_weights_dir(spec.model), full)
+    return training_months(Path(spec.weights) if spec.weights else shipped_weights_dir(spec.model))
 
 
 def _data_model(name: str) -> ModelFactory:
