@@ -2,7 +2,7 @@
 
 Decision variables, for each tank k that exists and each simulated hour t (N hours from ``hours.start``, the
 tanks empty before the first): the stored energy ``soc[k, t]`` [kWh] after the hour. The hour's balance
-``E[k, t] = soc[k, t] - (1 - loss_k) soc[k, t - 1]`` is what the simulator's step 2-3 (SPEC.md) delivers, and
+``E[k, t] = soc[k, t] - (1 - loss_k) soc[k, t - 1]`` is what the simulator's step 2-3 (sim/core.py) delivers, and
 the LP keeps it inside the simulator's exact bounds, so that replaying ``action = E / capacity`` reproduces the
 plan without any clipping:
 

@@ -385,7 +385,7 @@ def write_report(out: Path, results: dict[str, Any]) -> None:
         doc.h(3, _protocol_label(protocol, meta["hours"]))
         doc.table(header, rows)
     doc.p("The paper scored its controller, TD3 and PPO on the test split; its No storage row matches the full "
-          "year. The challenge winner's figures are as the beyond-the-paper issue quotes them.")  # fmt: skip
+          "year. The challenge winner's figures are those published for the 2020 challenge.")  # fmt: skip
     doc.h(2, "Table II: forecasters on the even months")
     header, rows = table_ii_rows(results)
     doc.table(header, rows)

@@ -55,7 +55,7 @@ PAPER_TABLE_III: dict[str, list[tuple[float, float | None]]] = {
     "ppo": [(100.7, 0.34), (106.5, 0.69), (105.3, 0.71), (103.8, 0.38)],
     "ours_seq2seq": [(80.3, 0.86), (83.3, 3.1), (84.5, 3.1), (84.8, 2.7)],
 }
-#: The 2020 CityLearn challenge winner (PikaPika), full year, as the beyond-the-paper issue quotes it.
+#: The 2020 CityLearn challenge winner (PikaPika), full year, as published for the 2020 challenge.
 CHALLENGE_WINNER_FULL_YEAR = [77.2, 80.8, 80.6, 80.4]
 #: The paper's Figure 4 text: its controller's objectives relative to the RBC (x 100), mean over the zones.
 PAPER_FIGURE_4_MEAN = {

@@ -1,7 +1,7 @@
 """Each TCL as a virtual battery (the paper's Section III-C, Eqs. (5)-(7)).
 
 In CityLearn a TCL is a device (heat pump or electric heater) with its storage tank. The paper's symbols
-map to the simulator's quantities as follows (SPEC.md, paper README):
+map to the simulator's quantities as follows (the 2020 CityLearn release and the paper):
 
 =============  =====================================================================================
 paper          tclflex / CityLearn 2020

@@ -1,6 +1,6 @@
 """The 2020 CityLearn cost: five metrics of the district net electricity e(t), normalised by the RBC.
 
-For e(t), t = 0..N-1, over the simulated hours (SPEC.md, "Cost"):
+For e(t), t = 0..N-1, over the simulated hours (the 2020 CityLearn cost):
 
 * ramping = sum over t >= 1 of |e(t) - e(t-1)|
 * 1-load_factor = mean over consecutive 730-hour blocks from the first simulated hour (the last block may

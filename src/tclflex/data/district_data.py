@@ -17,7 +17,7 @@ from tclflex.data import schema
 class BuildingAttributes:
     """One building's 2020 attributes (``attributes.json``), in physical units.
 
-    ``None`` for a nominal power means "autosize" (SPEC.md, Devices).
+    ``None`` for a nominal power means "autosize" (as the 2020 release does).
     """
 
     name: str

@@ -1,4 +1,4 @@
-"""The two evaluation protocols of the paper's benchmark (SPEC.md, "Period and protocol").
+"""The two evaluation protocols of the paper's benchmark: its test split and the 2020 challenge's full year.
 
 * ``full-year``: the district as loaded; by default the release's period, hours 0..H-2 (8,759 hours of
   the 8,760-hour year).

@@ -9,11 +9,11 @@ A forecast made at hour t covers hours t .. t+T-1, for every building of the dis
 
 The simple forecasters read the district's data; hours before the start or past the end of the data are
 clamped to its first or last hour. Lead 0, the hour being decided, is the actual hour for all of them (the
-convention of the calibration figures of the aggregator issue: the 2020 observation already holds the current
+convention of the aggregator's calibration figures: the 2020 observation already holds the current
 hour's non-shiftable load and generation, and the current hour's thermal loads are taken as metered by then).
 For the leads k >= 1, ``persistence`` repeats hour t and ``yesterday`` takes hour t+k-24; the outdoor
 temperature they give is the actual one (the data's weather "predictions" are the actual values plus small
-noise, SPEC.md), so the COP the buildings plan with is nearly exact.
+noise), so the COP the buildings plan with is nearly exact.
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ lie in the even months. Scores per target, averaged over the 12 leads:
 
 * RMSE in physical units (kWh; W per kW for solar);
 * MAPE = mean of |error| / actual over the target hours whose actual value exceeds 5 % of that series'
-  maximum over the even months (the definition behind SPEC.md's baseline figures, which it reproduces: same-hour-
+  maximum over the even months (the definition behind the reference baseline figures, which it reproduces: same-hour-
   yesterday 26 % total load, 37 % cooling, 59 % hot water, 55 % solar);
 * mean +- std over the buildings of the four zones (hot water: the buildings that have a hot-water load; solar:
   over the four zones, one profile each).

@@ -1,6 +1,6 @@
 """The pure numerical core of the 2020 dynamics: S independent copies of a district stepped together.
 
-One hour of one building, for each tank (SPEC.md; cooling shown, hot water the same with the heater):
+One hour of one building, for each tank (the 2020 CityLearn release; cooling shown, hot water the same with the heater):
 
 1. headroom = P_nom * eff(t) - Load(t)
 2. requested E = action * capacity, clipped to [-Load(t), headroom]
@@ -131,7 +131,7 @@ def simulate(
     Args:
         district: the district (its devices sized on all of its hours).
         actions: (N, B, 2) or (S, N, B, 2) tank actions, the fraction of each tank's capacity to charge
-            (> 0) or discharge (< 0); only the physical clipping applies (SPEC.md). The action of a tank that
+            (> 0) or discharge (< 0); only the physical clipping applies (the 2020 release). The action of a tank that
             does not exist is ignored (its load is zero, so nothing can flow).
         start: absolute hour of the first step; start + N must not pass the data's last hour.
         initial_soc_kwh: (B, 2) or (S, B, 2) tank energy before the first hour (default empty tanks).

@@ -1,6 +1,6 @@
 """Device physics of the 2020 CityLearn buildings: heat-pump COP, electric heater, autosizing, tank sizes.
 
-Everything here is a pure function of arrays (SPEC.md, "Devices").
+Everything here is a pure function of arrays (the 2020 CityLearn release's device models).
 """
 
 from __future__ import annotations

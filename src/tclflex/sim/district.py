@@ -2,7 +2,7 @@
 
 Tanks are indexed on a last axis of size 2: ``COOLING`` (chilled-water tank fed by the heat pump) and
 ``DHW`` (hot-water tank fed by the electric heater). Devices and tanks are autosized on every hour of the
-data given (SPEC.md): build the district from the protocol's data, never from a shorter simulated period.
+data given (the release's rule): build the district from the protocol's data, never from a shorter simulated period.
 """
 
 from __future__ import annotations
@@ -91,7 +91,7 @@ def _frozen(arr: NDArray[_T]) -> NDArray[_T]:
 
 
 def build_district(data: DistrictData) -> District:
-    """Apply the 2020 device models and autosizing to a district's data (SPEC.md, "Devices")."""
+    """Apply the 2020 device models and autosizing to a district's data (the 2020 CityLearn release's)."""
     b = data.buildings
     t_out = data.weather_series(schema.OUTDOOR_TEMPERATURE)
     cop = devices.cooling_cop(

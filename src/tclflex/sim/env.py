@@ -15,7 +15,7 @@ and only the physical clipping applies. The hour's observation holds that hour's
 charge (fractions 0..1) entering it; after the last hour, the data row is the next one (the last row of the
 data if the period ends there). A building without a hot-water tank reports a hot-water state of charge of 0.
 
-Reward (the 2020 release's, SPEC.md): price = max(0, 0.01 * sum_b e_b), r_b = min(0, -price * e_b). The
+Reward (the 2020 release's): price = max(0, 0.01 * sum_b e_b), r_b = min(0, -price * e_b). The
 reward returned is sum_b r_b; ``info["building_rewards"]`` holds the (B,) r_b for per-building learners.
 At the end of the episode ``info["cost"]`` is the :class:`~tclflex.sim.evaluate.Evaluation` of the episode.
 ``step`` does no file I/O.

@@ -1,6 +1,6 @@
 """The two reference policies of the 2020 benchmark: no storage, and the release's rule-based controller.
 
-The RBC is the normaliser of every score (SPEC.md, "The benchmark rule-based controller"), so it lives beside
+The RBC is the normaliser of every score (the 2020 release's benchmark rule-based controller), so it lives beside
 the simulator that scores; ``tclflex.baselines`` re-exports both as baselines.
 """
 
