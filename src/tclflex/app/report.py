@@ -389,8 +389,11 @@ def write_report(out: Path, results: dict[str, Any]) -> None:
     doc.h(2, "Table II: forecasters on the even months")
     header, rows = table_ii_rows(results)
     doc.table(header, rows)
-    doc.p(f"Zones {results['table_ii']['zones']}; 12-hour horizon; mean +- std over buildings (solar: over zones); "
-          "MAPE over hours whose actual exceeds 5 % of the series' maximum.")  # fmt: skip
+    stride_h = results["table_ii"].get("stride_h", 1)
+    every = "every hour" if stride_h == 1 else f"every {stride_h} hours (--quick)"
+    doc.p(f"Zones {results['table_ii']['zones']}; 12-hour horizon, forecasts made {every}; mean +- std over "
+          "buildings (solar: over zones); MAPE over hours whose actual exceeds 5 % of the series' "
+          "maximum.")  # fmt: skip
     doc.h(2, "Figure 4: cost by objective")
     for protocol in meta["protocols"]:
         doc.img(figure_4(results, protocol, figures / f"figure4_{protocol}.png"),

@@ -14,7 +14,8 @@ Output folder layout:
 
 ``--quick`` is a smoke run of the whole pipeline: zone 1, one seed, two summer weeks of the full year: no storage,
 RBC, ours with oracle and learned forecasts (the paper's, and with the flexibility apportioning), PPO (a few
-hundred steps) and the perfect-foresight LP; TD3 is left out.
+hundred steps) and the perfect-foresight LP; TD3 is left out; Table II is scored on every
+``QUICK_TABLE_II_STRIDE_H``-th hour of the held-out months.
 """
 
 from __future__ import annotations
@@ -335,8 +336,12 @@ def summarise(method: Method, passes: Sequence[dict[str, Any]]) -> list[dict[str
     ]
 
 
+QUICK_TABLE_II_STRIDE_H = 6  #: --quick scores Table II's forecasts made every 6th hour (a smoke run: 6x faster)
+
+
 def _table_ii(plan: Plan, out: Path) -> dict[str, Any]:
-    """Table II over the plan's zones, cached in OUT/table_ii.json by the shipped weights' digest."""
+    """Table II over the plan's zones (``--quick``: forecasts made every ``QUICK_TABLE_II_STRIDE_H`` hours), cached
+    in OUT/table_ii.json by the shipped weights' digest."""
     import hashlib
 
     from tclflex.forecast.boosted import MODEL_FILE, shipped_boosted_dir
@@ -352,14 +357,15 @@ def _table_ii(plan: Plan, out: Path) -> dict[str, Any]:
     digest = hashlib.sha256(b"".join(name.encode() + f.read_bytes() for name, f in files)).hexdigest()[:16]
     path = out / "table_ii.json"
     zones = [int(z) if z.isdigit() else experiment.zone_label(z) for z in plan.zones]
+    stride_h = QUICK_TABLE_II_STRIDE_H if plan.quick else 1
     if path.is_file():
         stored = json.loads(path.read_text())
-        if stored.get("weights") == digest and stored.get("zones") == zones:
+        if stored.get("weights") == digest and stored.get("zones") == zones and stored.get("stride_h", 1) == stride_h:
             return dict(stored)
     t0 = time.perf_counter()
     predictors = table_ii_predictors(models, boosted)
     series = [district_series(d, own) for d in map(experiment.district_data, plan.zones)]
-    result = {"weights": digest, "zones": zones, "scores": score(series, predictors)}
+    result = {"weights": digest, "zones": zones, "stride_h": stride_h, "scores": score(series, predictors, stride_h)}
     write_atomic(path, json.dumps(result, indent=2))
     log.info(f"Table II: forecasters scored on zones {zones} ({time.perf_counter() - t0:.1f} s)")
     return result

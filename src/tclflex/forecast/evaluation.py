@@ -160,13 +160,14 @@ def _holds_weights(folder: Path) -> bool:
         return False
 
 
-def score(series_list: list[ZoneSeries], predictors: dict[str, Predictor]) -> dict[str, Any]:
-    """Per method and target: rmse and mape, each {mean, std, n} over buildings (solar: zones)."""
+def score(series_list: list[ZoneSeries], predictors: dict[str, Predictor], stride_h: int = 1) -> dict[str, Any]:
+    """Per method and target: rmse and mape, each {mean, std, n} over buildings (solar: zones); forecasts made at
+    every ``stride_h``-th origin of the held-out hours (1: every one, as Table II)."""
     per: dict[str, dict[str, dict[str, list[float]]]] = {
         m: {name: {"rmse": [], "mape": []} for name in TARGET_NAMES} for m in predictors
     }
     for s in series_list:
-        t = origins(s, 24, 12, "test")
+        t = origins(s, 24, 12, "test")[::stride_h]
         n_b = s.data.n_buildings
         tt = np.repeat(t, n_b)
         bb = np.tile(np.arange(n_b), len(t))
