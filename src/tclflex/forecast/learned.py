@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import logging
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -60,7 +61,10 @@ def training_months(weights_dir: Path) -> tuple[int, ...]:
     """The training months of a weights folder (the odd ones for weights that record none, as the shipped ones)."""
     from tclflex.forecast.train import trained_on
 
-    districts = trained_on(weights_dir)
+    return _months_of(trained_on(weights_dir))
+
+
+def _months_of(districts: list[dict[str, Any]]) -> tuple[int, ...]:
     return tuple(int(m) for m in districts[0].get("train_months", ODD_MONTHS)) if districts else ODD_MONTHS
 
 
@@ -75,7 +79,7 @@ def check_trained_on(weights_dir: Path, data: DistrictData) -> tuple[int, ...]:
         names = ", ".join(str(d.get("name")) for d in districts)
         log.warning(f"{weights_dir}: trained on {names}, not on district {data.name}; its forecasts there may be "
                     f"poor (tclflex forecast train --data DIR trains on a district)")  # fmt: skip
-    return training_months(weights_dir)
+    return _months_of(districts)
 
 
 def zone_index(data: DistrictData, weights_dir: Path | None = None) -> int:

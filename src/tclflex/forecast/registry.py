@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal, get_args
 
 from tclflex.core.errors import ConfigError
@@ -134,18 +135,20 @@ def make_forecaster(
     return forecaster
 
 
+def _weights_dir(spec: ForecasterSpec) -> Path:
+    """A learned model's weights folder: the spec's, else the shipped one of its model."""
+    from tclflex.forecast.weights import shipped_weights_dir
+
+    return Path(spec.weights) if spec.weights else shipped_weights_dir(spec.model)
+
+
 def _training_months(spec: ForecasterSpec) -> tuple[int, ...]:
     """The months a model was trained on: those its weights folder records for a learned model (the odd ones
     for the shipped weights), the odd ones for a user's."""
-    from pathlib import Path
-
     from tclflex.forecast.features import ODD_MONTHS
     from tclflex.forecast.learned import training_months
-    from tclflex.forecast.weights import shipped_weights_dir
 
-    if spec.model not in SEQ2SEQ_MODELS:
-        return ODD_MONTHS
-    return training_months(Path(spec.weights) if spec.weights else shipped_weights_dir(spec.model))
+    return training_months(_weights_dir(spec)) if spec.model in SEQ2SEQ_MODELS else ODD_MONTHS
 
 
 def _data_model(name: str) -> ModelFactory:
@@ -157,15 +160,11 @@ def _data_model(name: str) -> ModelFactory:
 
 def _learned_model(name: str) -> ModelFactory:
     def factory(data: DistrictData, full: DistrictData, spec: ForecasterSpec) -> Forecaster:
-        from pathlib import Path
-
         from tclflex.forecast.boosted import shipped_boosted_dir
         from tclflex.forecast.learned import Seq2SeqForecaster
-        from tclflex.forecast.weights import shipped_weights_dir
 
         boosted = shipped_boosted_dir() if spec.blend == "gbm" else None
-        weights = Path(spec.weights) if spec.weights else shipped_weights_dir(name)
-        return Seq2SeqForecaster(data, full, weights, boosted_dir=boosted)
+        return Seq2SeqForecaster(data, full, _weights_dir(spec), boosted_dir=boosted)
 
     return factory
 
