@@ -187,6 +187,96 @@ def test_hindsight_replays_the_day_as_it_happened(zone1: District) -> None:
     assert kappa is not None and not np.array_equal(kappa[0], kappa[1])  # the buildings learn kappa meanwhile
 
 
+def test_a_confirmed_step_is_taken_only_when_the_days_after_it_cost_less(zone1: District) -> None:
+    """With ``confirm_days``, the ES's step (Eq. (2) by hand) is a candidate theta + step; the next day is replayed
+    with theta and the candidate side by side, and the candidate becomes the policy only if it cost less."""
+    from tclflex.aggregator.base import AggregatorContext
+    from tclflex.aggregator.es import ESConfig
+    from tclflex.aggregator.filter import FilterAggregator
+    from tclflex.aggregator.policy import PolicyLayout, initial_theta_from_share
+    from tclflex.forecast.base import PersistenceForecaster
+    from tclflex.scheme.loop import LocalBuildings, run_closed_loop
+    from tclflex.scheme.offline_es import HindsightDays
+    from tclflex.scheme.parts import building_controllers
+    from tclflex.scheme.tracking import true_parameters
+    from tclflex.sim import simulate
+    from tclflex.sim.policies import rbc_actions
+
+    hours = slice(4000, 4000 + 24 * 6)
+    rng = np.random.default_rng(4)
+    controllers = building_controllers(zone1, BuildingsConfig(), 12, true_parameters(zone1), rng)
+    forecaster = PersistenceForecaster(zone1.data)
+    rbc_net = simulate(zone1, rbc_actions(zone1.data.hour[hours], zone1.n_buildings), start=hours.start)
+    layout = PolicyLayout(12, zone1.n_buildings)
+    context = AggregatorContext(zone1.n_buildings, 12, hours.stop - hours.start, 1, _training(1))
+    assert context.training_share_kwh is not None
+    theta0 = initial_theta_from_share(layout, context.training_share_kwh)
+    es_config = ESConfig(learning_rate=0.05, sigma=0.01, population=4, antithetic=True)
+    verdicts: list[bool] = []
+
+    class Recording(HindsightDays):
+        def evaluate_day(self, state, rng, kappa):  # type: ignore[no-untyped-def]
+            assert self.confirmation is not None
+            candidate = self.confirmation.candidate
+            if candidate is not None:  # the day replayed with theta and the candidate, apart from the ES's replay
+                cost_theta, cost_candidate = self.replay([state.theta, candidate]).daily_relative_cost[:, 0]
+            twin = np.random.default_rng()
+            twin.bit_generator.state = rng.bit_generator.state
+            first, second = twin.standard_normal(state.theta.shape), twin.standard_normal(state.theta.shape)
+            noise = np.stack([first, -first, second, -second])
+            new_state, returns = super().evaluate_day(state, rng, kappa)
+            f = returns - returns.mean()
+            step = 0.05 / (4 * f.std()) * ((f - f.mean())[:, None] * noise).sum(axis=0)  # Eq. (2)
+            if candidate is None:
+                np.testing.assert_array_equal(new_state.theta, state.theta)
+                start = state.theta
+            else:
+                verdicts.append(bool(cost_candidate < cost_theta))
+                start = candidate if verdicts[-1] else state.theta
+                np.testing.assert_array_equal(new_state.theta, start)
+            pending = self.confirmation.candidate
+            assert pending is not None  # a step proposed every day (K = 1), judged the day after (M = 1)
+            np.testing.assert_allclose(pending, start + step, rtol=1e-12, atol=1e-15)
+            return new_state, returns
+
+    evaluator = Recording(zone1, hours, forecaster, rbc_net.district_net_kwh[0], layout, controllers.config,
+                          es_config, controllers.parameters, confirm_days=1)  # fmt: skip
+    aggregator = FilterAggregator(layout, theta0, es_config, np.random.default_rng(9), day_evaluator=evaluator)
+    buildings = LocalBuildings(zone1, controllers, forecaster, hours)
+    trace = run_closed_loop(buildings, hours, aggregator, reference_net_kwh=rbc_net.district_net_kwh[0])
+    assert trace.policy_by_day is not None and len(verdicts) == 5
+    assert True in verdicts and False in verdicts, verdicts  # both a step taken and one dropped
+    assert evaluator.confirmation is not None
+    assert (evaluator.confirmation.taken, evaluator.confirmation.dropped) == (sum(verdicts), 5 - sum(verdicts))
+
+
+def test_confirmed_steps_by_hand() -> None:
+    """The candidate's margin sums its cost less theta's over the confirmation days; it is taken when that sum is
+    negative, dropped otherwise; a step proposed while one is pending is dropped."""
+    from tclflex.scheme.offline_es import ConfirmedSteps
+
+    check = ConfirmedSteps(2)
+    check.propose(np.array([1.0, 2.0]), np.array([0.5, -0.5]))
+    check.propose(np.array([9.0, 9.0]), np.array([1.0, 1.0]))  # pending: dropped
+    assert check.candidate is not None
+    np.testing.assert_array_equal(check.candidate, [1.5, 1.5])
+    assert not check.judge(0.70, 0.68)  # one day of two: not yet
+    assert check.margin == pytest.approx(-0.02) and check.seen == 1
+    assert check.judge(0.60, 0.61)  # -0.02 + 0.01 < 0: taken
+    np.testing.assert_array_equal(check.take(), [1.5, 1.5])
+    assert check.candidate is None and (check.taken, check.dropped) == (1, 0)
+    check.propose(np.array([0.0, 0.0]), np.array([1.0, 0.0]))
+    assert check.margin == 0 and check.seen == 0
+    assert not check.judge(0.5, 0.49) and not check.judge(0.5, 0.52)  # +0.01: dropped
+    assert check.candidate is None and (check.taken, check.dropped) == (1, 1)
+    check.propose(np.array([0.0, 0.0]), np.array([1.0, 0.0]))
+    assert not check.judge(0.5, 0.49) and not check.judge(0.5, 0.51)  # a tie is not a gain
+    assert check.candidate is None
+    for call in (check.take, lambda: check.judge(0.5, 0.5), lambda: ConfirmedSteps(0)):
+        with pytest.raises(ValueError):
+            call()
+
+
 def test_tclflex_run_without_a_configuration_runs_the_best_one(tmp_path: Path) -> None:
     """No --config: mpc_district (the receding-horizon LP with the learned seq2seq+district+weekly forecasts),
     written as the run's resolved configuration; --config paper: the paper's scheme as published. --help names both."""

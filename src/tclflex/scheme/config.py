@@ -72,6 +72,9 @@ class RunConfig:
             that day, replayed from its start in parallel scenarios (``offline_es.HindsightDays``), while the
             online pass runs the unperturbed policy; theta moves every ``es_hindsight_days`` days.
         es_hindsight_days: K, the days of replays (``es.population`` perturbations each) one hindsight update pools.
+        es_hindsight_confirm_days: M > 0: a hindsight step is only a candidate until the M days after it, each
+            replayed with the current theta and the candidate side by side, have cost less with the candidate
+            (summed over the M days); the online pass keeps the current theta until then. 0: every step taken.
         apportion: ``fixed`` (the paper's time-invariant Phi, Eq. (1c)) or ``flexibility`` (beyond the paper: Phi
             weighted each hour by what each building's tanks can still absorb or release, ``plan_requests``).
         aggregator: ``filter`` (the paper's Eqs. (1a)-(1c)), ``mpc`` (beyond the paper: a receding-horizon LP
@@ -99,6 +102,7 @@ class RunConfig:
     es_same_day_offline: bool = False
     es_hindsight: bool = False
     es_hindsight_days: int = 1
+    es_hindsight_confirm_days: int = 0
     apportion: Literal["fixed", "flexibility"] = "fixed"
     aggregator: str = "filter"
     mpc_horizon_h: int = 48
@@ -125,6 +129,9 @@ class RunConfig:
         if self.mpc_tank_hours:
             check_number("mpc_tank_hours", self.mpc_tank_hours, low=self.horizon_h, high=self.mpc_horizon_h, unit="h")
         check_number("es_hindsight_days", self.es_hindsight_days, low=1, high=366)
+        check_number("es_hindsight_confirm_days", self.es_hindsight_confirm_days, low=0, high=366)
+        if self.es_hindsight_confirm_days and not self.es_hindsight:
+            raise ConfigError("es_hindsight_confirm_days confirms the hindsight ES's steps; set es_hindsight = true")
         if self.es_hindsight and self.aggregator != "filter":
             raise ConfigError(f"es_hindsight replays the filter aggregator's days; the {self.aggregator!r} aggregator "
                               "has no policy it trains")  # fmt: skip

@@ -13,7 +13,8 @@ Beyond that, :class:`HindsightDays` evaluates the N perturbations on the run's o
 is replayed from the states it started from (the tanks' charge observed at its first hour, the district load of
 the hour before) with each perturbed policy, as N parallel scenarios of the run's district, with the forecasts the
 buildings made that day and the buildings' kappa as it stands at the day's end. Everything it reads was metered
-by the end of the day: no data of a later hour.
+by the end of the day: no data of a later hour. With a confirmation (:class:`ConfirmedSteps`), a step of theta is
+only a candidate until the replays of the days after it show that it pays on days it was not fitted on.
 """
 
 from __future__ import annotations
@@ -140,6 +141,53 @@ class SameDayRollouts:
         return state, returns
 
 
+class ConfirmedSteps:
+    """A step of theta taken only once days it was not fitted on confirm it (``es_hindsight_confirm_days``).
+
+    A step the ES proposes is held as a candidate theta + step; each of the next ``days`` days is replayed with
+    the current theta and the candidate side by side (common random numbers), and the candidate replaces theta
+    when its cost relative to the RBC, summed over those days, is lower. One candidate at a time: a step proposed
+    while one is pending is dropped. The ES keeps perturbing the current theta meanwhile.
+    """
+
+    def __init__(self, days: int) -> None:
+        if days < 1:
+            raise ValueError(f"a confirmation needs at least one day, got {days}")
+        self.days = days
+        self.candidate: FloatArray | None = None
+        self.margin = 0.0  # the candidate's cost less the current theta's, summed over the days seen
+        self.seen = 0
+        self.taken = 0  # candidates taken, and dropped (a diagnostic)
+        self.dropped = 0
+
+    def judge(self, current_cost: float, candidate_cost: float) -> bool:
+        """Record one confirmation day's costs (relative to the RBC); True when the candidate is now taken."""
+        if self.candidate is None:
+            raise ValueError("no candidate to judge")
+        self.margin += candidate_cost - current_cost
+        self.seen += 1
+        if self.seen < self.days:
+            return False
+        taken = self.margin < 0
+        self.taken += taken
+        self.dropped += not taken
+        if not taken:
+            self.candidate = None
+        return taken
+
+    def propose(self, theta: FloatArray, step: FloatArray) -> None:
+        """A new step from ``theta``: the candidate, unless one is still pending."""
+        if self.candidate is None:
+            self.candidate, self.margin, self.seen = theta + step, 0.0, 0
+
+    def take(self) -> FloatArray:
+        """The confirmed candidate, which is then no longer pending."""
+        if self.candidate is None:
+            raise ValueError("no candidate to take")
+        theta, self.candidate = self.candidate, None
+        return theta
+
+
 class HindsightDays:
     """The hindsight evaluator (see the module docstring): after each day of the run, its N perturbations replayed
     on that day, from its start, in parallel scenarios; theta moves once a day (``es.tell`` on the N returns).
@@ -157,6 +205,7 @@ class HindsightDays:
         days_per_update: K, the days whose replays one update pools (N perturbations a day, each day's returns
             less their mean, so that the days' differences cancel): theta moves every K days.
         known_from_hour: the first hour whose no-storage demand the aggregator knows (the run's first).
+        confirm_days: M > 0: each step a candidate until M replayed days confirm it (:class:`ConfirmedSteps`).
     """
 
     def __init__(
@@ -173,6 +222,7 @@ class HindsightDays:
         flexibility: bool = False,
         days_per_update: int = 1,
         known_from_hour: int | None = None,
+        confirm_days: int = 0,
     ) -> None:
         self.district, self.start, self.stop = district, hours.start, hours.stop
         self.forecaster = forecaster
@@ -184,6 +234,7 @@ class HindsightDays:
         self.known = hours.start if known_from_hour is None else known_from_hour
         self._kappa = initial_parameters  # what the buildings run the current day on
         self._day: tuple[int, FloatArray, float | None] | None = None  # the day's first run hour, its states
+        self.confirmation = ConfirmedSteps(confirm_days) if confirm_days else None
 
     def start_day(self, observation: HourObservation, previous_net_kwh: float | None) -> None:
         """The states the day starts from: the tanks' charge now (one scenario) and the last metered hour's load."""
@@ -219,8 +270,20 @@ class HindsightDays:
         """Replay the day just ended with N perturbations of theta; the updated state and the N returns.
         ``kappa``: the buildings' parameters at the day's end (the next day's)."""
         thetas, noise = perturbations(state, self.es_config, rng)
-        returns = -self.replay(thetas).daily_relative_cost[:, 0]
+        check = self.confirmation
+        candidate = check.candidate if check is not None else None
+        costs = self.replay(thetas if candidate is None else [*thetas, state.theta, candidate])
+        returns = -costs.daily_relative_cost[: len(thetas), 0]
+        before = state
         for eps, value in zip(noise, returns - returns.mean(), strict=True):  # the day's own baseline
             state = es.tell(state, self.pooled, eps, float(value))
+        if check is not None:
+            theta = before.theta
+            current_cost, candidate_cost = costs.daily_relative_cost[-2:, 0]
+            if candidate is not None and check.judge(float(current_cost), float(candidate_cost)):
+                theta = check.take()
+            if state.updates > before.updates:  # Eq. (2)'s step, taken from where the pass runs
+                check.propose(theta, state.theta - before.theta)
+            state = replace(state, theta=theta)
         self._kappa, self._day = kappa, None
         return state, returns

@@ -128,7 +128,7 @@ def make_aggregator(
         evaluator = HindsightDays(
             district, hours, forecaster, reference_net_kwh, layout, controller_config, config.es,
             initial_parameters, flexibility=config.apportion == "flexibility",
-            days_per_update=config.es_hindsight_days,
+            days_per_update=config.es_hindsight_days, confirm_days=config.es_hindsight_confirm_days,
         )  # fmt: skip
     if config.es_enabled and config.es_same_day_offline:
         if training_data is None:
