@@ -127,8 +127,10 @@ def test_hourly_gain_by_hand(zone1: District) -> None:
         RunConfig(es_hindsight=True, aggregator="mpc")
     with pytest.raises(ConfigError, match="es_hindsight_days must be"):
         RunConfig(es_hindsight=True, es_hindsight_days=0)
-    with pytest.raises(ConfigError, match=r"^es_hindsight_confirm_days confirms the hindsight ES's steps; set es_hi"):
+    with pytest.raises(ConfigError, match=r"^es_hindsight_confirm_days changes the hindsight ES; set es_hindsight = t"):
         RunConfig(es_hindsight_confirm_days=7)
+    with pytest.raises(ConfigError, match=r"^es_hindsight_stored_worth changes the hindsight ES; set es_hindsight = t"):
+        RunConfig(es_hindsight_stored_worth=True)
     with pytest.raises(ConfigError, match=r"^es_hindsight_confirm_days must be a finite number >= 0 and <= 366"):
         RunConfig(es_hindsight=True, es_hindsight_confirm_days=-1)
 

@@ -6,6 +6,8 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
+from typing import cast
 
 import numpy as np
 import pytest
@@ -248,6 +250,60 @@ def test_a_confirmed_step_is_taken_only_when_the_days_after_it_cost_less(zone1: 
     assert True in verdicts and False in verdicts, verdicts  # both a step taken and one dropped
     assert evaluator.confirmation is not None
     assert (evaluator.confirmation.taken, evaluator.confirmation.dropped) == (sum(verdicts), 5 - sum(verdicts))
+
+
+def test_a_replayed_days_cost_counts_the_energy_left_in_its_tanks(zone1: District) -> None:
+    """With ``stored_worth``, each replayed scenario's cost is the day's relative cost less the electricity its tanks'
+    energy at the day's end stands for (kWh_th x the day's mean 1 / efficiency), priced as the consumption metric
+    prices it (1/5 / the RBC's consumption that day), by hand."""
+    from tclflex.aggregator.base import AggregatorContext, HourObservation
+    from tclflex.aggregator.es import ESConfig
+    from tclflex.aggregator.policy import PolicyLayout, initial_theta_from_share
+    from tclflex.forecast.base import PersistenceForecaster
+    from tclflex.scheme.offline_es import HindsightDays
+    from tclflex.scheme.parts import building_controllers
+    from tclflex.scheme.tracking import true_parameters
+    from tclflex.sim import simulate
+    from tclflex.sim.policies import rbc_actions
+
+    hours = slice(4000, 4048)
+    controllers = building_controllers(zone1, BuildingsConfig(), 12, true_parameters(zone1), np.random.default_rng(1))
+    rbc_net = simulate(zone1, rbc_actions(zone1.data.hour[hours], zone1.n_buildings), start=hours.start)
+    ref = rbc_net.district_net_kwh[0]
+    layout = PolicyLayout(12, zone1.n_buildings)
+    context = AggregatorContext(zone1.n_buildings, 12, 48, 1, _training(1))
+    assert context.training_share_kwh is not None
+    theta = initial_theta_from_share(layout, context.training_share_kwh)
+    plain, worth = (
+        HindsightDays(
+            zone1,
+            hours,
+            PersistenceForecaster(zone1.data),
+            ref,
+            layout,
+            controllers.config,
+            ESConfig(population=2),
+            controllers.parameters,
+            stored_worth=stored,
+        )
+        for stored in (False, True)
+    )
+    start = np.zeros((1, zone1.n_buildings, 2))
+    start[0, :, 1] = 0.5  # the hot-water tanks half full, the cooling ones empty, at the second day's start
+    observation = cast(HourObservation, SimpleNamespace(run_hour=24, soc_fraction=start))  # what start_day reads
+    thetas = [theta, theta * 1.3]
+    for evaluator in (plain, worth):
+        evaluator.start_day(observation, float(ref[23]))
+    trace = plain.replay(thetas)
+    assert trace.buildings is not None
+    end_kwh = trace.buildings.soc_kwh[:, -1]  # (S, B, 2)
+    assert end_kwh.sum() > 0
+    day = slice(4024, 4048)
+    by_hand = trace.daily_relative_cost[:, 0] - (end_kwh * (1 / zone1.efficiency[day]).mean(axis=0)).sum(
+        axis=(1, 2)
+    ) / (5 * np.clip(ref[24:48], 0, None).sum())
+    np.testing.assert_allclose(worth.day_costs(trace), by_hand, rtol=1e-12)
+    np.testing.assert_array_equal(plain.day_costs(trace), trace.daily_relative_cost[:, 0])
 
 
 def test_confirmed_steps_by_hand() -> None:

@@ -75,6 +75,9 @@ class RunConfig:
         es_hindsight_confirm_days: M > 0: a hindsight step is only a candidate until the M days after it, each
             replayed with the current theta and the candidate side by side, have cost less with the candidate
             (summed over the M days); the online pass keeps the current theta until then. 0: every step taken.
+        es_hindsight_stored_worth: a replayed day's cost counts the energy left in the tanks at its end at the
+            electricity that makes it (``HindsightDays.day_costs``); off: the day's cost alone, which rewards a
+            policy for ending its days with emptier tanks.
         apportion: ``fixed`` (the paper's time-invariant Phi, Eq. (1c)) or ``flexibility`` (beyond the paper: Phi
             weighted each hour by what each building's tanks can still absorb or release, ``plan_requests``).
         aggregator: ``filter`` (the paper's Eqs. (1a)-(1c)), ``mpc`` (beyond the paper: a receding-horizon LP
@@ -103,6 +106,7 @@ class RunConfig:
     es_hindsight: bool = False
     es_hindsight_days: int = 1
     es_hindsight_confirm_days: int = 0
+    es_hindsight_stored_worth: bool = False
     apportion: Literal["fixed", "flexibility"] = "fixed"
     aggregator: str = "filter"
     mpc_horizon_h: int = 48
@@ -130,8 +134,9 @@ class RunConfig:
             check_number("mpc_tank_hours", self.mpc_tank_hours, low=self.horizon_h, high=self.mpc_horizon_h, unit="h")
         check_number("es_hindsight_days", self.es_hindsight_days, low=1, high=366)
         check_number("es_hindsight_confirm_days", self.es_hindsight_confirm_days, low=0, high=366)
-        if self.es_hindsight_confirm_days and not self.es_hindsight:
-            raise ConfigError("es_hindsight_confirm_days confirms the hindsight ES's steps; set es_hindsight = true")
+        for key in ("es_hindsight_confirm_days", "es_hindsight_stored_worth"):
+            if getattr(self, key) and not self.es_hindsight:
+                raise ConfigError(f"{key} changes the hindsight ES; set es_hindsight = true")
         if self.es_hindsight and self.aggregator != "filter":
             raise ConfigError(f"es_hindsight replays the filter aggregator's days; the {self.aggregator!r} aggregator "
                               "has no policy it trains")  # fmt: skip

@@ -206,6 +206,7 @@ class HindsightDays:
             less their mean, so that the days' differences cancel): theta moves every K days.
         known_from_hour: the first hour whose no-storage demand the aggregator knows (the run's first).
         confirm_days: M > 0: each step a candidate until M replayed days confirm it (:class:`ConfirmedSteps`).
+        stored_worth: value the energy a replay leaves in the tanks at the day's end (:meth:`day_costs`).
     """
 
     def __init__(
@@ -223,6 +224,7 @@ class HindsightDays:
         days_per_update: int = 1,
         known_from_hour: int | None = None,
         confirm_days: int = 0,
+        stored_worth: bool = False,
     ) -> None:
         self.district, self.start, self.stop = district, hours.start, hours.stop
         self.forecaster = forecaster
@@ -235,21 +237,28 @@ class HindsightDays:
         self._kappa = initial_parameters  # what the buildings run the current day on
         self._day: tuple[int, FloatArray, float | None] | None = None  # the day's first run hour, its states
         self.confirmation = ConfirmedSteps(confirm_days) if confirm_days else None
+        self.stored_worth = stored_worth
 
     def start_day(self, observation: HourObservation, previous_net_kwh: float | None) -> None:
         """The states the day starts from: the tanks' charge now (one scenario) and the last metered hour's load."""
         soc_kwh = np.asarray(observation.soc_fraction)[0] * self.district.capacity_kwh
         self._day = (observation.run_hour, soc_kwh, previous_net_kwh)
 
-    def replay(self, thetas: list[FloatArray]) -> Trace:
-        """The day begun at the last ``start_day``, replayed with each policy of ``thetas`` as a scenario."""
+    def _hours(self) -> tuple[slice, FloatArray]:
+        """The day begun at the last ``start_day``: its hours of the data and the RBC's load over them."""
         if self._day is None:
             raise ValueError("a replay needs the day's start (start_day)")
-        first, soc_kwh, previous = self._day
-        n_scen = len(thetas)
+        first = self._day[0]
         begin = self.start + first
         day = slice(begin, min(begin + 24, self.stop))
-        ref = self.reference_net_kwh[first : first + day.stop - day.start]
+        return day, self.reference_net_kwh[first : first + day.stop - day.start]
+
+    def replay(self, thetas: list[FloatArray]) -> Trace:
+        """The day begun at the last ``start_day``, replayed with each policy of ``thetas`` as a scenario."""
+        day, ref = self._hours()
+        assert self._day is not None
+        first, soc_kwh, previous = self._day
+        n_scen = len(thetas)
         before = (previous, float(self.reference_net_kwh[first - 1])) if previous is not None and first > 0 else None
         buildings = LocalBuildings(
             self.district,
@@ -264,6 +273,26 @@ class HindsightDays:
         policies = ScenarioFilter(self.layout, thetas, flexibility=self.flexibility)
         return run_closed_loop(buildings, day, policies, reference_net_kwh=ref, before=before)
 
+    def day_costs(self, trace: Trace) -> FloatArray:
+        """(S,) each replayed scenario's cost of the day relative to the RBC; with ``stored_worth``, less the worth
+        of the energy left in its tanks at the day's end.
+
+        A day's cost alone rewards a policy for ending the day with emptier tanks: the energy it did not buy that
+        day must be bought the next. Each kWh of heat stored is worth the electricity that makes it, 1 / efficiency
+        (the day's mean COP, the heater's efficiency), priced as the day's consumption metric prices electricity:
+        1/5 of the metric divided by the RBC's consumption that day (``core.cost.day_relative_cost``). The day's
+        own hours only: nothing of the next day is read."""
+        costs = np.asarray(trace.daily_relative_cost[:, 0], dtype=np.float64)
+        if not self.stored_worth or trace.buildings is None:
+            return costs
+        day, ref = self._hours()
+        per_kwh_th = np.mean(1.0 / self.district.efficiency[day], axis=0)  # (B, 2) kWh_el per kWh_th
+        ref_kwh = float(np.clip(ref, 0.0, None).sum())
+        if ref_kwh <= 0:
+            return costs
+        stored_kwh_el = (trace.buildings.soc_kwh[:, -1] * per_kwh_th).sum(axis=(1, 2))  # (S,)
+        return np.asarray(costs - stored_kwh_el / (5 * ref_kwh), dtype=np.float64)
+
     def evaluate_day(
         self, state: es.ESState, rng: np.random.Generator, kappa: ModelParameters
     ) -> tuple[es.ESState, FloatArray]:
@@ -272,14 +301,14 @@ class HindsightDays:
         thetas, noise = perturbations(state, self.es_config, rng)
         check = self.confirmation
         candidate = check.candidate if check is not None else None
-        costs = self.replay(thetas if candidate is None else [*thetas, state.theta, candidate])
-        returns = -costs.daily_relative_cost[: len(thetas), 0]
+        costs = self.day_costs(self.replay(thetas if candidate is None else [*thetas, state.theta, candidate]))
+        returns = -costs[: len(thetas)]
         before = state
         for eps, value in zip(noise, returns - returns.mean(), strict=True):  # the day's own baseline
             state = es.tell(state, self.pooled, eps, float(value))
         if check is not None:
             theta = before.theta
-            current_cost, candidate_cost = costs.daily_relative_cost[-2:, 0]
+            current_cost, candidate_cost = costs[-2:]
             if candidate is not None and check.judge(float(current_cost), float(candidate_cost)):
                 theta = check.take()
             if state.updates > before.updates:  # Eq. (2)'s step, taken from where the pass runs
