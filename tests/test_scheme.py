@@ -252,13 +252,16 @@ def test_a_confirmed_step_is_taken_only_when_the_days_after_it_cost_less(zone1: 
     assert (evaluator.confirmation.taken, evaluator.confirmation.dropped) == (sum(verdicts), 5 - sum(verdicts))
 
 
-def test_a_replayed_days_cost_counts_the_energy_left_in_its_tanks(zone1: District) -> None:
-    """With ``stored_worth``, each replayed scenario's cost is the day's relative cost less the electricity its tanks'
-    energy at the day's end stands for (kWh_th x the day's mean 1 / efficiency), priced as the consumption metric
-    prices it (1/5 / the RBC's consumption that day), by hand."""
+@pytest.mark.parametrize("day_return", ["day", "score"])
+def test_a_replayed_days_cost_by_hand(zone1: District, day_return: str) -> None:
+    """A replayed scenario's cost: the day's cost relative to the RBC's (``day``), or the run's score over the
+    metered hours before the day and the scenario's day (``score``); with ``stored_worth``, less the electricity
+    its tanks' energy at the day's end stands for (kWh_th x the day's mean 1 / efficiency), priced as the
+    consumption metric prices it (1/5 / the RBC's consumption over the hours counted), by hand."""
     from tclflex.aggregator.base import AggregatorContext, HourObservation
     from tclflex.aggregator.es import ESConfig
     from tclflex.aggregator.policy import PolicyLayout, initial_theta_from_share
+    from tclflex.core import cost
     from tclflex.forecast.base import PersistenceForecaster
     from tclflex.scheme.offline_es import HindsightDays
     from tclflex.scheme.parts import building_controllers
@@ -276,34 +279,36 @@ def test_a_replayed_days_cost_counts_the_energy_left_in_its_tanks(zone1: Distric
     theta = initial_theta_from_share(layout, context.training_share_kwh)
     plain, worth = (
         HindsightDays(
-            zone1,
-            hours,
-            PersistenceForecaster(zone1.data),
-            ref,
-            layout,
-            controllers.config,
-            ESConfig(population=2),
-            controllers.parameters,
-            stored_worth=stored,
+            zone1, hours, PersistenceForecaster(zone1.data), ref, layout, controllers.config, ESConfig(population=2),
+            controllers.parameters, stored_worth=stored, day_return=day_return,
         )
         for stored in (False, True)
-    )
+    )  # fmt: skip
     start = np.zeros((1, zone1.n_buildings, 2))
     start[0, :, 1] = 0.5  # the hot-water tanks half full, the cooling ones empty, at the second day's start
     observation = cast(HourObservation, SimpleNamespace(run_hour=24, soc_fraction=start))  # what start_day reads
-    thetas = [theta, theta * 1.3]
+    metered = 0.9 * ref[:24]  # the first day as if it had been metered so
     for evaluator in (plain, worth):
-        evaluator.start_day(observation, float(ref[23]))
-    trace = plain.replay(thetas)
+        evaluator.start_day(observation, metered)
+    trace = plain.replay([theta, theta * 1.3])
     assert trace.buildings is not None
     end_kwh = trace.buildings.soc_kwh[:, -1]  # (S, B, 2)
     assert end_kwh.sum() > 0
-    day = slice(4024, 4048)
-    by_hand = trace.daily_relative_cost[:, 0] - (end_kwh * (1 / zone1.efficiency[day]).mean(axis=0)).sum(
-        axis=(1, 2)
-    ) / (5 * np.clip(ref[24:48], 0, None).sum())
+    if day_return == "day":
+        by_hand = trace.daily_relative_cost[:, 0]
+        counted_ref = ref[24:48]
+    else:
+        counted_ref = ref[:48]
+        reference_raw = {m: float(v) for m, v in cost.raw_costs(counted_ref).items()}
+        by_hand = np.array(
+            [cost.score_against(np.concatenate([metered, net]), reference_raw) / 100 for net in trace.district_net_kwh]
+        )
+    np.testing.assert_allclose(plain.day_costs(trace), by_hand, rtol=1e-12)
+    stored_kwh_el = (end_kwh * (1 / zone1.efficiency[4024:4048]).mean(axis=0)).sum(axis=(1, 2))
+    by_hand = by_hand - stored_kwh_el / (5 * np.clip(counted_ref, 0, None).sum())
     np.testing.assert_allclose(worth.day_costs(trace), by_hand, rtol=1e-12)
-    np.testing.assert_array_equal(plain.day_costs(trace), trace.daily_relative_cost[:, 0])
+    with pytest.raises(ValueError, match="run hour 24 needs as many metered hours"):
+        plain.start_day(observation, metered[:-1])
 
 
 def test_confirmed_steps_by_hand() -> None:

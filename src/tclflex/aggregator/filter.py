@@ -23,8 +23,9 @@ from tclflex.core.types import FloatArray
 class DayEvaluator(Protocol):
     """Moves theta after each online day from returns it measures itself (``scheme.offline_es``)."""
 
-    def start_day(self, observation: HourObservation, previous_net_kwh: float | None) -> None:
-        """The first hour of a run day: its observation and the metered district load of the hour before."""
+    def start_day(self, observation: HourObservation, metered_net_kwh: FloatArray) -> None:
+        """The first hour of a run day: its observation and the metered district load of the run's hours before
+        it, (run_hour,)."""
         ...
 
     def evaluate_day(
@@ -61,7 +62,7 @@ class FilterAggregator:
         self.needs_flexibility = flexibility
         self.day_evaluator = day_evaluator
         self._theta_day, self._eps_day = self.state.theta, np.zeros_like(self.state.theta)
-        self._last_net_kwh: float | None = None  # the district's metered load of the last hour (scenario 0)
+        self._metered_kwh: list[float] = []  # the district's metered load hour by hour (scenario 0)
 
     @property
     def theta(self) -> FloatArray:
@@ -72,7 +73,7 @@ class FilterAggregator:
         """At the first hour of each run day: the day's theta, perturbed by a fresh eps with the online ES."""
         if observation.run_hour % 24 == 0:
             if self.day_evaluator is not None:
-                self.day_evaluator.start_day(observation, self._last_net_kwh)
+                self.day_evaluator.start_day(observation, np.array(self._metered_kwh))
             if self.es_config is not None and self.day_evaluator is None:
                 self._theta_day, self._eps_day = es.ask(self.state, self.es_config, self.rng)
             else:
@@ -94,7 +95,7 @@ class FilterAggregator:
         return self.requests(observation)
 
     def record(self, district_net_kwh: FloatArray) -> None:
-        self._last_net_kwh = float(district_net_kwh[0])
+        self._metered_kwh.append(float(district_net_kwh[0]))
 
     def end_of_day(self, outcome: DayOutcome) -> None:
         if self.day_evaluator is not None:

@@ -78,6 +78,9 @@ class RunConfig:
         es_hindsight_stored_worth: a replayed day's cost counts the energy left in the tanks at its end at the
             electricity that makes it (``HindsightDays.day_costs``); off: the day's cost alone, which rewards a
             policy for ending its days with emptier tanks.
+        es_hindsight_return: what a replayed day's return is the negative of: ``day``, its cost relative to the
+            RBC that day (the paper's daily return); ``score``, the run's score so far with that day replayed
+            (``HindsightDays.day_costs``).
         apportion: ``fixed`` (the paper's time-invariant Phi, Eq. (1c)) or ``flexibility`` (beyond the paper: Phi
             weighted each hour by what each building's tanks can still absorb or release, ``plan_requests``).
         aggregator: ``filter`` (the paper's Eqs. (1a)-(1c)), ``mpc`` (beyond the paper: a receding-horizon LP
@@ -107,6 +110,7 @@ class RunConfig:
     es_hindsight_days: int = 1
     es_hindsight_confirm_days: int = 0
     es_hindsight_stored_worth: bool = False
+    es_hindsight_return: Literal["day", "score"] = "day"
     apportion: Literal["fixed", "flexibility"] = "fixed"
     aggregator: str = "filter"
     mpc_horizon_h: int = 48
@@ -134,8 +138,10 @@ class RunConfig:
             check_number("mpc_tank_hours", self.mpc_tank_hours, low=self.horizon_h, high=self.mpc_horizon_h, unit="h")
         check_number("es_hindsight_days", self.es_hindsight_days, low=1, high=366)
         check_number("es_hindsight_confirm_days", self.es_hindsight_confirm_days, low=0, high=366)
-        for key in ("es_hindsight_confirm_days", "es_hindsight_stored_worth"):
-            if getattr(self, key) and not self.es_hindsight:
+        check_choice("es_hindsight_return", self.es_hindsight_return, ("day", "score"))
+        changes = {"es_hindsight_confirm_days": 0, "es_hindsight_stored_worth": False, "es_hindsight_return": "day"}
+        for key, off in changes.items():
+            if getattr(self, key) != off and not self.es_hindsight:
                 raise ConfigError(f"{key} changes the hindsight ES; set es_hindsight = true")
         if self.es_hindsight and self.aggregator != "filter":
             raise ConfigError(f"es_hindsight replays the filter aggregator's days; the {self.aggregator!r} aggregator "

@@ -29,6 +29,7 @@ from tclflex.aggregator.filter import ScenarioFilter
 from tclflex.aggregator.policy import PolicyLayout
 from tclflex.control.building import BuildingControllers, ControllerConfig
 from tclflex.control.parameters import ModelParameters
+from tclflex.core import cost
 from tclflex.core.types import FloatArray
 from tclflex.data import DistrictData
 from tclflex.forecast.base import Forecaster, no_storage_net_kwh
@@ -36,6 +37,8 @@ from tclflex.forecast.registry import make_forecaster
 from tclflex.scheme.loop import LocalBuildings, Trace, run_closed_loop
 from tclflex.sim import District, build_district, simulate
 from tclflex.sim.policies import rbc_actions
+
+DAY_RETURNS = ("day", "score")
 
 
 def training_district(data: DistrictData) -> District:
@@ -96,7 +99,7 @@ class SameDayRollouts:
         self.shadow_soc = np.zeros((district.n_buildings, 2))
         self.shadow_prev: float | None = None
 
-    def start_day(self, observation: HourObservation, previous_net_kwh: float | None) -> None:
+    def start_day(self, observation: HourObservation, metered_net_kwh: FloatArray) -> None:
         """Nothing: the offline days start from the shadow scenario's states."""
 
     def _controllers(self, kappa: ModelParameters, n_scen: int) -> BuildingControllers:
@@ -207,6 +210,9 @@ class HindsightDays:
         known_from_hour: the first hour whose no-storage demand the aggregator knows (the run's first).
         confirm_days: M > 0: each step a candidate until M replayed days confirm it (:class:`ConfirmedSteps`).
         stored_worth: value the energy a replay leaves in the tanks at the day's end (:meth:`day_costs`).
+        day_return: what a replayed day's return is the negative of (:meth:`day_costs`): ``day``, the day's cost
+            relative to the RBC (the paper's daily return); ``score``, the run's score so far with the day as
+            the scenario replayed it.
     """
 
     def __init__(
@@ -225,6 +231,7 @@ class HindsightDays:
         known_from_hour: int | None = None,
         confirm_days: int = 0,
         stored_worth: bool = False,
+        day_return: str = "day",
     ) -> None:
         self.district, self.start, self.stop = district, hours.start, hours.stop
         self.forecaster = forecaster
@@ -238,11 +245,19 @@ class HindsightDays:
         self._day: tuple[int, FloatArray, float | None] | None = None  # the day's first run hour, its states
         self.confirmation = ConfirmedSteps(confirm_days) if confirm_days else None
         self.stored_worth = stored_worth
+        if day_return not in DAY_RETURNS:
+            raise ValueError(f"day_return must be one of {DAY_RETURNS}, got {day_return!r}")
+        self.day_return = day_return
+        self._metered = np.zeros(0)  # the district's metered load of the run's hours before the day
 
-    def start_day(self, observation: HourObservation, previous_net_kwh: float | None) -> None:
-        """The states the day starts from: the tanks' charge now (one scenario) and the last metered hour's load."""
+    def start_day(self, observation: HourObservation, metered_net_kwh: FloatArray) -> None:
+        """The states the day starts from: the tanks' charge now (one scenario) and the metered load before it."""
         soc_kwh = np.asarray(observation.soc_fraction)[0] * self.district.capacity_kwh
-        self._day = (observation.run_hour, soc_kwh, previous_net_kwh)
+        self._metered = np.asarray(metered_net_kwh, dtype=np.float64)
+        if self._metered.shape != (observation.run_hour,):
+            raise ValueError(f"run hour {observation.run_hour} needs as many metered hours, got {self._metered.shape}")
+        previous = float(self._metered[-1]) if self._metered.size else None
+        self._day = (observation.run_hour, soc_kwh, previous)
 
     def _hours(self) -> tuple[slice, FloatArray]:
         """The day begun at the last ``start_day``: its hours of the data and the RBC's load over them."""
@@ -274,22 +289,31 @@ class HindsightDays:
         return run_closed_loop(buildings, day, policies, reference_net_kwh=ref, before=before)
 
     def day_costs(self, trace: Trace) -> FloatArray:
-        """(S,) each replayed scenario's cost of the day relative to the RBC; with ``stored_worth``, less the worth
-        of the energy left in its tanks at the day's end.
+        """(S,) what each replayed scenario's day cost: with ``day_return = "day"``, the day's cost relative to the
+        RBC (``core.cost.day_relative_cost``, the paper's daily return); with ``"score"``, the run's score (the
+        five metrics relative to the RBC's, ``core.cost.score``) over its hours so far, the metered ones before the
+        day and the scenario's day. The day's relative cost weighs each day by the RBC's own that day and knows
+        nothing of the run's peak or its 730-hour load-factor blocks; the score so far is what the run is judged by.
 
-        A day's cost alone rewards a policy for ending the day with emptier tanks: the energy it did not buy that
-        day must be bought the next. Each kWh of heat stored is worth the electricity that makes it, 1 / efficiency
-        (the day's mean COP, the heater's efficiency), priced as the day's consumption metric prices electricity:
-        1/5 of the metric divided by the RBC's consumption that day (``core.cost.day_relative_cost``). The day's
-        own hours only: nothing of the next day is read."""
-        costs = np.asarray(trace.daily_relative_cost[:, 0], dtype=np.float64)
-        if not self.stored_worth or trace.buildings is None:
-            return costs
+        With ``stored_worth``, less the worth of the energy left in the scenario's tanks at the day's end. A day's
+        cost alone rewards a policy for ending the day with emptier tanks: the energy it did not buy that day must
+        be bought the next. Each kWh of heat stored is worth the electricity that makes it, 1 / efficiency (the
+        day's mean COP, the heater's efficiency), priced as the consumption metric prices electricity: 1/5 divided
+        by the RBC's consumption over the hours the cost counts. The day's own hours only: nothing of the next day
+        is read."""
         day, ref = self._hours()
-        per_kwh_th = np.mean(1.0 / self.district.efficiency[day], axis=0)  # (B, 2) kWh_el per kWh_th
-        ref_kwh = float(np.clip(ref, 0.0, None).sum())
-        if ref_kwh <= 0:
+        if self.day_return == "day":
+            costs = np.asarray(trace.daily_relative_cost[:, 0], dtype=np.float64)
+            counted_ref = ref
+        else:
+            counted_ref = np.concatenate([self.reference_net_kwh[: self._metered.size], ref])
+            n_scen = trace.district_net_kwh.shape[0]
+            so_far = np.concatenate([np.tile(self._metered, (n_scen, 1)), trace.district_net_kwh], axis=1)
+            costs = cost.score(cost.relative_costs(cost.raw_costs(so_far), cost.raw_costs(counted_ref)))
+        ref_kwh = float(np.clip(counted_ref, 0.0, None).sum())
+        if not self.stored_worth or trace.buildings is None or ref_kwh <= 0:
             return costs
+        per_kwh_th = np.mean(1.0 / self.district.efficiency[day], axis=0)  # (B, 2) kWh_el per kWh_th
         stored_kwh_el = (trace.buildings.soc_kwh[:, -1] * per_kwh_th).sum(axis=(1, 2))  # (S,)
         return np.asarray(costs - stored_kwh_el / (5 * ref_kwh), dtype=np.float64)
 
