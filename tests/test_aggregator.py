@@ -133,6 +133,8 @@ def test_hourly_gain_by_hand(zone1: District) -> None:
         RunConfig(es_hindsight_stored_worth=True)
     with pytest.raises(ConfigError, match=r"^es_hindsight_return changes the hindsight ES; set es_hindsight = t"):
         RunConfig(es_hindsight_return="score")
+    with pytest.raises(ConfigError, match=r"^es_hindsight_confirm_t tests the confirmation days' gain; it needs es_h"):
+        RunConfig(es_hindsight=True, es_hindsight_confirm_days=1, es_hindsight_confirm_t=1.9)
     with pytest.raises(ConfigError, match=r"^es_hindsight_return must be one of 'day', 'score', got 'year'"):
         RunConfig(es_hindsight=True, es_hindsight_return="year")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match=r"^es_hindsight_confirm_days must be a finite number >= 0 and <= 366"):

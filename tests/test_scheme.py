@@ -333,9 +333,15 @@ def test_confirmed_steps_by_hand() -> None:
     check.propose(np.array([0.0, 0.0]), np.array([1.0, 0.0]))
     assert not check.judge(0.5, 0.49) and not check.judge(0.5, 0.51)  # a tie is not a gain
     assert check.candidate is None
-    for call in (check.take, lambda: check.judge(0.5, 0.5), lambda: ConfirmedSteps(0)):
+    for call in (check.take, lambda: check.judge(0.5, 0.5), lambda: ConfirmedSteps(0), lambda: ConfirmedSteps(1, 2.0)):
         with pytest.raises(ValueError):
             call()
+    # with a t threshold: differences -0.03, -0.01 (mean -0.02, standard error 0.01, t = -2) pass 1.9, not 2.1
+    for threshold, taken in ((1.9, True), (2.1, False)):
+        check = ConfirmedSteps(2, threshold)
+        check.propose(np.zeros(1), np.ones(1))
+        assert not check.judge(0.5, 0.47)
+        assert check.judge(0.5, 0.49) is taken
 
 
 def test_tclflex_run_without_a_configuration_runs_the_best_one(tmp_path: Path) -> None:

@@ -75,6 +75,8 @@ class RunConfig:
         es_hindsight_confirm_days: M > 0: a hindsight step is only a candidate until the M days after it, each
             replayed with the current theta and the candidate side by side, have cost less with the candidate
             (summed over the M days); the online pass keeps the current theta until then. 0: every step taken.
+        es_hindsight_confirm_t: > 0: the M days' gain must also be significant, its mean over its standard error
+            below minus this (a one-sided t test; 1.943 is the 5 % level over 7 days).
         es_hindsight_stored_worth: a replayed day's cost counts the energy left in the tanks at its end at the
             electricity that makes it (``HindsightDays.day_costs``); off: the day's cost alone, which rewards a
             policy for ending its days with emptier tanks.
@@ -109,6 +111,7 @@ class RunConfig:
     es_hindsight: bool = False
     es_hindsight_days: int = 1
     es_hindsight_confirm_days: int = 0
+    es_hindsight_confirm_t: float = 0.0
     es_hindsight_stored_worth: bool = False
     es_hindsight_return: Literal["day", "score"] = "day"
     apportion: Literal["fixed", "flexibility"] = "fixed"
@@ -138,6 +141,11 @@ class RunConfig:
             check_number("mpc_tank_hours", self.mpc_tank_hours, low=self.horizon_h, high=self.mpc_horizon_h, unit="h")
         check_number("es_hindsight_days", self.es_hindsight_days, low=1, high=366)
         check_number("es_hindsight_confirm_days", self.es_hindsight_confirm_days, low=0, high=366)
+        check_number("es_hindsight_confirm_t", self.es_hindsight_confirm_t, low=0, high=100)
+        if self.es_hindsight_confirm_t and self.es_hindsight_confirm_days < 2:
+            raise ConfigError(
+                "es_hindsight_confirm_t tests the confirmation days' gain; it needs es_hindsight_confirm_days >= 2"
+            )
         check_choice("es_hindsight_return", self.es_hindsight_return, ("day", "score"))
         changes = {"es_hindsight_confirm_days": 0, "es_hindsight_stored_worth": False, "es_hindsight_return": "day"}
         for key, off in changes.items():

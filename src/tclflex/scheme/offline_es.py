@@ -149,14 +149,20 @@ class ConfirmedSteps:
 
     A step the ES proposes is held as a candidate theta + step; each of the next ``days`` days is replayed with
     the current theta and the candidate side by side (common random numbers), and the candidate replaces theta
-    when its cost relative to the RBC, summed over those days, is lower. One candidate at a time: a step proposed
-    while one is pending is dropped. The ES keeps perturbing the current theta meanwhile.
+    when its cost relative to the RBC, summed over those days, is lower; with ``t_threshold`` > 0, only when the
+    days' differences are also significant: their mean over its standard error (a one-sided t statistic) below
+    ``-t_threshold``. One candidate at a time: a step proposed while one is pending is dropped. The ES keeps
+    perturbing the current theta meanwhile.
     """
 
-    def __init__(self, days: int) -> None:
+    def __init__(self, days: int, t_threshold: float = 0.0) -> None:
         if days < 1:
             raise ValueError(f"a confirmation needs at least one day, got {days}")
+        if t_threshold < 0 or (t_threshold > 0 and days < 2):
+            raise ValueError(f"a t threshold ({t_threshold}) must be >= 0, and > 0 only over 2 days or more")
         self.days = days
+        self.t_threshold = t_threshold
+        self._differences: list[float] = []
         self.candidate: FloatArray | None = None
         self.margin = 0.0  # the candidate's cost less the current theta's, summed over the days seen
         self.seen = 0
@@ -168,10 +174,14 @@ class ConfirmedSteps:
         if self.candidate is None:
             raise ValueError("no candidate to judge")
         self.margin += candidate_cost - current_cost
+        self._differences.append(candidate_cost - current_cost)
         self.seen += 1
         if self.seen < self.days:
             return False
         taken = self.margin < 0
+        spread = float(np.std(self._differences, ddof=1)) if self.t_threshold else 0.0
+        if taken and spread > 0:
+            taken = bool(self.margin / self.seen / (spread / np.sqrt(self.seen)) < -self.t_threshold)
         self.taken += taken
         self.dropped += not taken
         if not taken:
@@ -182,6 +192,7 @@ class ConfirmedSteps:
         """A new step from ``theta``: the candidate, unless one is still pending."""
         if self.candidate is None:
             self.candidate, self.margin, self.seen = theta + step, 0.0, 0
+            self._differences = []
 
     def take(self) -> FloatArray:
         """The confirmed candidate, which is then no longer pending."""
@@ -209,6 +220,7 @@ class HindsightDays:
             less their mean, so that the days' differences cancel): theta moves every K days.
         known_from_hour: the first hour whose no-storage demand the aggregator knows (the run's first).
         confirm_days: M > 0: each step a candidate until M replayed days confirm it (:class:`ConfirmedSteps`).
+        confirm_t: the t statistic the confirmation days' gain must pass (0: a lower sum is enough).
         stored_worth: value the energy a replay leaves in the tanks at the day's end (:meth:`day_costs`).
         day_return: what a replayed day's return is the negative of (:meth:`day_costs`): ``day``, the day's cost
             relative to the RBC (the paper's daily return); ``score``, the run's score so far with the day as
@@ -230,6 +242,7 @@ class HindsightDays:
         days_per_update: int = 1,
         known_from_hour: int | None = None,
         confirm_days: int = 0,
+        confirm_t: float = 0.0,
         stored_worth: bool = False,
         day_return: str = "day",
     ) -> None:
@@ -243,7 +256,7 @@ class HindsightDays:
         self.known = hours.start if known_from_hour is None else known_from_hour
         self._kappa = initial_parameters  # what the buildings run the current day on
         self._day: tuple[int, FloatArray, float | None] | None = None  # the day's first run hour, its states
-        self.confirmation = ConfirmedSteps(confirm_days) if confirm_days else None
+        self.confirmation = ConfirmedSteps(confirm_days, confirm_t) if confirm_days else None
         self.stored_worth = stored_worth
         if day_return not in DAY_RETURNS:
             raise ValueError(f"day_return must be one of {DAY_RETURNS}, got {day_return!r}")

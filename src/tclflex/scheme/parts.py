@@ -129,6 +129,7 @@ def make_aggregator(
             district, hours, forecaster, reference_net_kwh, layout, controller_config, config.es,
             initial_parameters, flexibility=config.apportion == "flexibility",
             days_per_update=config.es_hindsight_days, confirm_days=config.es_hindsight_confirm_days,
+            confirm_t=config.es_hindsight_confirm_t,
             stored_worth=config.es_hindsight_stored_worth, day_return=config.es_hindsight_return,
         )  # fmt: skip
     if config.es_enabled and config.es_same_day_offline:
