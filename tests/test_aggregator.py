@@ -223,6 +223,9 @@ def test_shipped_configurations_load() -> None:
     assert (weekly.buildings.parameter_estimator, configs["paper"].buildings.parameter_estimator) == (
         "least-squares", "adagrad")  # fmt: skip
     assert not configs["mpc_weekly_true_parameters"].buildings.learn_parameters
+    assert configs["paper_hindsight_confirmed"] == configs["paper_hindsight"].replace(
+        es_hindsight_confirm_days=14, es_hindsight_confirm_t=1.771
+    )
     from tclflex.app.reproduce import default_methods
 
     rows = {m.name: m.config for m in default_methods(quick=True)}
