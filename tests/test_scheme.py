@@ -362,3 +362,7 @@ def test_tclflex_run_without_a_configuration_runs_the_best_one(tmp_path: Path) -
     assert load_config("paper").aggregator == "filter" and load_config("paper").es_enabled
     text = run_cli("run", "--help").stdout
     assert "Without --config: mpc_district" in " ".join(text.split()) and "--config paper" in text
+    # the forecasters by how their names are made, not the 27 names
+    assert "[--forecaster NAME]" in text and "seq2seq|seq2seq-mape[+gbm][+district][+yesterday|+weekly]" in "".join(
+        text.split()
+    )

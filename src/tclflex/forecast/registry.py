@@ -102,6 +102,16 @@ def model_names() -> tuple[str, ...]:
     return tuple(_MODELS)
 
 
+def forecaster_grammar() -> str:
+    """How a forecaster's name is made, in one line (for a command's help): the plain models, and the learned
+    ones with their options in order."""
+    plain = [m for m, entry in _MODELS.items() if not entry.composable]
+    learned = [m for m, entry in _MODELS.items() if entry.composable]
+    options = [f"[+{b}]" for b in BLENDS if b] + [f"[+{c}]" for c in CORRECTIONS if c]
+    fillers = "|".join(f"+{f}" for f in FILLERS if f)
+    return f"{', '.join(plain)}, or {'|'.join(learned)}{''.join(options)}[{fillers}] (e.g. seq2seq+district+weekly)"
+
+
 def forecaster_names() -> tuple[str, ...]:
     """Every forecaster name the closed loop accepts (each model with each blend and filler it takes)."""
     names: list[str] = []

@@ -11,7 +11,7 @@ from tclflex.app.cli.common import (
     _run_jobs,
 )
 from tclflex.core.errors import ConfigError
-from tclflex.forecast.registry import FORECASTER_NAMES
+from tclflex.forecast.registry import FORECASTER_NAMES, forecaster_grammar
 from tclflex.scheme.config import AGGREGATORS, named_configs
 
 #: What ``tclflex run`` runs without ``--config``: the best online configuration measured (docs/results.md), the
@@ -63,8 +63,9 @@ def add_parsers(sub: Any) -> None:
         "forecasts).",
     )
     _add_pass_options(run)
-    run.add_argument("--forecaster", choices=list(FORECASTER_NAMES), help="overrides the configuration's (oracle: "
-                     "perfect foresight, for experiments)")  # fmt: skip
+    run.add_argument("--forecaster", choices=list(FORECASTER_NAMES), metavar="NAME",
+                     help=f"overrides the configuration's: {forecaster_grammar()}; oracle: perfect foresight, for "
+                     "experiments")  # fmt: skip
     run.add_argument(
         "--config",
         metavar="NAME|FILE",
