@@ -85,6 +85,21 @@ def test_rows_of_a_plan_with_nothing_before_it_by_hand() -> None:
     np.testing.assert_array_equal(hi, [7, 7, 7] + [INF] * 11)
 
 
+def test_csc_by_hand() -> None:
+    """The triplets column-wise: n_cols + 1 column starts (an empty column a repeated start), rows ascending
+    within each column whatever order they were added in."""
+    from tclflex.aggregator.lp import SparseRows
+
+    rows = SparseRows()
+    rows.add(np.array([2, 0]), np.array([3, 3]), np.array([5.0, 6.0]))  # column 3, rows 2 then 0
+    rows.add(np.array([1, 0, 2]), np.array([0, 0, 1]), 7.0)
+    rows.close(np.zeros(3), np.ones(3))
+    start, index, value = rows.csc(5)  # columns 2 and 4 empty
+    np.testing.assert_array_equal(start, [0, 2, 3, 3, 5, 5])
+    np.testing.assert_array_equal(index, [0, 1, 2, 0, 2])
+    np.testing.assert_array_equal(value, [7.0, 7.0, 7.0, 6.0, 5.0])
+
+
 def test_highs_lp_solves_the_rows_and_prints_nothing(capfd: pytest.CaptureFixture[str]) -> None:
     """The rows as a highspy LP, solved by a quiet single-threaded HiGHS: min pos sums (net consumption) with the
     tank able to take 3 kWh_th an hour."""

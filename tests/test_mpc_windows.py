@@ -242,6 +242,45 @@ def test_a_failing_lp_falls_back_to_the_filter(zone1: tuple[Any, CostReference],
     np.testing.assert_array_equal(fallen, alone)
 
 
+def test_the_aggregator_plans_its_groups_pooled(zone1: tuple[Any, CostReference]) -> None:
+    """With groups, the aggregator's requests are the plan of the batteries pooled by group (``pool_batteries``),
+    expanded to the tanks: by hand at the first hour, and not the plan of the tanks one by one."""
+    from tclflex.aggregator.mpc import pool_batteries
+
+    district, ref = zone1
+    hours = slice(4344, 4356)
+    n_b = district.n_buildings
+    layout = PolicyLayout(12, n_b)
+    theta = initial_theta(layout, no_storage_net_kwh(district.data)[district.data.month % 2 == 1])
+    rbc = simulate(district, rbc_actions(district.data.hour[hours], n_b), start=hours.start)
+    first: dict[str, Any] = {}
+
+    class First(MpcAggregator):
+        def plan(self, observation: Any) -> Any:
+            requests = super().plan(observation)
+            first.setdefault("pooled" if self.groups is not None else "alone", (observation, requests))
+            return requests
+
+    groups = np.array([0, 1] * (n_b // 2) + [0] * (n_b % 2))  # two groups, their buildings interleaved
+    for g in (None, groups):
+        fallback = FilterAggregator(layout, theta, None, np.random.default_rng(0), flexibility=True)
+        mpc = First(RecedingHorizonPlanner(hours.stop - hours.start, ref), fallback, 24, "oracle", groups=g)
+        buildings = LocalBuildings(district, controllers_for(district, learn=False), OracleForecaster(district.data),
+                                   hours)  # fmt: skip
+        run_closed_loop(buildings, hours, mpc, reference_net_kwh=rbc.district_net_kwh[0])
+    observation, requests = first["pooled"]
+    batteries = observation.virtual_batteries(24)
+    pooled = pool_batteries(batteries, groups)
+    u_pool = RecedingHorizonPlanner(hours.stop - hours.start, ref).plan(
+        0, pooled.batteries, observation.net_forecast_kwh(24).sum(axis=0)
+    )
+    assert u_pool is not None
+    t_h = observation.district_past_net_kwh.shape[0]
+    by_hand = (pooled.expand(u_pool)[:, :t_h] / batteries.efficiency[:, :t_h]).sum(axis=2)[None]
+    np.testing.assert_allclose(requests, by_hand, rtol=1e-9, atol=1e-9)
+    assert not np.allclose(first["alone"][1], by_hand, atol=1e-3)
+
+
 def test_a_closed_loop_run_past_one_load_factor_block() -> None:
     """770 hours of zone 1 (two load-factor blocks), oracle forecasts, buildings that know their models: every
     hourly LP solves and the pass lands within a point and a half of the perfect-foresight bound of those hours."""
