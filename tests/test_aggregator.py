@@ -222,7 +222,9 @@ def test_shipped_configurations_load() -> None:
     assert (weekly.mpc_tank_hours, configs["mpc"].mpc_tank_hours) == (12, 0)
     assert (weekly.buildings.parameter_estimator, configs["paper"].buildings.parameter_estimator) == (
         "least-squares", "adagrad")  # fmt: skip
-    assert not configs["mpc_weekly_true_parameters"].buildings.learn_parameters
+    truth = configs["mpc_weekly_true_parameters"]
+    assert not truth.buildings.learn_parameters and truth.buildings.parameter_spread == 0
+    assert truth.replace(buildings=weekly.buildings) == weekly  # mpc_weekly but for the buildings' models
     assert configs["paper_hindsight_confirmed"] == configs["paper_hindsight"].replace(
         es_hindsight_confirm_days=14, es_hindsight_confirm_t=1.771
     )
