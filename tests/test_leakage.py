@@ -105,17 +105,19 @@ def test_nothing_after_t_changes_the_loop_up_to_t(
     assert not np.array_equal(net_a[upto:], net_b[upto:])
 
 
-@pytest.mark.parametrize("confirm_days", [0, 1])
+@pytest.mark.parametrize(
+    "switches",
+    [{}, {"es_hindsight_confirm_days": 1}, {"es_hindsight_stored_worth": True}, {"es_hindsight_return": "score"}],
+    ids=["plain", "confirmed", "stored-worth", "score"],
+)
 def test_the_hindsight_replay_reads_nothing_after_its_day(
-    districts: tuple[District, District], confirm_days: int
+    districts: tuple[District, District], switches: dict[str, object]
 ) -> None:
     """The hindsight ES replays each day once it has ended: with every series changed after hour T, the last hour
     of a run day, the policy after that day (and its replay) is the same; the next day's replay sees the change.
     With a confirmation, the candidate proposed after the first day is judged on the second's replay."""
     hours = slice(T - 47, T + 25)  # run days [T-47, T-24], [T-23, T], [T+1, T+24]
-    config = load_config("paper").replace(
-        forecaster="persistence", es_hindsight=True, es_hindsight_confirm_days=confirm_days
-    )
+    config = load_config("paper").replace(forecaster="persistence", es_hindsight=True, **switches)
     policies = []
     for district in districts:
         training = training_net_demand(no_storage_net_kwh(district.data), district.data.month)
@@ -123,7 +125,7 @@ def test_the_hindsight_replay_reads_nothing_after_its_day(
         assert run.policy_by_day is not None and run.policy_by_day.shape[0] == 3
         policies.append(run.policy_by_day)
     np.testing.assert_array_equal(policies[0][:2], policies[1][:2])
-    if confirm_days:  # the second day's replays judge the first day's step: they read nothing after T either
+    if "es_hindsight_confirm_days" in switches:  # the second day's replays judge the first day's step
         return
     assert not np.array_equal(policies[0][2], policies[1][2])
     assert not np.array_equal(policies[0][1], policies[0][0])  # it learns every day

@@ -247,9 +247,9 @@ def test_a_confirmed_step_is_taken_only_when_the_days_after_it_cost_less(zone1: 
     buildings = LocalBuildings(zone1, controllers, forecaster, hours)
     trace = run_closed_loop(buildings, hours, aggregator, reference_net_kwh=rbc_net.district_net_kwh[0])
     assert trace.policy_by_day is not None and len(verdicts) == 5
-    assert True in verdicts and False in verdicts, verdicts  # both a step taken and one dropped
+    assert True in verdicts and False in verdicts, verdicts  # both a step taken and one rejected
     assert evaluator.confirmation is not None
-    assert (evaluator.confirmation.taken, evaluator.confirmation.dropped) == (sum(verdicts), 5 - sum(verdicts))
+    assert (evaluator.confirmation.taken, evaluator.confirmation.rejected) == (sum(verdicts), 5 - sum(verdicts))
 
 
 @pytest.mark.parametrize("day_return", ["day", "score"])
@@ -311,25 +311,67 @@ def test_a_replayed_days_cost_by_hand(zone1: District, day_return: str) -> None:
         plain.start_day(observation, metered[:-1])
 
 
+def test_the_score_return_of_the_online_policy_is_the_runs_score_so_far(zone1: District) -> None:
+    """With ``day_return = "score"``, the replay of the policy the online pass ran costs, each day, the score the
+    loop reports for the run so far (``Trace.score_so_far``, computed from the metered hours apart)."""
+    from tclflex.aggregator.base import AggregatorContext
+    from tclflex.aggregator.es import ESConfig
+    from tclflex.aggregator.filter import FilterAggregator
+    from tclflex.aggregator.policy import PolicyLayout, initial_theta_from_share
+    from tclflex.forecast.base import PersistenceForecaster
+    from tclflex.scheme.loop import LocalBuildings, run_closed_loop
+    from tclflex.scheme.offline_es import HindsightDays
+    from tclflex.scheme.parts import building_controllers
+    from tclflex.scheme.tracking import true_parameters
+    from tclflex.sim import simulate
+    from tclflex.sim.policies import rbc_actions
+
+    hours = slice(4000, 4000 + 24 * 3)
+    controllers = building_controllers(zone1, BuildingsConfig(), 12, true_parameters(zone1), np.random.default_rng(2))
+    forecaster = PersistenceForecaster(zone1.data)
+    rbc_net = simulate(zone1, rbc_actions(zone1.data.hour[hours], zone1.n_buildings), start=hours.start)
+    layout = PolicyLayout(12, zone1.n_buildings)
+    context = AggregatorContext(zone1.n_buildings, 12, hours.stop - hours.start, 1, _training(1))
+    assert context.training_share_kwh is not None
+    es_config = ESConfig(learning_rate=0.01, sigma=0.01, population=4, antithetic=True)
+    replayed: list[float] = []
+
+    class Recording(HindsightDays):
+        def evaluate_day(self, state, rng, kappa):  # type: ignore[no-untyped-def]
+            replayed.append(float(self.day_costs(self.replay([state.theta]))[0]))
+            return super().evaluate_day(state, rng, kappa)
+
+    evaluator = Recording(zone1, hours, forecaster, rbc_net.district_net_kwh[0], layout, controllers.config,
+                          es_config, controllers.parameters, day_return="score")  # fmt: skip
+    theta0 = initial_theta_from_share(layout, context.training_share_kwh)
+    aggregator = FilterAggregator(layout, theta0, es_config, np.random.default_rng(9), day_evaluator=evaluator)
+    buildings = LocalBuildings(zone1, controllers, forecaster, hours)
+    trace = run_closed_loop(
+        buildings, hours, aggregator, reference_net_kwh=rbc_net.district_net_kwh[0], score_days=True
+    )
+    np.testing.assert_allclose(replayed, trace.score_so_far[0] / 100, rtol=1e-9)
+    assert trace.policy_by_day is not None and not np.array_equal(trace.policy_by_day[0], theta0)
+
+
 def test_confirmed_steps_by_hand() -> None:
     """The candidate's margin sums its cost less theta's over the confirmation days; it is taken when that sum is
-    negative, dropped otherwise; a step proposed while one is pending is dropped."""
+    negative, rejected otherwise; a step proposed while one is pending is discarded."""
     from tclflex.scheme.offline_es import ConfirmedSteps
 
     check = ConfirmedSteps(2)
     check.propose(np.array([1.0, 2.0]), np.array([0.5, -0.5]))
-    check.propose(np.array([9.0, 9.0]), np.array([1.0, 1.0]))  # pending: dropped
+    check.propose(np.array([9.0, 9.0]), np.array([1.0, 1.0]))  # pending: discarded
     assert check.candidate is not None
     np.testing.assert_array_equal(check.candidate, [1.5, 1.5])
     assert not check.judge(0.70, 0.68)  # one day of two: not yet
     assert check.margin == pytest.approx(-0.02) and check.seen == 1
     assert check.judge(0.60, 0.61)  # -0.02 + 0.01 < 0: taken
     np.testing.assert_array_equal(check.take(), [1.5, 1.5])
-    assert check.candidate is None and (check.taken, check.dropped) == (1, 0)
+    assert check.candidate is None and (check.taken, check.rejected) == (1, 0)
     check.propose(np.array([0.0, 0.0]), np.array([1.0, 0.0]))
     assert check.margin == 0 and check.seen == 0
-    assert not check.judge(0.5, 0.49) and not check.judge(0.5, 0.52)  # +0.01: dropped
-    assert check.candidate is None and (check.taken, check.dropped) == (1, 1)
+    assert not check.judge(0.5, 0.49) and not check.judge(0.5, 0.52)  # +0.01: rejected
+    assert check.candidate is None and (check.taken, check.rejected) == (1, 1)
     check.propose(np.array([0.0, 0.0]), np.array([1.0, 0.0]))
     assert not check.judge(0.5, 0.49) and not check.judge(0.5, 0.51)  # a tie is not a gain
     assert check.candidate is None
@@ -363,6 +405,6 @@ def test_tclflex_run_without_a_configuration_runs_the_best_one(tmp_path: Path) -
     text = run_cli("run", "--help").stdout
     assert "Without --config: mpc_district" in " ".join(text.split()) and "--config paper" in text
     # the forecasters by how their names are made, not the 27 names
-    assert "[--forecaster NAME]" in text and "seq2seq|seq2seq-mape[+gbm][+district][+yesterday|+weekly]" in "".join(
+    assert "[--forecaster NAME]" in text and "(seq2seq|seq2seq-mape)[+gbm][+district][+yesterday|+weekly]" in "".join(
         text.split()
     )

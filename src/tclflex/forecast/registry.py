@@ -109,7 +109,7 @@ def forecaster_grammar() -> str:
     learned = [m for m, entry in _MODELS.items() if entry.composable]
     options = [f"[+{b}]" for b in BLENDS if b] + [f"[+{c}]" for c in CORRECTIONS if c]
     fillers = "|".join(f"+{f}" for f in FILLERS if f)
-    return f"{', '.join(plain)}, or {'|'.join(learned)}{''.join(options)}[{fillers}] (e.g. seq2seq+district+weekly)"
+    return f"{', '.join(plain)}, or ({'|'.join(learned)}){''.join(options)}[{fillers}] (e.g. seq2seq+district+weekly)"
 
 
 def forecaster_names() -> tuple[str, ...]:

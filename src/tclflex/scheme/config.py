@@ -15,13 +15,16 @@ import json
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 from tclflex.aggregator.es import ESConfig
 from tclflex.control.building import ESTIMATORS
 from tclflex.core.config import check_choice, check_number, from_dict, read_table
 from tclflex.core.errors import ConfigError
 from tclflex.forecast.registry import ForecasterSpec
+
+#: What a hindsight replay's return is the negative of (``RunConfig.es_hindsight_return``).
+HindsightReturn = Literal["day", "score"]
 
 #: The aggregators built in (``scheme.parts.make_aggregator``).
 AGGREGATORS: tuple[str, ...] = ("filter", "mpc", "oracle")
@@ -75,8 +78,9 @@ class RunConfig:
         es_hindsight_confirm_days: M > 0: a hindsight step is only a candidate until the M days after it, each
             replayed with the current theta and the candidate side by side, have cost less with the candidate
             (summed over the M days); the online pass keeps the current theta until then. 0: every step taken.
-        es_hindsight_confirm_t: > 0: the M days' gain must also be significant, its mean over its standard error
-            below minus this (a one-sided t test; 1.943 is the 5 % level over 7 days).
+        es_hindsight_confirm_t: > 0: the M days' gain must also be significant: the mean of the candidate's cost
+            less theta's over its standard error below minus this (a one-sided t test; 1.943 is the 5 % level over
+            7 days, 1.771 over 14).
         es_hindsight_stored_worth: a replayed day's cost counts the energy left in the tanks at its end at the
             electricity that makes it (``HindsightDays.day_costs``); off: the day's cost alone, which rewards a
             policy for ending its days with emptier tanks.
@@ -113,7 +117,7 @@ class RunConfig:
     es_hindsight_confirm_days: int = 0
     es_hindsight_confirm_t: float = 0.0
     es_hindsight_stored_worth: bool = False
-    es_hindsight_return: Literal["day", "score"] = "day"
+    es_hindsight_return: HindsightReturn = "day"
     apportion: Literal["fixed", "flexibility"] = "fixed"
     aggregator: str = "filter"
     mpc_horizon_h: int = 48
@@ -146,7 +150,7 @@ class RunConfig:
             raise ConfigError(
                 "es_hindsight_confirm_t tests the confirmation days' gain; it needs es_hindsight_confirm_days >= 2"
             )
-        check_choice("es_hindsight_return", self.es_hindsight_return, ("day", "score"))
+        check_choice("es_hindsight_return", self.es_hindsight_return, get_args(HindsightReturn))
         changes = {"es_hindsight_confirm_days": 0, "es_hindsight_stored_worth": False, "es_hindsight_return": "day"}
         for key, off in changes.items():
             if getattr(self, key) != off and not self.es_hindsight:

@@ -20,6 +20,7 @@ only a candidate until the replays of the days after it show that it pays on day
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import get_args
 
 import numpy as np
 
@@ -34,11 +35,12 @@ from tclflex.core.types import FloatArray
 from tclflex.data import DistrictData
 from tclflex.forecast.base import Forecaster, no_storage_net_kwh
 from tclflex.forecast.registry import make_forecaster
+from tclflex.scheme.config import HindsightReturn
 from tclflex.scheme.loop import LocalBuildings, Trace, run_closed_loop
 from tclflex.sim import District, build_district, simulate
 from tclflex.sim.policies import rbc_actions
 
-DAY_RETURNS = ("day", "score")
+DAY_RETURNS: tuple[str, ...] = get_args(HindsightReturn)
 
 
 def training_district(data: DistrictData) -> District:
@@ -151,8 +153,12 @@ class ConfirmedSteps:
     the current theta and the candidate side by side (common random numbers), and the candidate replaces theta
     when its cost relative to the RBC, summed over those days, is lower; with ``t_threshold`` > 0, only when the
     days' differences are also significant: their mean over its standard error (a one-sided t statistic) below
-    ``-t_threshold``. One candidate at a time: a step proposed while one is pending is dropped. The ES keeps
-    perturbing the current theta meanwhile.
+    ``-t_threshold`` (where the differences do not vary, their sum's sign alone decides). The costs are those
+    the evaluator's returns are the negatives of (``HindsightDays.day_costs``). One candidate at a time: a step
+    proposed while one is pending is discarded (with K = 7 days a step and M = 14, every other one). The ES keeps
+    perturbing the current theta meanwhile; a step proposed the day a candidate is taken was fitted around the
+    theta before it and starts from the candidate, and where M is not a multiple of K a candidate taken within a
+    generation leaves that generation's perturbations drawn around two thetas.
     """
 
     def __init__(self, days: int, t_threshold: float = 0.0) -> None:
@@ -166,8 +172,8 @@ class ConfirmedSteps:
         self.candidate: FloatArray | None = None
         self.margin = 0.0  # the candidate's cost less the current theta's, summed over the days seen
         self.seen = 0
-        self.taken = 0  # candidates taken, and dropped (a diagnostic)
-        self.dropped = 0
+        self.taken = 0  # candidates taken, and rejected at their verdict (a diagnostic)
+        self.rejected = 0
 
     def judge(self, current_cost: float, candidate_cost: float) -> bool:
         """Record one confirmation day's costs (relative to the RBC); True when the candidate is now taken."""
@@ -183,7 +189,7 @@ class ConfirmedSteps:
         if taken and spread > 0:
             taken = bool(self.margin / self.seen / (spread / np.sqrt(self.seen)) < -self.t_threshold)
         self.taken += taken
-        self.dropped += not taken
+        self.rejected += not taken
         if not taken:
             self.candidate = None
         return taken
@@ -204,7 +210,8 @@ class ConfirmedSteps:
 
 class HindsightDays:
     """The hindsight evaluator (see the module docstring): after each day of the run, its N perturbations replayed
-    on that day, from its start, in parallel scenarios; theta moves once a day (``es.tell`` on the N returns).
+    on that day, from its start, in parallel scenarios; theta moves every K days (``es.tell`` on the pooled
+    returns), or, with a confirmation, when the days after a step confirm it.
 
     The replay is the day as it happened but for the policy: the same tank states at its start, the same
     forecasts, the same kappa (the buildings update theirs at the end of each run day, so a day runs on the kappa
@@ -244,7 +251,7 @@ class HindsightDays:
         confirm_days: int = 0,
         confirm_t: float = 0.0,
         stored_worth: bool = False,
-        day_return: str = "day",
+        day_return: HindsightReturn = "day",
     ) -> None:
         self.district, self.start, self.stop = district, hours.start, hours.stop
         self.forecaster = forecaster
@@ -261,15 +268,17 @@ class HindsightDays:
         if day_return not in DAY_RETURNS:
             raise ValueError(f"day_return must be one of {DAY_RETURNS}, got {day_return!r}")
         self.day_return = day_return
-        self._metered = np.zeros(0)  # the district's metered load of the run's hours before the day
+        self._metered_kwh = np.zeros(0)  # the district's metered load of the run's hours before the day
 
     def start_day(self, observation: HourObservation, metered_net_kwh: FloatArray) -> None:
         """The states the day starts from: the tanks' charge now (one scenario) and the metered load before it."""
         soc_kwh = np.asarray(observation.soc_fraction)[0] * self.district.capacity_kwh
-        self._metered = np.asarray(metered_net_kwh, dtype=np.float64)
-        if self._metered.shape != (observation.run_hour,):
-            raise ValueError(f"run hour {observation.run_hour} needs as many metered hours, got {self._metered.shape}")
-        previous = float(self._metered[-1]) if self._metered.size else None
+        self._metered_kwh = np.asarray(metered_net_kwh, dtype=np.float64)
+        if self._metered_kwh.shape != (observation.run_hour,):
+            raise ValueError(
+                f"run hour {observation.run_hour} needs as many metered hours, got {self._metered_kwh.shape}"
+            )
+        previous = float(self._metered_kwh[-1]) if self._metered_kwh.size else None
         self._day = (observation.run_hour, soc_kwh, previous)
 
     def _hours(self) -> tuple[slice, FloatArray]:
@@ -310,31 +319,34 @@ class HindsightDays:
 
         With ``stored_worth``, less the worth of the energy left in the scenario's tanks at the day's end. A day's
         cost alone rewards a policy for ending the day with emptier tanks: the energy it did not buy that day must
-        be bought the next. Each kWh of heat stored is worth the electricity that makes it, 1 / efficiency (the
-        day's mean COP, the heater's efficiency), priced as the consumption metric prices electricity: 1/5 divided
-        by the RBC's consumption over the hours the cost counts. The day's own hours only: nothing of the next day
-        is read."""
+        be bought the next. Each kWh of heat stored is worth the electricity that makes it, the day's mean of
+        1 / efficiency (the heat pump's COP, the heater's efficiency), priced as the consumption metric prices
+        electricity: 1/5 divided by the RBC's consumption over the hours the cost counts (all of it, even where the
+        next hours' net load will be negative and that energy free to the metric). The day's own hours only:
+        nothing of the next day is read. With ``"score"``, a day's differences between scenarios shrink as the run
+        goes on (one day among more), so a confirmation's sum weighs early days more."""
         day, ref = self._hours()
         if self.day_return == "day":
             costs = np.asarray(trace.daily_relative_cost[:, 0], dtype=np.float64)
             counted_ref = ref
         else:
-            counted_ref = np.concatenate([self.reference_net_kwh[: self._metered.size], ref])
+            counted_ref = np.concatenate([self.reference_net_kwh[: self._metered_kwh.size], ref])
             n_scen = trace.district_net_kwh.shape[0]
-            so_far = np.concatenate([np.tile(self._metered, (n_scen, 1)), trace.district_net_kwh], axis=1)
+            so_far = np.concatenate([np.tile(self._metered_kwh, (n_scen, 1)), trace.district_net_kwh], axis=1)
             costs = cost.score(cost.relative_costs(cost.raw_costs(so_far), cost.raw_costs(counted_ref)))
         ref_kwh = float(np.clip(counted_ref, 0.0, None).sum())
         if not self.stored_worth or trace.buildings is None or ref_kwh <= 0:
             return costs
-        per_kwh_th = np.mean(1.0 / self.district.efficiency[day], axis=0)  # (B, 2) kWh_el per kWh_th
-        stored_kwh_el = (trace.buildings.soc_kwh[:, -1] * per_kwh_th).sum(axis=(1, 2))  # (S,)
+        kwh_el_per_kwh_th = np.mean(1.0 / self.district.efficiency[day], axis=0)  # (B, 2)
+        stored_kwh_el = (trace.buildings.soc_kwh[:, -1] * kwh_el_per_kwh_th).sum(axis=(1, 2))  # (S,)
         return np.asarray(costs - stored_kwh_el / (5 * ref_kwh), dtype=np.float64)
 
     def evaluate_day(
         self, state: es.ESState, rng: np.random.Generator, kappa: ModelParameters
     ) -> tuple[es.ESState, FloatArray]:
         """Replay the day just ended with N perturbations of theta; the updated state and the N returns.
-        ``kappa``: the buildings' parameters at the day's end (the next day's)."""
+        ``kappa``: the buildings' parameters at the day's end (the next day's). With a confirmation, the state's
+        theta is the current one or the candidate just confirmed, and Eq. (2)'s step goes to a new candidate."""
         thetas, noise = perturbations(state, self.es_config, rng)
         check = self.confirmation
         candidate = check.candidate if check is not None else None
@@ -345,11 +357,13 @@ class HindsightDays:
             state = es.tell(state, self.pooled, eps, float(value))
         if check is not None:
             theta = before.theta
-            current_cost, candidate_cost = costs[-2:]
-            if candidate is not None and check.judge(float(current_cost), float(candidate_cost)):
-                theta = check.take()
-            if state.updates > before.updates:  # Eq. (2)'s step, taken from where the pass runs
-                check.propose(theta, state.theta - before.theta)
+            if candidate is not None:
+                current_cost, candidate_cost = costs[-2:]
+                if check.judge(float(current_cost), float(candidate_cost)):
+                    theta = check.take()
+            step = state.theta - before.theta
+            if state.updates > before.updates and step.any():  # Eq. (2)'s step (none where the returns tied)
+                check.propose(theta, step)
             state = replace(state, theta=theta)
         self._kappa, self._day = kappa, None
         return state, returns
