@@ -124,9 +124,12 @@ def test_training_is_deterministic_under_a_seed() -> None:
 
 
 def test_learned_forecaster_has_no_leakage(tiny_weights: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from helpers import tiny_folder
+    from tclflex.data import load_folder
+
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
-    data = load_zone(1)
-    t = 4000
+    data = load_folder(tiny_folder(tmp_path / "district", 1, 3, 40, 150))  # 40 days of summer, 3 buildings
+    t = 24 * 20 + 5
     changed = changed_after(data, t, np.random.default_rng(1))
     stats = building_stats(data, 0)
     a = Seq2SeqForecaster(data, data, tiny_weights, stats)
