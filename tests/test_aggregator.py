@@ -123,6 +123,9 @@ def test_hourly_gain_by_hand(zone1: District) -> None:
         RunConfig(hourly_gain=True, es_same_day_offline=True)
     with pytest.raises(ConfigError, match="es_hindsight and es_same_day_offline"):
         RunConfig(es_hindsight=True, es_same_day_offline=True)
+    for key in ("es_hindsight", "es_same_day_offline"):
+        with pytest.raises(ConfigError, match=f"^{key} is a way to evaluate the ES, which es_enabled = false switch"):
+            RunConfig(es_enabled=False, **{key: True})
     with pytest.raises(ConfigError, match=r"^es_hindsight replays the filter aggregator's days; the 'mpc' aggregator"):
         RunConfig(es_hindsight=True, aggregator="mpc")
     with pytest.raises(ConfigError, match="es_hindsight_days must be"):

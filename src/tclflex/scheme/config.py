@@ -155,6 +155,9 @@ class RunConfig:
         for key, off in changes.items():
             if getattr(self, key) != off and not self.es_hindsight:
                 raise ConfigError(f"{key} changes the hindsight ES; set es_hindsight = true")
+        for key in ("es_hindsight", "es_same_day_offline"):
+            if getattr(self, key) and not self.es_enabled:
+                raise ConfigError(f"{key} is a way to evaluate the ES, which es_enabled = false switches off")
         if self.es_hindsight and self.aggregator != "filter":
             raise ConfigError(f"es_hindsight replays the filter aggregator's days; the {self.aggregator!r} aggregator "
                               "has no policy it trains")  # fmt: skip
