@@ -263,7 +263,9 @@ def test_configuration_errors_name_the_file_key_value_and_choices(
     with pytest.raises(ConfigError, match=r"buildings.qp_solver must be one of 'active-set', 'cvxpy'; got 'osqp'"):
         load_config(bad)
     bad.write_text('forecaster = "prophet"\n')
-    with pytest.raises(ConfigError, match=r"bad.toml: forecaster must be one of oracle, .*seq2seq\+weekly.*'prophet'"):
+    with pytest.raises(
+        ConfigError, match=r"bad.toml: forecaster must be oracle, .*\(seq2seq\|seq2seq-mape\)\[\+gbm\].*; got 'prophet'"
+    ):
         load_config(bad)
     bad.write_text("[es]\nsigmaa = 0.1\n")
     with pytest.raises(ConfigError, match=r"unknown configuration key 'es.sigmaa' \(the keys of \[es\]: learning_rate"):

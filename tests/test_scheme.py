@@ -404,6 +404,9 @@ def test_tclflex_run_without_a_configuration_runs_the_best_one(tmp_path: Path) -
     assert load_config("paper").aggregator == "filter" and load_config("paper").es_enabled
     text = run_cli("run", "--help").stdout
     assert "Without --config: mpc_district" in " ".join(text.split()) and "--config paper" in text
+    out = run_cli("run", "--forecaster", "seq2seq+weekly+district", "--seeds", "1")  # options out of order
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert "forecaster must be oracle, persistence, yesterday, or (seq2seq|seq2seq-mape)" in out.stderr.splitlines()[-1]
     # the forecasters by how their names are made, not the 27 names
     assert "[--forecaster NAME]" in text and "(seq2seq|seq2seq-mape)[+gbm][+district][+yesterday|+weekly]" in "".join(
         text.split()

@@ -93,7 +93,7 @@ class ForecasterSpec:
         known = model in _MODELS and blend in BLENDS and filler in FILLERS
         spec = cls(model, blend, filler, correction=correction) if known else None  # type: ignore[arg-type]
         if spec is None or spec.name != name:  # unknown, or options repeated or misordered
-            raise ConfigError(f"forecaster must be one of {', '.join(forecaster_names())}; got {name!r}")
+            raise ConfigError(f"forecaster must be {forecaster_grammar()}; got {name!r}")
         return spec
 
 

@@ -11,7 +11,7 @@ from tclflex.app.cli.common import (
     _run_jobs,
 )
 from tclflex.core.errors import ConfigError
-from tclflex.forecast.registry import FORECASTER_NAMES, forecaster_grammar
+from tclflex.forecast.registry import ForecasterSpec, forecaster_grammar
 from tclflex.scheme.config import AGGREGATORS, named_configs
 
 #: What ``tclflex run`` runs without ``--config``: the best online configuration measured (docs/results.md), the
@@ -49,6 +49,14 @@ def _cmd_baseline(args: argparse.Namespace) -> int:
     return _run_jobs(args, config, args.method, args.method.upper())
 
 
+def _forecaster_name(name: str) -> str:
+    """A forecaster's name as ``--forecaster`` takes it: one the registry knows (its one-line error otherwise)."""
+    try:
+        return ForecasterSpec.parse(name).name
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def add_parsers(sub: Any) -> None:
     """The parsers of this module\'s subcommands."""
     run = sub.add_parser(
@@ -63,7 +71,7 @@ def add_parsers(sub: Any) -> None:
         "forecasts).",
     )
     _add_pass_options(run)
-    run.add_argument("--forecaster", choices=list(FORECASTER_NAMES), metavar="NAME",
+    run.add_argument("--forecaster", type=_forecaster_name, metavar="NAME",
                      help=f"overrides the configuration's: {forecaster_grammar()}; oracle: perfect foresight, for "
                      "experiments")  # fmt: skip
     run.add_argument(
