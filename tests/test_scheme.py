@@ -5,9 +5,10 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
-from typing import cast
+from typing import Any, cast
 
 import numpy as np
 import pytest
@@ -131,32 +132,65 @@ def test_same_day_offline_es(zone1: District) -> None:
         run_scheme(zone1, hours, config, 1, _training(1))
 
 
+@dataclass
+class _HindsightSetup:
+    """Zone 1's buildings (true kappa, learning), persistence forecasts, the RBC's load and the filter's initial
+    policy over ``hours``: what the hindsight ES's tests build their evaluator and closed loop from."""
+
+    district: District
+    hours: slice
+    controllers: Any
+    forecaster: Any
+    rbc_net_kwh: np.ndarray
+    layout: Any
+    theta0: np.ndarray
+
+    @classmethod
+    def of(cls, zone1: District, hours: slice, seed: int) -> _HindsightSetup:
+        from tclflex.aggregator.base import AggregatorContext
+        from tclflex.aggregator.policy import PolicyLayout, initial_theta_from_share
+        from tclflex.forecast.base import PersistenceForecaster
+        from tclflex.scheme.parts import building_controllers
+        from tclflex.scheme.tracking import true_parameters
+        from tclflex.sim import simulate
+        from tclflex.sim.policies import rbc_actions
+
+        rng = np.random.default_rng(seed)
+        controllers = building_controllers(zone1, BuildingsConfig(), 12, true_parameters(zone1), rng)
+        rbc = simulate(zone1, rbc_actions(zone1.data.hour[hours], zone1.n_buildings), start=hours.start)
+        layout = PolicyLayout(12, zone1.n_buildings)
+        context = AggregatorContext(zone1.n_buildings, 12, hours.stop - hours.start, 1, _training(1))
+        assert context.training_share_kwh is not None
+        theta0 = initial_theta_from_share(layout, context.training_share_kwh)
+        return cls(
+            zone1, hours, controllers, PersistenceForecaster(zone1.data), rbc.district_net_kwh[0], layout, theta0
+        )
+
+    def evaluator(self, kind: Any, es_config: Any, **switches: Any) -> Any:
+        """A ``HindsightDays`` (or a subclass, ``kind``) of these hours."""
+        return kind(self.district, self.hours, self.forecaster, self.rbc_net_kwh, self.layout, self.controllers.config,
+                    es_config, self.controllers.parameters, **switches)  # fmt: skip
+
+    def run(self, evaluator: Any, es_config: Any, **loop_options: Any) -> Any:
+        """The closed loop of these hours, the filter learning from ``evaluator``."""
+        from tclflex.aggregator.filter import FilterAggregator
+        from tclflex.scheme.loop import LocalBuildings, run_closed_loop
+
+        aggregator = FilterAggregator(self.layout, self.theta0, es_config, np.random.default_rng(9),
+                                      day_evaluator=evaluator)  # fmt: skip
+        buildings = LocalBuildings(self.district, self.controllers, self.forecaster, self.hours)
+        return run_closed_loop(buildings, self.hours, aggregator, reference_net_kwh=self.rbc_net_kwh, **loop_options)
+
+
 def test_hindsight_replays_the_day_as_it_happened(zone1: District) -> None:
     """The hindsight ES's replay of a day with the policy the online pass ran that day gives the online day
     again, hour by hour (the same start states, forecasts, kappa and the previous hour's load), while theta and
     kappa learn from day to day; each perturbation is theta + sigma eps."""
-    from tclflex.aggregator.base import AggregatorContext
     from tclflex.aggregator.es import ESConfig
-    from tclflex.aggregator.filter import FilterAggregator
-    from tclflex.aggregator.policy import PolicyLayout, initial_theta_from_share
-    from tclflex.forecast.base import PersistenceForecaster
-    from tclflex.scheme.loop import LocalBuildings, run_closed_loop
     from tclflex.scheme.offline_es import HindsightDays
-    from tclflex.scheme.parts import building_controllers
-    from tclflex.scheme.tracking import true_parameters
-    from tclflex.sim import simulate
-    from tclflex.sim.policies import rbc_actions
 
-    hours = slice(4000, 4000 + 24 * 3)
-    rng = np.random.default_rng(4)
-    controllers = building_controllers(zone1, BuildingsConfig(), 12, true_parameters(zone1), rng)
-    forecaster = PersistenceForecaster(zone1.data)
-    rbc = simulate(zone1, rbc_actions(zone1.data.hour[hours], zone1.n_buildings), start=hours.start)
-    rbc_net = rbc.district_net_kwh[0]
-    layout = PolicyLayout(12, zone1.n_buildings)
-    context = AggregatorContext(zone1.n_buildings, 12, hours.stop - hours.start, 1, _training(1))
-    assert context.training_share_kwh is not None
-    theta0 = initial_theta_from_share(layout, context.training_share_kwh)
+    setup = _HindsightSetup.of(zone1, slice(4000, 4000 + 24 * 3), seed=4)
+    theta0 = setup.theta0
     es_config = ESConfig(learning_rate=0.01, sigma=0.01, population=4, antithetic=True)
     replays: list[np.ndarray] = []
     day_costs: list[float] = []
@@ -176,11 +210,7 @@ def test_hindsight_replays_the_day_as_it_happened(zone1: District) -> None:
             assert returns[0] != returns[1]
             return new_state, returns
 
-    evaluator = Recording(zone1, hours, forecaster, rbc_net, layout, controllers.config, es_config,
-                          controllers.parameters)  # fmt: skip
-    aggregator = FilterAggregator(layout, theta0, es_config, np.random.default_rng(9), day_evaluator=evaluator)
-    buildings = LocalBuildings(zone1, controllers, forecaster, hours)
-    trace = run_closed_loop(buildings, hours, aggregator, reference_net_kwh=rbc_net)
+    trace = setup.run(setup.evaluator(Recording, es_config), es_config)
     np.testing.assert_allclose(np.concatenate(replays), trace.district_net_kwh[0], rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(day_costs, trace.daily_relative_cost[0], rtol=1e-9)
     assert trace.policy_by_day is not None
@@ -192,27 +222,10 @@ def test_hindsight_replays_the_day_as_it_happened(zone1: District) -> None:
 def test_a_confirmed_step_is_taken_only_when_the_days_after_it_cost_less(zone1: District) -> None:
     """With ``confirm_days``, the ES's step (Eq. (2) by hand) is a candidate theta + step; the next day is replayed
     with theta and the candidate side by side, and the candidate becomes the policy only if it cost less."""
-    from tclflex.aggregator.base import AggregatorContext
     from tclflex.aggregator.es import ESConfig
-    from tclflex.aggregator.filter import FilterAggregator
-    from tclflex.aggregator.policy import PolicyLayout, initial_theta_from_share
-    from tclflex.forecast.base import PersistenceForecaster
-    from tclflex.scheme.loop import LocalBuildings, run_closed_loop
     from tclflex.scheme.offline_es import HindsightDays
-    from tclflex.scheme.parts import building_controllers
-    from tclflex.scheme.tracking import true_parameters
-    from tclflex.sim import simulate
-    from tclflex.sim.policies import rbc_actions
 
-    hours = slice(4000, 4000 + 24 * 6)
-    rng = np.random.default_rng(4)
-    controllers = building_controllers(zone1, BuildingsConfig(), 12, true_parameters(zone1), rng)
-    forecaster = PersistenceForecaster(zone1.data)
-    rbc_net = simulate(zone1, rbc_actions(zone1.data.hour[hours], zone1.n_buildings), start=hours.start)
-    layout = PolicyLayout(12, zone1.n_buildings)
-    context = AggregatorContext(zone1.n_buildings, 12, hours.stop - hours.start, 1, _training(1))
-    assert context.training_share_kwh is not None
-    theta0 = initial_theta_from_share(layout, context.training_share_kwh)
+    setup = _HindsightSetup.of(zone1, slice(4000, 4000 + 24 * 6), seed=4)
     es_config = ESConfig(learning_rate=0.05, sigma=0.01, population=4, antithetic=True)
     verdicts: list[bool] = []
 
@@ -241,11 +254,8 @@ def test_a_confirmed_step_is_taken_only_when_the_days_after_it_cost_less(zone1: 
             np.testing.assert_allclose(pending, start + step, rtol=1e-12, atol=1e-15)
             return new_state, returns
 
-    evaluator = Recording(zone1, hours, forecaster, rbc_net.district_net_kwh[0], layout, controllers.config,
-                          es_config, controllers.parameters, confirm_days=1)  # fmt: skip
-    aggregator = FilterAggregator(layout, theta0, es_config, np.random.default_rng(9), day_evaluator=evaluator)
-    buildings = LocalBuildings(zone1, controllers, forecaster, hours)
-    trace = run_closed_loop(buildings, hours, aggregator, reference_net_kwh=rbc_net.district_net_kwh[0])
+    evaluator = setup.evaluator(Recording, es_config, confirm_days=1)
+    trace = setup.run(evaluator, es_config)
     assert trace.policy_by_day is not None and len(verdicts) == 5
     assert True in verdicts and False in verdicts, verdicts  # both a step taken and one rejected
     assert evaluator.confirmation is not None
@@ -258,32 +268,17 @@ def test_a_replayed_days_cost_by_hand(zone1: District, day_return: str) -> None:
     metered hours before the day and the scenario's day (``score``); with ``stored_worth``, less the electricity
     its tanks' energy at the day's end stands for (kWh_th x the day's mean 1 / efficiency), priced as the
     consumption metric prices it (1/5 / the RBC's consumption over the hours counted), by hand."""
-    from tclflex.aggregator.base import AggregatorContext, HourObservation
+    from tclflex.aggregator.base import HourObservation
     from tclflex.aggregator.es import ESConfig
-    from tclflex.aggregator.policy import PolicyLayout, initial_theta_from_share
     from tclflex.core import cost
-    from tclflex.forecast.base import PersistenceForecaster
     from tclflex.scheme.offline_es import HindsightDays
-    from tclflex.scheme.parts import building_controllers
-    from tclflex.scheme.tracking import true_parameters
-    from tclflex.sim import simulate
-    from tclflex.sim.policies import rbc_actions
 
-    hours = slice(4000, 4048)
-    controllers = building_controllers(zone1, BuildingsConfig(), 12, true_parameters(zone1), np.random.default_rng(1))
-    rbc_net = simulate(zone1, rbc_actions(zone1.data.hour[hours], zone1.n_buildings), start=hours.start)
-    ref = rbc_net.district_net_kwh[0]
-    layout = PolicyLayout(12, zone1.n_buildings)
-    context = AggregatorContext(zone1.n_buildings, 12, 48, 1, _training(1))
-    assert context.training_share_kwh is not None
-    theta = initial_theta_from_share(layout, context.training_share_kwh)
+    setup = _HindsightSetup.of(zone1, slice(4000, 4048), seed=1)
+    ref, theta = setup.rbc_net_kwh, setup.theta0
     plain, worth = (
-        HindsightDays(
-            zone1, hours, PersistenceForecaster(zone1.data), ref, layout, controllers.config, ESConfig(population=2),
-            controllers.parameters, stored_worth=stored, day_return=day_return,
-        )
+        setup.evaluator(HindsightDays, ESConfig(population=2), stored_worth=stored, day_return=day_return)
         for stored in (False, True)
-    )  # fmt: skip
+    )
     start = np.zeros((1, zone1.n_buildings, 2))
     start[0, :, 1] = 0.5  # the hot-water tanks half full, the cooling ones empty, at the second day's start
     observation = cast(HourObservation, SimpleNamespace(run_hour=24, soc_fraction=start))  # what start_day reads
@@ -314,25 +309,10 @@ def test_a_replayed_days_cost_by_hand(zone1: District, day_return: str) -> None:
 def test_the_score_return_of_the_online_policy_is_the_runs_score_so_far(zone1: District) -> None:
     """With ``day_return = "score"``, the replay of the policy the online pass ran costs, each day, the score the
     loop reports for the run so far (``Trace.score_so_far``, computed from the metered hours apart)."""
-    from tclflex.aggregator.base import AggregatorContext
     from tclflex.aggregator.es import ESConfig
-    from tclflex.aggregator.filter import FilterAggregator
-    from tclflex.aggregator.policy import PolicyLayout, initial_theta_from_share
-    from tclflex.forecast.base import PersistenceForecaster
-    from tclflex.scheme.loop import LocalBuildings, run_closed_loop
     from tclflex.scheme.offline_es import HindsightDays
-    from tclflex.scheme.parts import building_controllers
-    from tclflex.scheme.tracking import true_parameters
-    from tclflex.sim import simulate
-    from tclflex.sim.policies import rbc_actions
 
-    hours = slice(4000, 4000 + 24 * 3)
-    controllers = building_controllers(zone1, BuildingsConfig(), 12, true_parameters(zone1), np.random.default_rng(2))
-    forecaster = PersistenceForecaster(zone1.data)
-    rbc_net = simulate(zone1, rbc_actions(zone1.data.hour[hours], zone1.n_buildings), start=hours.start)
-    layout = PolicyLayout(12, zone1.n_buildings)
-    context = AggregatorContext(zone1.n_buildings, 12, hours.stop - hours.start, 1, _training(1))
-    assert context.training_share_kwh is not None
+    setup = _HindsightSetup.of(zone1, slice(4000, 4000 + 24 * 3), seed=2)
     es_config = ESConfig(learning_rate=0.01, sigma=0.01, population=4, antithetic=True)
     replayed: list[float] = []
 
@@ -341,16 +321,9 @@ def test_the_score_return_of_the_online_policy_is_the_runs_score_so_far(zone1: D
             replayed.append(float(self.day_costs(self.replay([state.theta]))[0]))
             return super().evaluate_day(state, rng, kappa)
 
-    evaluator = Recording(zone1, hours, forecaster, rbc_net.district_net_kwh[0], layout, controllers.config,
-                          es_config, controllers.parameters, day_return="score")  # fmt: skip
-    theta0 = initial_theta_from_share(layout, context.training_share_kwh)
-    aggregator = FilterAggregator(layout, theta0, es_config, np.random.default_rng(9), day_evaluator=evaluator)
-    buildings = LocalBuildings(zone1, controllers, forecaster, hours)
-    trace = run_closed_loop(
-        buildings, hours, aggregator, reference_net_kwh=rbc_net.district_net_kwh[0], score_days=True
-    )
+    trace = setup.run(setup.evaluator(Recording, es_config, day_return="score"), es_config, score_days=True)
     np.testing.assert_allclose(replayed, trace.score_so_far[0] / 100, rtol=1e-9)
-    assert trace.policy_by_day is not None and not np.array_equal(trace.policy_by_day[0], theta0)
+    assert trace.policy_by_day is not None and not np.array_equal(trace.policy_by_day[0], setup.theta0)
 
 
 def test_confirmed_steps_by_hand() -> None:
