@@ -168,20 +168,26 @@ class ConfirmedSteps:
             raise ValueError(f"a t threshold ({t_threshold}) must be >= 0, and > 0 only over 2 days or more")
         self.days = days
         self.t_threshold = t_threshold
-        self._differences: list[float] = []
+        self._differences: list[float] = []  # the candidate's cost less the current theta's, day by day
         self.candidate: FloatArray | None = None
-        self.margin = 0.0  # the candidate's cost less the current theta's, summed over the days seen
-        self.seen = 0
         self.taken = 0  # candidates taken, and rejected at their verdict (a diagnostic)
         self.rejected = 0
+
+    @property
+    def margin(self) -> float:
+        """The candidate's cost less the current theta's, summed over the days judged so far."""
+        return float(sum(self._differences))
+
+    @property
+    def seen(self) -> int:
+        """The days judged so far."""
+        return len(self._differences)
 
     def judge(self, current_cost: float, candidate_cost: float) -> bool:
         """Record one confirmation day's costs (relative to the RBC); True when the candidate is now taken."""
         if self.candidate is None:
             raise ValueError("no candidate to judge")
-        self.margin += candidate_cost - current_cost
         self._differences.append(candidate_cost - current_cost)
-        self.seen += 1
         if self.seen < self.days:
             return False
         taken = self.margin < 0
@@ -197,8 +203,7 @@ class ConfirmedSteps:
     def propose(self, theta: FloatArray, step: FloatArray) -> None:
         """A new step from ``theta``: the candidate, unless one is still pending."""
         if self.candidate is None:
-            self.candidate, self.margin, self.seen = theta + step, 0.0, 0
-            self._differences = []
+            self.candidate, self._differences = theta + step, []
 
     def take(self) -> FloatArray:
         """The confirmed candidate, which is then no longer pending."""
