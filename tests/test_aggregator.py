@@ -11,7 +11,7 @@ from tclflex.aggregator import es
 from tclflex.aggregator.policy import PolicyLayout, initial_theta, plan_requests
 from tclflex.core.errors import ConfigError
 from tclflex.forecast.base import OracleForecaster, no_storage_net_kwh
-from tclflex.scheme.config import RunConfig, config_from_dict, load_config, named_configs
+from tclflex.scheme.config import BuildingsConfig, RunConfig, config_from_dict, load_config, named_configs
 from tclflex.scheme.tracking import moving_average_requests
 from tclflex.sim import District
 
@@ -130,6 +130,8 @@ def test_hourly_gain_by_hand(zone1: District) -> None:
         RunConfig(es_hindsight=True, aggregator="mpc")
     with pytest.raises(ConfigError, match="es_hindsight_days must be"):
         RunConfig(es_hindsight=True, es_hindsight_days=0)
+    with pytest.raises(ConfigError, match=r"^buildings.early_parameter_fits needs buildings.parameter_estimator = 'l"):
+        BuildingsConfig(early_parameter_fits=True)
     with pytest.raises(ConfigError, match=r"^es_hindsight_confirm_days changes the hindsight ES; set es_hindsight = t"):
         RunConfig(es_hindsight_confirm_days=7)
     with pytest.raises(ConfigError, match=r"^es_hindsight_stored_worth changes the hindsight ES; set es_hindsight = t"):

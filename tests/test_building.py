@@ -248,3 +248,25 @@ def test_controllers_never_import_the_simulator(package: str) -> None:
         assert files
     for path in files:
         assert not any(m.startswith("tclflex.sim") for m in _imports(path)), path
+
+
+def test_early_fits_learn_kappa_within_the_first_day(zone1: District) -> None:
+    """With ``early_fits``, the least squares also run at each hour's end before the first daily update: after two
+    hours kappa is still the initial one (three hours at least), after twelve it is the truth to 1e-6, with no
+    update logged yet; without them it stays the initial kappa until the day's end. Adagrad refuses them."""
+    truth = true_parameters(zone1).values
+    initial = ModelParameters.perturbed(truth, np.random.default_rng(0))
+    requests = moving_average_requests(zone1)
+    forecaster = OracleForecaster(zone1.data)
+    has = np.column_stack([np.ones((9, 4), dtype=bool), zone1.has_tank[:, [1, 1, 1]]])
+    kappa = {}
+    for early, n in ((True, 2), (True, 12), (False, 12)):
+        controllers = controllers_for(zone1, initial, estimator="least-squares", early_fits=early)
+        track_requests(zone1, controllers, requests, forecaster, slice(3000, 3000 + n))
+        assert controllers.log == []
+        kappa[early, n] = controllers.parameters.values
+    np.testing.assert_array_equal(kappa[True, 2], initial.values)
+    np.testing.assert_allclose(kappa[True, 12][has], truth[has], rtol=1e-6)
+    np.testing.assert_array_equal(kappa[False, 12], initial.values)
+    with pytest.raises(ConfigError, match="early_fits needs the least-squares estimator, got 'adagrad'"):
+        controllers_for(zone1, early_fits=True)

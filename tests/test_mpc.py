@@ -451,3 +451,22 @@ def test_pooled_batteries_by_hand() -> None:
     )  # fmt: skip
     u = pool_batteries(vb, np.array([0, 0, 1])).expand(np.array([[[-3.0, 0.0]], [[0.0, 0.0]]]))
     np.testing.assert_array_equal(u[:, 0, 0], [-3.0, 0.0, 0.0])
+
+
+def test_a_window_past_the_runs_end_counts_the_next_block_whole(zone1) -> None:  # type: ignore[no-untyped-def]
+    """A window that reaches past the run's end into a load-factor block the run does not score: the block counts
+    as a whole one (as the days past the end do). A run that ends on a block's boundary (730 hours) plans, and one
+    that ends an hour before it (729) plans nearly the same window (their costs differ by 1/730 in the
+    normalisations), where a block of length 0 or -1 made the LP's costs infinite or flipped their sign."""
+    _, district, ref = zone1
+    vb, idle = _batteries(district, np.full((district.n_buildings, 2), 0.4))
+    i = 730 - WINDOW // 2
+    objectives = []
+    for n_run in (729, 730):
+        planner = RecedingHorizonPlanner(n_run, ref)
+        for _ in range(i):
+            planner.record(float(idle.mean()))
+        assert planner.plan(i, vb, idle) is not None
+        objectives.append(planner.objective)
+    assert np.isfinite(objectives).all()
+    assert objectives[0] == pytest.approx(objectives[1], rel=0.01)

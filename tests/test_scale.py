@@ -284,6 +284,8 @@ def test_cli_synth_and_scale(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert main(["data", "synth", "--buildings", "3", "--zones", "1,x", "--out", str(tmp_path / "x")]) == 2
     assert main(["scale", "--district", str(folder), "--shards", "31", "--hours", "0:24"]) == 2
     assert "shards must be in 1..30" in capsys.readouterr().err
+    assert main(["scale", "--district", str(folder), "--hours", "0:24", "--early-parameter-fits"]) == 2
+    assert "early_parameter_fits needs parameter_estimator = 'least-squares'" in capsys.readouterr().err
 
 
 MEAN_SHIFT = """
@@ -386,25 +388,34 @@ def test_online_es_and_parameter_learning_at_scale_are_the_same_on_every_backend
 
 def test_least_squares_learning_in_the_shards(small: synth.SyntheticDistrict) -> None:
     """``parameter_estimator="least-squares"`` reaches the shards' controllers: a day of a synthetic district from
-    kappa 20 % off gives every building's kappa to 1e-6 (the model is the simulator's physics)."""
+    kappa 20 % off gives every building's kappa to 1e-6 (the model is the simulator's physics), and with
+    ``early_parameter_fits`` twelve hours do."""
     from tclflex.control.parameters import ModelParameters
     from tclflex.scale.run import online_filter
     from tclflex.scale.shard import true_parameters
 
-    config = ScaleConfig(learn_parameters=True, parameter_spread=0.2, parameter_estimator="least-squares")
     truth = true_parameters(small).values
     initial = ModelParameters.perturbed(truth, np.random.default_rng(3), 0.2).values
-    backend = make_backend("local", small, 1, config)
-    try:
-        aggregator = online_filter(None, None, np.random.default_rng(9), False)
-        run_district(backend, config, slice(4344, 4344 + 25), 36, aggregator=aggregator, initial_kappa=initial)
-        kappa = np.concatenate(backend.call("parameters", [()] * backend.n_shards))
-    finally:
-        backend.close()
     has = np.column_stack([np.ones((truth.shape[0], 4), dtype=bool), np.repeat(small.has_tank[:, 1:], 3, axis=1)])
-    np.testing.assert_allclose(kappa[has], truth[has], rtol=1e-6)
+    for early, n_hours in ((False, 25), (True, 12), (False, 12)):
+        config = ScaleConfig(learn_parameters=True, parameter_spread=0.2, parameter_estimator="least-squares",
+                             early_parameter_fits=early)  # fmt: skip
+        backend = make_backend("local", small, 1, config)
+        try:
+            aggregator = online_filter(None, None, np.random.default_rng(9), False)
+            run_district(backend, config, slice(4344, 4344 + n_hours), 36, aggregator=aggregator,
+                         initial_kappa=initial)  # fmt: skip
+            kappa = np.concatenate(backend.call("parameters", [()] * backend.n_shards))
+        finally:
+            backend.close()
+        if early or n_hours > 24:
+            np.testing.assert_allclose(kappa[has], truth[has], rtol=1e-6)
+        else:
+            np.testing.assert_array_equal(kappa, initial)
     with pytest.raises(ConfigError, match="parameter_estimator must be one of 'adagrad', 'least-squares'"):
         ScaleConfig(parameter_estimator="adam")
+    with pytest.raises(ConfigError, match="early_parameter_fits needs parameter_estimator = 'least-squares', got 'ad"):
+        ScaleConfig(early_parameter_fits=True)
 
 
 def test_sharded_mpc_equals_the_single_district_mpc(tmp_path: Path) -> None:

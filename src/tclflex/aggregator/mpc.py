@@ -265,7 +265,10 @@ class RecedingHorizonPlanner:
         lf_scale = 1.0 / (self.n_blocks * ref.one_minus_load_factor)
         for j, blk in enumerate(blocks):
             start = blk * cost.LOAD_FACTOR_BLOCK_HOURS
-            length = min(cost.LOAD_FACTOR_BLOCK_HOURS, self.n_hours - start)
+            # the run's last block may be shorter; a block the window reaches past the run's end counts whole, as
+            # the days past it do (its hours are not scored, and a length of 0 or less would flip its term's sign)
+            length = min(cost.LOAD_FACTOR_BLOCK_HOURS, self.n_hours - start) if start < self.n_hours else (
+                cost.LOAD_FACTOR_BLOCK_HOURS)  # fmt: skip
             seen = realised[start:i]
             ahead = idle_forecast_kwh[block == blk]
             max0 = max(seen.max() if seen.size else -np.inf, ahead.max())

@@ -37,6 +37,7 @@ from tclflex.core.errors import ConfigError
 from tclflex.core.types import FloatArray
 
 ESTIMATORS: tuple[str, ...] = ("adagrad", "least-squares")
+EARLY_FIT_MIN_HOURS = 3  # the heater's three unknowns (eta, C, C loss) need at least three hours
 
 
 @dataclass(frozen=True)
@@ -53,6 +54,10 @@ class ControllerConfig:
         estimator: how kappa learns from each update's hours: ``adagrad`` (the paper: one Adagrad step on
             Eq. (10)) or ``least-squares`` (beyond the paper: Eq. (8) fitted to the hours at once,
             ``parameters.least_squares_parameters``; Adagrad's theta bounds apply).
+        early_fits: with ``least-squares``, kappa is also fitted at the end of each hour before the first update,
+            to the hours metered so far (from ``EARLY_FIT_MIN_HOURS`` on): the initial kappa, off by up to the
+            parameter spread, plans only the first few hours instead of the whole first day. A device the
+            hours do not determine yet keeps its values, as in the daily fit.
     """
 
     horizon_h: int = 12
@@ -62,9 +67,12 @@ class ControllerConfig:
     update_every_hours: int = 24
     adagrad: AdagradConfig = field(default_factory=AdagradConfig)
     estimator: str = "adagrad"
+    early_fits: bool = False
 
     def __post_init__(self) -> None:
         check_choice("estimator", self.estimator, ESTIMATORS)
+        if self.early_fits and self.estimator != "least-squares":
+            raise ConfigError(f"early_fits needs the least-squares estimator, got {self.estimator!r}")
         if self.horizon_h < 1:
             raise ConfigError(f"horizon_h must be at least 1, got {self.horizon_h}")
         if self.update_every_hours < 1:
@@ -215,8 +223,11 @@ class BuildingControllers:
             )
         )
         if len(self._buffer) < self.config.update_every_hours:
+            early = self.config.early_fits and self.config.learn and not self.log
+            if early and len(self._buffer) >= EARLY_FIT_MIN_HOURS:
+                self._fit(self._metered())
             return None
-        hours = MeteredHours(*(np.stack(col, axis=1) for col in zip(*self._buffer, strict=True)))
+        hours = self._metered()
         self._buffer = []
         kappa = self.parameters
         resid = np.where(
@@ -226,12 +237,20 @@ class BuildingControllers:
         entry = LearningLogEntry(hour=hour, parameters=kappa.values, prediction_rmse_kwh=rmse)
         self.log.append(entry)
         if self.config.learn and self.config.estimator == "least-squares":
-            fitted = least_squares_parameters(
-                kappa, self.initial, hours, self.has_tank, self.config.adagrad.theta_bounds
-            )
-            self.theta = fitted.values / self.initial.values
+            self._fit(hours)
         elif self.config.learn:
             _, grad = pem_loss_and_gradient(self.theta, self.initial, hours, self.has_tank)
             grad = np.where(np.isfinite(grad), grad, 0.0)
             self.theta, self._accumulated = adagrad_step(self.theta, self._accumulated, grad, self.config.adagrad)
         return entry
+
+    def _metered(self) -> MeteredHours:
+        """The hours recorded since the last update, as arrays (P, hours, ...)."""
+        return MeteredHours(*(np.stack(col, axis=1) for col in zip(*self._buffer, strict=True)))
+
+    def _fit(self, hours: MeteredHours) -> None:
+        """kappa <- the least squares of Eq. (8) over ``hours`` (``parameters.least_squares_parameters``)."""
+        fitted = least_squares_parameters(
+            self.parameters, self.initial, hours, self.has_tank, self.config.adagrad.theta_bounds
+        )
+        self.theta = fitted.values / self.initial.values

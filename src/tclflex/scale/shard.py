@@ -61,6 +61,8 @@ class ScaleConfig:
         pem_learning_rate: Adagrad's step for kappa.
         parameter_estimator: ``adagrad`` (the paper's) or ``least-squares`` (Eq. (8) fitted to each day's hours,
             as ``BuildingsConfig.parameter_estimator``).
+        early_parameter_fits: with ``least-squares``, also fitted at each hour's end of the first day
+            (``BuildingsConfig.early_parameter_fits``).
     """
 
     horizon_h: int = 12
@@ -71,9 +73,13 @@ class ScaleConfig:
     parameter_spread: float = 0.0
     pem_learning_rate: float = AdagradConfig().learning_rate
     parameter_estimator: str = "adagrad"
+    early_parameter_fits: bool = False
 
     def __post_init__(self) -> None:
         check_choice("parameter_estimator", self.parameter_estimator, ESTIMATORS)
+        if self.early_parameter_fits and self.parameter_estimator != "least-squares":
+            raise ConfigError(f"early_parameter_fits needs parameter_estimator = 'least-squares', got "
+                              f"{self.parameter_estimator!r}")  # fmt: skip
         if self.horizon_h < 1:
             raise ConfigError(f"horizon_h must be at least 1, got {self.horizon_h}")
         if self.apportion not in ("fixed", "flexibility"):
@@ -201,6 +207,7 @@ class Shard:
             config=ControllerConfig(
                 horizon_h=cfg.horizon_h, eps=cfg.qp_eps, solver=cfg.qp_solver, learn=cfg.learn_parameters,
                 adagrad=AdagradConfig(learning_rate=cfg.pem_learning_rate), estimator=cfg.parameter_estimator,
+                early_fits=cfg.early_parameter_fits,
             ),
         )  # fmt: skip
         self._hour = None

@@ -40,6 +40,8 @@ class BuildingsConfig:
         pem_learning_rate: Adagrad's learning rate for kappa.
         parameter_estimator: ``adagrad`` (the paper: an Adagrad step on Eq. (10) a day) or ``least-squares``
             (beyond the paper: Eq. (8) fitted to each day's metered hours, ``control.parameters``).
+        early_parameter_fits: with ``least-squares``, kappa is also fitted at the end of each hour of the first
+            day to the hours so far (``control.building.ControllerConfig.early_fits``), not only at the day's end.
         qp_solver: the registered QP solver (``active-set`` or ``cvxpy``).
         qp_eps: the QP's regulariser on ||u||^2.
     """
@@ -48,6 +50,7 @@ class BuildingsConfig:
     parameter_spread: float = 0.2
     pem_learning_rate: float = 0.01
     parameter_estimator: Literal["adagrad", "least-squares"] = "adagrad"
+    early_parameter_fits: bool = False
     qp_solver: Literal["active-set", "cvxpy"] = "active-set"
     qp_eps: float = 1e-6
 
@@ -55,6 +58,9 @@ class BuildingsConfig:
         check_number("buildings.parameter_spread", self.parameter_spread, low=0, high=1, high_open=True)
         check_number("buildings.pem_learning_rate", self.pem_learning_rate, low=0, low_open=True)
         check_choice("buildings.parameter_estimator", self.parameter_estimator, ESTIMATORS)
+        if self.early_parameter_fits and self.parameter_estimator != "least-squares":
+            raise ConfigError("buildings.early_parameter_fits needs buildings.parameter_estimator = 'least-squares', "
+                              f"got {self.parameter_estimator!r}")  # fmt: skip
         check_number("buildings.qp_eps", self.qp_eps, low=0, high=1)
 
 

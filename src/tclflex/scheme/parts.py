@@ -48,6 +48,7 @@ def building_controllers(
         learn=config.learn_parameters,
         adagrad=AdagradConfig(learning_rate=config.pem_learning_rate),
         estimator=config.parameter_estimator,
+        early_fits=config.early_parameter_fits,
     )
 
 

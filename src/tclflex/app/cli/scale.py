@@ -21,6 +21,7 @@ def _cmd_scale(args: argparse.Namespace) -> int:
     config = ScaleConfig(
         horizon_h=args.horizon, apportion=args.apportion, learn_parameters=args.learn_parameters,
         parameter_spread=args.parameter_spread, parameter_estimator=args.parameter_estimator,
+        early_parameter_fits=args.early_parameter_fits,
     )  # fmt: skip
     job = ScaleJob(
         backend=args.backend,
@@ -106,6 +107,11 @@ def add_parsers(sub: Any) -> None:
         default="adagrad",
         help="with --learn-parameters: an Adagrad step a day (the paper's) or least squares on each day's hours "
         "(default adagrad)",
+    )
+    sc.add_argument(
+        "--early-parameter-fits",
+        action="store_true",
+        help="with --parameter-estimator least-squares: also fit at each hour's end of the first day",
     )
     sc.add_argument(
         "--es-online",
