@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -237,9 +238,10 @@ def test_shipped_configurations_load() -> None:
 
     rows = {m.name: m.config for m in default_methods(quick=True)}
     assert rows["mpc_seq2seq_weekly"] == weekly  # the report's rows are the files' configurations
-    assert (
-        rows["mpc_seq2seq_district"] == configs["mpc_district"] == weekly.replace(forecaster="seq2seq+district+weekly")
-    )
+    best = weekly.replace(forecaster="seq2seq+district+weekly", buildings=dataclasses.replace(weekly.buildings,
+                          early_parameter_fits=True))  # fmt: skip
+    assert rows["mpc_seq2seq_district"] == configs["mpc_district"] == best
+    assert rows["mpc_oracle"] == best.replace(forecaster="oracle")  # the best controller with oracle forecasts
     assert rows["ours_seq2seq"] == configs["paper"] == RunConfig(forecaster="seq2seq")  # the paper's defaults
     assert rows["ours_oracle"] == RunConfig()
     assert rows["flex_no_es_seq2seq_yday"] == RunConfig(

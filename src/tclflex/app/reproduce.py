@@ -141,7 +141,7 @@ def default_methods(quick: bool, weights: str = "") -> tuple[Method, ...]:
             "mpc_oracle",
             "Receding-horizon LP aggregator, 36 h (oracle forecasts)",
             "scheme",
-            mpc_weekly.replace(forecaster="oracle"),
+            mpc_district.replace(forecaster="oracle"),
         ),
         Method(
             "mpc_seq2seq_weekly",
