@@ -158,14 +158,19 @@ def test_least_squares_keeps_kappa_where_the_data_do_not_determine_it() -> None:
     assert (narrow.values >= truth * 1.5 * 0.9 - 1e-12).all()  # the truth lies outside 1.5 x [0.9, 1.1]
 
 
+def _started_off(zone1: District):  # type: ignore[no-untyped-def]
+    """Zone 1's true kappa, an initial kappa 20 % off (seed 0), the moving-average requests, the oracle forecasts and
+    the parameters the buildings have (eta_tech, T_target, cooling tank's two; the heater's three where a tank)."""
+    truth = true_parameters(zone1).values
+    initial = ModelParameters.perturbed(truth, np.random.default_rng(0))
+    has = np.column_stack([np.ones((9, 4), dtype=bool), zone1.has_tank[:, [1, 1, 1]]])
+    return truth, initial, moving_average_requests(zone1), OracleForecaster(zone1.data), has
+
+
 def test_least_squares_learning_in_the_loop(zone1: District) -> None:
     """The buildings' controllers with ``estimator="least-squares"``, started 20 % off: after the first day's update
     every kappa is the truth to 1e-6 (Adagrad, the paper's, is still percents off); the log keeps the day's kappa."""
-    truth = true_parameters(zone1).values
-    initial = ModelParameters.perturbed(truth, np.random.default_rng(0))
-    requests = moving_average_requests(zone1)
-    forecaster = OracleForecaster(zone1.data)
-    has = np.column_stack([np.ones((9, 4), dtype=bool), zone1.has_tank[:, [1, 1, 1]]])
+    truth, initial, requests, forecaster, has = _started_off(zone1)
     runs = {}
     for estimator in ("least-squares", "adagrad"):
         controllers = controllers_for(zone1, initial, estimator=estimator)
@@ -254,11 +259,7 @@ def test_early_fits_learn_kappa_within_the_first_day(zone1: District) -> None:
     """With ``early_fits``, the least squares also run at each hour's end before the first daily update: after two
     hours kappa is still the initial one (three hours at least), after twelve it is the truth to 1e-6, with no
     update logged yet; without them it stays the initial kappa until the day's end. Adagrad refuses them."""
-    truth = true_parameters(zone1).values
-    initial = ModelParameters.perturbed(truth, np.random.default_rng(0))
-    requests = moving_average_requests(zone1)
-    forecaster = OracleForecaster(zone1.data)
-    has = np.column_stack([np.ones((9, 4), dtype=bool), zone1.has_tank[:, [1, 1, 1]]])
+    truth, initial, requests, forecaster, has = _started_off(zone1)
     kappa = {}
     for early, n in ((True, 2), (True, 12), (False, 12)):
         controllers = controllers_for(zone1, initial, estimator="least-squares", early_fits=early)

@@ -40,6 +40,14 @@ ESTIMATORS: tuple[str, ...] = ("adagrad", "least-squares")
 EARLY_FIT_MIN_HOURS = 3  # the heater's three unknowns (eta, C, C loss) need at least three hours
 
 
+def check_early_fits(prefix: str, early_fits: bool, estimator: str) -> None:
+    """ConfigError where a configuration asks for early fits (``{prefix}early_parameter_fits``) with an estimator
+    (``{prefix}parameter_estimator``) other than least squares."""
+    if early_fits and estimator != "least-squares":
+        raise ConfigError(f"{prefix}early_parameter_fits needs {prefix}parameter_estimator = 'least-squares', got "
+                          f"{estimator!r}")  # fmt: skip
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     """Settings of the building controllers.

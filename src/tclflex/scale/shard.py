@@ -34,7 +34,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 from numpy.typing import NDArray
 
-from tclflex.control.building import ESTIMATORS, BuildingControllers, ControllerConfig
+from tclflex.control.building import ESTIMATORS, BuildingControllers, ControllerConfig, check_early_fits
 from tclflex.control.parameters import AdagradConfig, ModelParameters
 from tclflex.control.problem import DEFAULT_EPS, Status, TrackingProblem
 from tclflex.core.config import check_choice
@@ -77,9 +77,7 @@ class ScaleConfig:
 
     def __post_init__(self) -> None:
         check_choice("parameter_estimator", self.parameter_estimator, ESTIMATORS)
-        if self.early_parameter_fits and self.parameter_estimator != "least-squares":
-            raise ConfigError(f"early_parameter_fits needs parameter_estimator = 'least-squares', got "
-                              f"{self.parameter_estimator!r}")  # fmt: skip
+        check_early_fits("", self.early_parameter_fits, self.parameter_estimator)
         if self.horizon_h < 1:
             raise ConfigError(f"horizon_h must be at least 1, got {self.horizon_h}")
         if self.apportion not in ("fixed", "flexibility"):

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any, Literal, get_args
 
 from tclflex.aggregator.es import ESConfig
-from tclflex.control.building import ESTIMATORS
+from tclflex.control.building import ESTIMATORS, check_early_fits
 from tclflex.core.config import check_choice, check_number, from_dict, read_table
 from tclflex.core.errors import ConfigError
 from tclflex.forecast.registry import ForecasterSpec
@@ -58,9 +58,7 @@ class BuildingsConfig:
         check_number("buildings.parameter_spread", self.parameter_spread, low=0, high=1, high_open=True)
         check_number("buildings.pem_learning_rate", self.pem_learning_rate, low=0, low_open=True)
         check_choice("buildings.parameter_estimator", self.parameter_estimator, ESTIMATORS)
-        if self.early_parameter_fits and self.parameter_estimator != "least-squares":
-            raise ConfigError("buildings.early_parameter_fits needs buildings.parameter_estimator = 'least-squares', "
-                              f"got {self.parameter_estimator!r}")  # fmt: skip
+        check_early_fits("buildings.", self.early_parameter_fits, self.parameter_estimator)
         check_number("buildings.qp_eps", self.qp_eps, low=0, high=1)
 
 
