@@ -3,10 +3,20 @@ instance that prints nothing: the pieces both the perfect-foresight plan and the
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from tclflex.aggregator.lp import PooledTail, bounds, compact_bounds, compact_cost_rows, district_cost_rows, quiet_highs
+from tclflex.aggregator.lp import (
+    CompactPatterns,
+    PooledTail,
+    bounds,
+    compact_bounds,
+    compact_cost_rows,
+    district_cost_rows,
+    quiet_highs,
+)
 from tclflex.core.errors import NumericalError
 
 INF = np.inf
@@ -231,3 +241,76 @@ def test_compact_rows_of_a_window_with_nothing_before_it_by_hand() -> None:
     np.testing.assert_array_equal(lower[:6], [-1.0, -1.0, -1.0, 1.0, 2.0, 3.0])
     np.testing.assert_array_equal(matrix[6, [3, 4, 6, 7, 9, 11]], [-1, 1, 1, -1, -1, 1])  # e1 - e0 = rp1 - rn1
     np.testing.assert_array_equal(lower[6:8], 0.0)
+
+
+def _window(rng, n_k, t_len, h_len, first_hour, *, metered, start):  # type: ignore[no-untyped-def]
+    """compact_cost_rows's arguments for a random window of ``h_len`` hours from run hour ``first_hour``: K tanks
+    in two pools past ``t_len`` hours, each hour's day and load-factor block within the window."""
+    eff = rng.uniform(0.5, 4.0, (n_k, h_len))
+    u_lo, u_hi = -rng.uniform(0.0, 3.0, (n_k, h_len)), rng.uniform(0.0, 3.0, (n_k, h_len))
+    u_lo[0, 0] = -0.0  # a bound of -0.0: the two builders must agree on its sign too
+    decay, cap = rng.uniform(0.9, 1.0, n_k), rng.uniform(1.0, 5.0, n_k)
+    run_hour = first_hour + np.arange(h_len)
+    day, block = run_hour // 24, run_hour // 730
+    tail = None
+    if t_len < h_len:
+        tail = PooledTail.of(t_len, np.arange(n_k) % 2, eff, u_lo, u_hi, decay, cap)
+    args = (eff[:, :t_len], u_lo[:, :t_len], u_hi[:, :t_len], decay, rng.normal(100.0, 10.0, h_len),
+            np.unique(day, return_inverse=True)[1], np.unique(block, return_inverse=True)[1])  # fmt: skip
+    keywords = {"x0_kwh": rng.uniform(0.0, 1.0, n_k) if start else None,
+                "previous_net_kwh": float(rng.normal(100.0, 10.0)) if metered else None, "tail": tail}  # fmt: skip
+    return args, keywords
+
+
+@pytest.mark.parametrize("shape", [(3, 3, 3), (4, 2, 5), (18, 12, 36), (2, 1, 3), (5, 4, 5)])
+def test_compact_patterns_give_compact_cost_rows_bit_for_bit(shape: tuple[int, int, int]) -> None:
+    """The column-wise builder against the triplets of compact_cost_rows, sorted column-wise by SparseRows.csc:
+    the same columns, column starts, row indices, coefficients and row bounds, bit for bit, over windows that
+    cross a day's and a load-factor block's end, with and without a metered hour and a start state; a shape met
+    again (its pattern kept) with new values, and shapes beyond the patterns kept (the oldest rebuilt)."""
+    rng = np.random.default_rng(sum(shape))
+    patterns = CompactPatterns(size=2)
+    first_hours = [0, 20, 715, 729, 20, 0, 3000, 715]  # two met again after others
+    for j, first_hour in enumerate(first_hours):
+        args, keywords = _window(rng, *shape, first_hour, metered=j % 3 != 0, start=j % 4 != 1)
+        rows, cols = compact_cost_rows(*args, **keywords)
+        lp, built_cols = patterns.build(*args, **keywords)
+        assert built_cols == cols
+        start, index, value = rows.csc(cols.size)
+        row_bounds = [(lp.row_lower, np.concatenate(rows.lower)), (lp.row_upper, np.concatenate(rows.upper))]
+        for ours, theirs in [(lp.start, start), (lp.index, index), (lp.value, value), *row_bounds]:
+            assert ours.shape == theirs.shape and ours.tobytes() == theirs.astype(ours.dtype).tobytes()
+        assert lp.start.dtype == lp.index.dtype == np.int32
+        assert len(patterns) <= 2
+
+
+def test_compact_patterns_pass_the_lp_of_the_rows_and_refuse_what_highs_cannot_solve() -> None:
+    """The column-wise LP handed to HiGHS gives the optimum of SparseRows.pass_model's, bit for bit; a cost or a
+    coefficient that is not finite is refused, as is a window whose tanks' hours do not meet its tail."""
+    import highspy
+
+    rng = np.random.default_rng(7)
+    args, keywords = _window(rng, 4, 2, 5, 20, metered=True, start=True)
+    rows, cols = compact_cost_rows(*args, **keywords)
+    lp, _ = CompactPatterns().build(*args, **keywords)
+    lo, hi = compact_bounds(cols, rng.uniform(1.0, 5.0, 4), np.array([4.0, 5.0]))
+    costs = rng.uniform(0.0, 1.0, cols.size)
+    solutions = []
+    for give in (rows.pass_model, lp.pass_model):
+        h = quiet_highs()
+        give(h, costs, lo, hi)
+        h.run()
+        assert h.getModelStatus() == highspy.HighsModelStatus.kOptimal
+        solutions.append(np.array(h.getSolution().col_value))
+    assert solutions[0].tobytes() == solutions[1].tobytes()
+    with pytest.raises(NumericalError, match=r"^an LP coefficient or cost is not finite$"):
+        lp.pass_model(quiet_highs(), np.full(cols.size, np.nan), lo, hi)
+    with pytest.raises(NumericalError, match=r"^HiGHS refused the LP \(HighsStatus.kError\)$"):
+        outside = lp.index.copy()
+        outside[0] = lp.row_lower.size + 3  # a coefficient in a row the LP does not have
+        dataclasses.replace(lp, index=outside).pass_model(quiet_highs(), costs, lo, hi)
+    bad = (np.where(np.arange(args[0].size).reshape(args[0].shape) == 3, np.nan, args[0]), *args[1:])
+    with pytest.raises(NumericalError, match=r"^an LP coefficient or cost is not finite$"):
+        CompactPatterns().build(*bad, **keywords)
+    with pytest.raises(NumericalError, match="need a pooled tail from hour 2 of the 5"):
+        CompactPatterns().build(*args, **{**keywords, "tail": None})

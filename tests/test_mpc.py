@@ -242,6 +242,37 @@ def test_basis_carry_maps_by_meaning_and_fills_the_new_hour() -> None:
     np.testing.assert_array_equal(fixed, [_UPPER, _LOWER, _LOWER, _BASIC, _ZERO, _UPPER, _LOWER, _BASIC])
 
 
+def test_the_kept_basis_is_highs_own_but_at_its_fixed_variables(zone1) -> None:  # type: ignore[no-untyped-def]
+    """The statuses kept for the next hour's warm start, read from the basic variables and the solution, are the
+    ones HiGHS's getBasis lists, but that an equality row getBasis says is at its upper bound is at its lower one;
+    the next hours' plans from them and from getBasis's own statuses are the same bit for bit."""
+    from tclflex.aggregator.mpc import _BASIC, _LOWER, _UPPER
+
+    _, district, ref = zone1
+    kept, listed = RecedingHorizonPlanner(24 * 10, ref), RecedingHorizonPlanner(24 * 10, ref)
+    rng = np.random.default_rng(3)
+    n_upper = 0
+    for j in range(8):
+        soc = np.clip(0.3 + 0.1 * rng.standard_normal((district.n_buildings, 2)), 0.0, 1.0)
+        window = _batteries(district, soc, HOUR + j)
+        plans = [planner.plan(j, *window) for planner in (kept, listed)]
+        assert plans[0] is not None and plans[1] is not None
+        assert plans[0].tobytes() == plans[1].tobytes()
+        keys, cols, rows = listed._basis  # type: ignore[misc]
+        basis = listed._highs.getBasis()
+        own = [np.array([int(x) for x in status]) for status in (basis.col_status, basis.row_status)]
+        np.testing.assert_array_equal(cols, own[0])
+        lower, upper = listed._highs.getLp().row_lower_, listed._highs.getLp().row_upper_
+        at_upper = (own[1] == _UPPER) & (np.asarray(lower) == np.asarray(upper))
+        n_upper += int(at_upper.sum())
+        np.testing.assert_array_equal(rows, np.where(at_upper, _LOWER, own[1]))
+        assert (rows == _BASIC).sum() == (own[1] == _BASIC).sum() > 0
+        listed._basis = (keys, own[0], own[1])  # getBasis's own statuses carried
+        for planner in (kept, listed):
+            planner.record(float(window[1][0]))
+    assert n_upper > 0  # the case the statuses differ in is met
+
+
 def test_mpc_pass_reports_its_lps_in_result_json(tmp_path) -> None:  # type: ignore[no-untyped-def]
     """A pass's result.json says how many hours' LPs failed and how many simplex iterations they took; only an
     mpc pass has the entry."""

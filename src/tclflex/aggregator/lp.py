@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from tclflex.core.errors import NumericalError
 from tclflex.core.types import FloatArray, IntArray
@@ -440,3 +441,183 @@ def compact_bounds(cols: CompactColumns, capacity_kwh: FloatArray, pool_capacity
     upper[: cols.pooled] = np.repeat(capacity_kwh, cols.x_hours)
     upper[cols.pooled : cols.pos] = np.repeat(pool_capacity_kwh, cols.n_hours - cols.x_hours)
     return lower, upper
+
+
+@dataclass(frozen=True)
+class ColumnwiseLp:
+    """An LP's constraint matrix column-wise, HiGHS's own form (``start`` (n_cols + 1,), the row ``index`` and
+    ``value`` of each entry, rows ascending within a column), and its row bounds."""
+
+    start: NDArray[np.int32]
+    index: NDArray[np.int32]
+    value: FloatArray
+    row_lower: FloatArray
+    row_upper: FloatArray
+
+    def pass_model(self, highs: Any, costs: FloatArray, col_lower: FloatArray, col_upper: FloatArray) -> None:
+        """This LP with the ``costs`` and column bounds handed to a ``highspy.Highs`` (as ``SparseRows.pass_model``)."""
+        if not np.isfinite(costs).all():
+            raise NumericalError("an LP coefficient or cost is not finite")
+        n_cols = self.start.size - 1
+        status = highs.passModel(
+            n_cols, self.row_lower.size, int(self.start[-1]), 1, 1, 0.0,  # column-wise, minimise, no offset
+            costs, col_lower, col_upper, self.row_lower, self.row_upper, self.start[:-1], self.index, self.value,
+            np.zeros(n_cols, dtype=np.int32),
+        )  # fmt: skip
+        if status.value != 0:  # highspy.HighsStatus.kOk
+            raise NumericalError(f"HiGHS refused the LP ({status})")
+
+
+@dataclass(frozen=True)
+class _Pattern:
+    """Where the compact LP's entries sit column-wise, and which entry of the hour's coefficients each takes."""
+
+    cols: CompactColumns
+    start: NDArray[np.int32]
+    index: NDArray[np.int32]
+    source: IntArray
+
+
+class CompactPatterns:
+    """``compact_cost_rows``'s LP built column-wise at once, the same bit for bit (the rows in the same order, each
+    coefficient and bound computed the same way), faster: its sparsity pattern depends only on the window's
+    shape (the tanks, the hours tank by tank, the pools, each hour's day and block, whether an hour was metered
+    before it), so it is kept for the last ``size`` shapes seen, and each window computes only its coefficients
+    (the decays and the inverse efficiencies) and its bounds."""
+
+    def __init__(self, size: int = 64) -> None:
+        self.size = size
+        self._kept: dict[tuple[Any, ...], _Pattern] = {}
+
+    def __len__(self) -> int:
+        """The patterns kept."""
+        return len(self._kept)
+
+    def build(
+        self,
+        efficiency: FloatArray,
+        u_low_kwh: FloatArray,
+        u_high_kwh: FloatArray,
+        decay: FloatArray,
+        idle_kwh: FloatArray,
+        day_index: IntArray,
+        block_index: IntArray,
+        *,
+        x0_kwh: FloatArray | None = None,
+        previous_net_kwh: float | None = None,
+        tail: PooledTail | None = None,
+    ) -> tuple[ColumnwiseLp, CompactColumns]:
+        """The LP ``compact_cost_rows`` gives for these arguments, column-wise, and where its columns sit."""
+        n_k, t_len = efficiency.shape
+        h_len = idle_kwh.shape[0]
+        if (tail is None) != (t_len == h_len) or (tail is not None and tail.start != t_len):
+            raise NumericalError(f"the tanks' {t_len} hours need a pooled tail from hour {t_len} of the {h_len}")
+        first = 0 if previous_net_kwh is not None else 1
+        key = (n_k, t_len, h_len, first, None if tail is None else tail.pool.tobytes(), day_index.tobytes(),
+               block_index.tobytes())  # fmt: skip
+        pattern = self._kept.pop(key, None)
+        if pattern is None:
+            pattern = _compact_pattern(n_k, t_len, h_len, first, tail, day_index, block_index)
+            if len(self._kept) >= self.size:
+                del self._kept[next(iter(self._kept))]  # the least recently used
+        self._kept[key] = pattern
+        inv = 1.0 / efficiency
+        coefficients = [np.array([1.0, -1.0]), -decay, -inv.ravel(), (decay[:, None] * inv)[:, 1:].ravel()]
+        offset = np.zeros((n_k, t_len))
+        if x0_kwh is not None:
+            offset[:, 0] = decay * x0_kwh
+        lower = [u_low_kwh.ravel() + offset.ravel()]
+        upper = [u_high_kwh.ravel() + offset.ravel()]
+        if tail is not None:
+            inv_pool = 1.0 / tail.efficiency
+            a_inv = tail.decay[:, None] * inv_pool
+            coefficients += [-tail.decay, -inv_pool.ravel(), a_inv[:, 1:].ravel(), a_inv[:, 0]]
+            lower.append(tail.u_low_kwh.ravel())
+            upper.append(tail.u_high_kwh.ravel())
+        value = np.concatenate(coefficients)[pattern.source]
+        if not np.isfinite(value).all():  # HiGHS would not finish on them
+            raise NumericalError("an LP coefficient or cost is not finite")
+        shift = np.zeros(h_len)  # sum_k a x0 / eta, the first hour's (the rest 0)
+        shift[:t_len] = (offset * inv).sum(axis=0)
+        rhs = idle_kwh - shift
+        ramp = np.zeros(h_len - first)
+        if previous_net_kwh is not None:
+            ramp[0] = previous_net_kwh
+        n_above = 2 * h_len + pattern.cols.n_days  # the epigraph rows: d and M >= e[h], P >= d[j]
+        lower += [rhs, ramp, np.zeros(n_above)]
+        upper += [rhs, ramp, np.full(n_above, np.inf)]
+        lp = ColumnwiseLp(pattern.start, pattern.index, value, np.concatenate(lower), np.concatenate(upper))
+        return lp, pattern.cols
+
+
+def _compact_pattern(n_k: int, t_len: int, h_len: int, first: int, tail: PooledTail | None, day_index: IntArray,
+                     block_index: IntArray) -> _Pattern:  # fmt: skip
+    """The sparsity pattern of ``compact_cost_rows``'s LP; each entry's source is its position in the coefficients
+    ``CompactPatterns.build`` lists: 1, -1, -a[k], -1 / eta[k, h], a[k] / eta[k, h] (h >= 1), then the pools' -a[g],
+    -1 / eta[g, h], a[g] / eta[g, h] (h >= 1) and a[g] / eta[g, 0] (the link from the tanks' last hour)."""
+    n_g = 0 if tail is None else int(tail.decay.shape[0])
+    n_p = h_len - t_len
+    n_days = int(day_index.max()) + 1
+    cols = CompactColumns(n_k, h_len, n_days, int(block_index.max()) + 1, first, -1 if tail is None else t_len, n_g)
+    one, minus = 0, 1
+    s_a = 2  # where each group of coefficients starts
+    s_inv = s_a + n_k
+    s_a_inv = s_inv + n_k * t_len
+    s_pool_a = s_a_inv + n_k * (t_len - 1)
+    s_pool_inv = s_pool_a + n_g
+    s_pool_a_inv = s_pool_inv + n_g * n_p
+    s_link = s_pool_a_inv + n_g * max(n_p - 1, 0)
+    r_pool = n_k * t_len  # where each group of rows starts
+    r_e = r_pool + n_g * n_p
+    r_ramp = r_e + h_len
+    r_day = r_ramp + h_len - first
+    r_block = r_day + h_len
+    r_peak = r_block + h_len
+    entries: list[tuple[IntArray, IntArray, IntArray]] = []  # (row, column, source)
+
+    def put(row: Any, col: Any, source: Any) -> None:
+        row, col = np.broadcast_arrays(np.asarray(row, dtype=np.int64), np.asarray(col, dtype=np.int64))
+        source = np.broadcast_to(np.asarray(source, dtype=np.int64), row.shape)
+        entries.append((row.ravel(), col.ravel(), source.ravel()))
+
+    def chain(x: IntArray, row0: int, hour0: int, s_decay: IntArray, s_inverse: IntArray, s_decayed: IntArray) -> None:
+        """(S, n) storage states in the columns x from the window's hour hour0, their balance rows from row0:
+        x[s,h] - a x[s,h-1], and their terms in the district rows: -x[s,h] / eta + a x[s,h-1] / eta."""
+        n_s, n = x.shape
+        r_hour = r_e + hour0 + np.arange(n)
+        rows = row0 + np.arange(n_s * n).reshape(n_s, n)
+        put(rows, x, one)
+        put(rows[:, 1:], x[:, :-1], s_decay[:, None])
+        put(r_hour, x, s_inverse)
+        put(r_hour[1:], x[:, :-1], s_decayed)
+
+    tanks = np.arange(n_k)
+    chain(np.arange(n_k * t_len).reshape(n_k, t_len), 0, 0, s_a + tanks,
+          s_inv + np.arange(n_k * t_len).reshape(n_k, t_len),
+          s_a_inv + np.arange(n_k * (t_len - 1)).reshape(n_k, t_len - 1))  # fmt: skip
+    if tail is not None:
+        pools = np.arange(n_g)
+        chain(r_pool + np.arange(n_g * n_p).reshape(n_g, n_p), r_pool, t_len, s_pool_a + pools,
+              s_pool_inv + np.arange(n_g * n_p).reshape(n_g, n_p),
+              s_pool_a_inv + np.arange(n_g * (n_p - 1)).reshape(n_g, n_p - 1))  # fmt: skip
+        last = tanks * t_len + t_len - 1  # each tank's last state starts its pool's first balance
+        put(r_pool + tail.pool * n_p, last, s_pool_a + tail.pool)
+        put(r_e + t_len, last, s_link + tail.pool)
+    hrs = np.arange(h_len)
+    for row, h, sign in [(r_e + hrs, hrs, 1), (r_ramp + hrs[first:] - first, hrs[first:], 1),
+                         (r_ramp + hrs[max(first, 1):] - first, hrs[max(first, 1):] - 1, -1),
+                         (r_day + hrs, hrs, -1), (r_block + hrs, hrs, -1)]:  # fmt: skip
+        put(row, cols.pos + h, one if sign > 0 else minus)  # sign * e[h] = sign * (pos[h] - neg[h])
+        put(row, cols.neg + h, minus if sign > 0 else one)
+    ramps = np.arange(h_len - first)
+    put(r_ramp + ramps, cols.rp + ramps, minus)  # e[h] - e[h-1] - rp[h] + rn[h] = 0
+    put(r_ramp + ramps, cols.rn + ramps, one)
+    put(r_day + hrs, cols.d + day_index, one)
+    put(r_block + hrs, cols.m + block_index, one)
+    days = np.arange(n_days)
+    put(r_peak + days, cols.p, one)  # P >= d[j]
+    put(r_peak + days, cols.d + days, minus)
+    row, col, source = (np.concatenate(parts) for parts in zip(*entries, strict=True))
+    order = np.lexsort((row, col))  # column-major, rows ascending within each column
+    start = np.searchsorted(col[order], np.arange(cols.size + 1)).astype(np.int32)
+    return _Pattern(cols, start, row[order].astype(np.int32), source[order])

@@ -55,7 +55,7 @@ from numpy.typing import NDArray
 
 from tclflex.aggregator.base import DayOutcome, HourObservation, Requests
 from tclflex.aggregator.filter import FilterAggregator
-from tclflex.aggregator.lp import PooledTail, compact_bounds, compact_cost_rows, quiet_highs
+from tclflex.aggregator.lp import CompactPatterns, PooledTail, compact_bounds, quiet_highs
 from tclflex.control.problem import TrackingProblem
 from tclflex.core import cost
 from tclflex.core.errors import ConfigError, NumericalError
@@ -70,8 +70,22 @@ def _keys(group: int, tank: IntArray | int, hour: IntArray) -> IntArray:
     return (group * 10_000 + np.asarray(tank, dtype=np.int64)) * 10_000_000 + np.asarray(hour, dtype=np.int64)
 
 
-def _statuses(status: list[Any]) -> IntArray:
-    return np.fromiter(map(int, status), dtype=np.int64, count=len(status))
+def _optimal_statuses(highs: Any, bounds: tuple[FloatArray, FloatArray, FloatArray, FloatArray]
+                      ) -> tuple[IntArray, IntArray]:  # fmt: skip
+    """The optimal basis's statuses of the columns and of the rows (their ``bounds``), from the basic variables'
+    indices and the solution (the lists of ``getBasis`` take 10x the time): a nonbasic variable is at the bound its
+    value equals, a free one at zero. A fixed one (an equality row) is at its lower bound, where ``getBasis`` may say
+    upper: HiGHS moves a fixed variable nowhere, and the next hour's solves are the same bit for bit."""
+    col_lower, col_upper, row_lower, row_upper = bounds
+    solution = highs.getSolution()
+    _, basic = highs.getBasicVariables()  # a column's index, or -1 - a row's
+    n_cols = col_lower.size
+    lower, upper = np.concatenate([col_lower, row_lower]), np.concatenate([col_upper, row_upper])
+    value = np.concatenate([solution.col_value, solution.row_value])
+    status = np.where(value == lower, _LOWER, np.where(value == upper, _UPPER, _ZERO))
+    basic = np.asarray(basic, dtype=np.int64)
+    status[np.where(basic >= 0, basic, n_cols - 1 - basic)] = _BASIC
+    return status[:n_cols], status[n_cols:]
 
 
 def _carry(old_keys: IntArray, old_status: IntArray, new_keys: IntArray, missing: int) -> IntArray:
@@ -182,6 +196,7 @@ class RecedingHorizonPlanner:
         self.simplex_iterations = 0  # over the run so far
         self.warm_start = warm_start
         self._basis: tuple[tuple[IntArray, IntArray], IntArray, IntArray] | None = None  # last optimum's
+        self._patterns = CompactPatterns()  # the LP's sparsity patterns of the last window shapes
 
     def record(self, district_net_kwh: float) -> None:
         """The metered district load of the hour just simulated."""
@@ -230,7 +245,7 @@ class RecedingHorizonPlanner:
             kinds, pool = np.unique(tank_k, return_inverse=True)
             tail = PooledTail.of(t_len, pool, eff, u_lo, u_hi, decay, cap)
             pool_cap = np.bincount(pool, cap).astype(np.float64)
-        lp_rows, cols = compact_cost_rows(
+        lp, cols = self._patterns.build(
             eff[:, :t_len], u_lo[:, :t_len], u_hi[:, :t_len], decay, idle_forecast_kwh, np.searchsorted(days, day),
             np.searchsorted(blocks, block), x0_kwh=x0, previous_net_kwh=prev, tail=tail,
         )  # fmt: skip
@@ -297,11 +312,11 @@ class RecedingHorizonPlanner:
             self._highs = quiet_highs()
         h = self._highs
         keys = (col_keys, row_keys)
-        bounds = (col_lo, col_hi, np.concatenate(lp_rows.lower), np.concatenate(lp_rows.upper))
+        bounds = (col_lo, col_hi, lp.row_lower, lp.row_upper)
         starts = [_carried_basis(self._basis, keys, bounds), None] if self._basis is not None else [None]
         for start in starts:  # warm from the last hour's basis, carried over to this window; else from scratch
             h.clearModel()
-            lp_rows.pass_model(h, costs / scale, col_lo, col_hi)  # the same optimum, costs of order 1
+            lp.pass_model(h, costs / scale, col_lo, col_hi)  # the same optimum, costs of order 1
             if start is not None:
                 h.setBasis(start)
             # from a carried basis, primal simplex: about 0.6x the time of dual simplex over a pass (the carried
@@ -317,8 +332,7 @@ class RecedingHorizonPlanner:
             return None
         self.objective = float(h.getInfo().objective_function_value) * scale
         if self.warm_start:
-            basis = h.getBasis()
-            self._basis = (keys, _statuses(basis.col_status), _statuses(basis.row_status))
+            self._basis = (keys, *_optimal_statuses(h, bounds))
         u = np.zeros((n_b, h_len, 2))
         solution = np.asarray(h.getSolution().col_value)
         x = solution[: cols.pooled].reshape(n_k, t_len)
