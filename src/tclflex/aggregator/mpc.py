@@ -29,7 +29,9 @@ the four zones' full years, 5 seeds, ``docs/controllers.md``). The plan's pooled
 pool's tanks by capacity.
 
 The LP is written in its compact form (``lp.compact_cost_rows``): e = pos - neg, each ramp one equality
-e[h] - e[h-1] = rp - rn, the peak above each day's peak; the same optimum with about a fifth fewer rows.
+e[h] - e[h-1] = rp - rn, the peak above each day's peak; the same optimum with about a fifth fewer rows. It is
+built column-wise by ``lp.CompactPatterns``, which keeps the sparsity pattern of each window shape (the hour of the
+day, a block's end in the window) and computes only the coefficients and bounds: the same LP, bit for bit.
 
 With ``groups`` (a large district: ``tclflex scale``), the buildings' batteries are pooled before the LP: each
 group's tanks of a slot (a class of similar buildings' cooling, their hot water) become one battery of the summed
