@@ -284,6 +284,31 @@ def test_compact_patterns_give_compact_cost_rows_bit_for_bit(shape: tuple[int, i
         assert len(patterns) <= 2
 
 
+def test_a_pattern_is_kept_for_its_shape_alone() -> None:
+    """A window of a shape met before reuses its pattern (the same arrays); another pooling of its tanks, another
+    hour of the day or a block's end is another shape; the last 64 shapes are kept, the oldest dropped first."""
+    rng = np.random.default_rng(11)
+    patterns = CompactPatterns()
+    assert patterns.size == 64 and len(patterns) == 0
+    args, keywords = _window(rng, 4, 2, 5, 20, metered=True, start=True)
+    first, _ = patterns.build(*args, **keywords)
+    again, _ = patterns.build(*_window(rng, 4, 2, 5, 44, metered=True, start=True)[0], **keywords)  # a day later
+    assert again.start is first.start and again.index is first.index and len(patterns) == 1
+    decay = args[3]
+    full = [rng.uniform(0.5, 4.0, (4, 5)), -rng.uniform(0.0, 3.0, (4, 5)), rng.uniform(0.0, 3.0, (4, 5))]
+    pooled_otherwise = PooledTail.of(2, np.array([0, 0, 0, 1]), *full, decay, np.ones(4))  # (0, 1, 0, 1) before
+    other = {**keywords, "tail": pooled_otherwise}
+    rows, cols = compact_cost_rows(*args, **other)
+    lp, _ = patterns.build(*args, **other)
+    assert lp.start is not first.start and len(patterns) == 2
+    assert lp.value.tobytes() == rows.csc(cols.size)[2].tobytes()
+    for h_len in range(3, 3 + 64):  # 64 more shapes: the first two dropped
+        more_args, more_keywords = _window(rng, 2, 1, h_len, 0, metered=True, start=True)
+        patterns.build(*more_args, **more_keywords)
+    assert len(patterns) == 64
+    assert patterns.build(*args, **keywords)[0].start is not first.start  # rebuilt
+
+
 def test_compact_patterns_pass_the_lp_of_the_rows_and_refuse_what_highs_cannot_solve() -> None:
     """The column-wise LP handed to HiGHS gives the optimum of SparseRows.pass_model's, bit for bit; a cost or a
     coefficient that is not finite is refused, as is a window whose tanks' hours do not meet its tail."""

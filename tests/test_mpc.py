@@ -6,6 +6,7 @@ import cvxpy as cp
 import numpy as np
 import pytest
 
+from tclflex.aggregator.lp import quiet_highs
 from tclflex.aggregator.mpc import CostReference, RecedingHorizonPlanner, pool_batteries
 from tclflex.baselines import rbc_actions
 from tclflex.control.problem import TrackingProblem
@@ -240,6 +241,32 @@ def test_basis_carry_maps_by_meaning_and_fills_the_new_hour() -> None:
         np.array([5.0, inf, 2.0, inf, inf, 1.0, 1.0, 1.0]),
     )  # a status the bounds allow is kept: at an upper or lower bound that is finite, basic
     np.testing.assert_array_equal(fixed, [_UPPER, _LOWER, _LOWER, _BASIC, _ZERO, _UPPER, _LOWER, _BASIC])
+
+
+def test_the_optimal_statuses_by_hand() -> None:
+    """min x0 + x1 / 2 with x0 + x1 >= 1 and x1 - x2 = 0, 0 <= x0 <= 5, 0 <= x1 <= 0.5, x2 <= 2, and x3 free in
+    no row: x1 = 0.5 nonbasic at its upper bound, x0 = x2 = 0.5 basic, x3 nonbasic at zero; the first row nonbasic
+    at its lower bound, the equality row at its lower one (getBasis may say upper). What getBasis gives otherwise."""
+    import highspy
+
+    from tclflex.aggregator.mpc import _BASIC, _LOWER, _UPPER, _ZERO, _optimal_statuses
+
+    h = quiet_highs()
+    inf = np.inf
+    col_lo, col_hi = np.array([0.0, 0.0, -inf, -inf]), np.array([5.0, 0.5, 2.0, inf])
+    row_lo, row_hi = np.array([1.0, 0.0]), np.array([inf, 0.0])
+    h.passModel(4, 2, 4, 1, 1, 0.0, np.array([1.0, 0.5, 0.0, 0.0]), col_lo, col_hi, row_lo, row_hi,
+                np.array([0, 1, 3, 4], dtype=np.int32), np.array([0, 0, 1, 1], dtype=np.int32),
+                np.array([1.0, 1.0, 1.0, -1.0]), np.zeros(4, dtype=np.int32))  # fmt: skip
+    h.run()
+    assert h.getModelStatus() == highspy.HighsModelStatus.kOptimal
+    cols, rows = _optimal_statuses(h, (col_lo, col_hi, row_lo, row_hi))
+    basis = h.getBasis()
+    listed = [np.array([int(x) for x in status]) for status in (basis.col_status, basis.row_status)]
+    np.testing.assert_array_equal(cols, listed[0])
+    np.testing.assert_array_equal(cols, [_BASIC, _UPPER, _BASIC, _ZERO])
+    np.testing.assert_array_equal(rows, [_LOWER, _LOWER])
+    assert listed[1][0] == _LOWER and cols.dtype.kind == rows.dtype.kind == "i"
 
 
 def test_the_kept_basis_is_highs_own_but_at_its_fixed_variables(zone1) -> None:  # type: ignore[no-untyped-def]

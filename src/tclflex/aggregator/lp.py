@@ -459,9 +459,9 @@ class ColumnwiseLp:
         if not np.isfinite(costs).all():
             raise NumericalError("an LP coefficient or cost is not finite")
         n_cols = self.start.size - 1
-        status = highs.passModel(
+        status = highs.passModel(  # HiGHS reads the first n_cols column starts of the n_cols + 1
             n_cols, self.row_lower.size, int(self.start[-1]), 1, 1, 0.0,  # column-wise, minimise, no offset
-            costs, col_lower, col_upper, self.row_lower, self.row_upper, self.start[:-1], self.index, self.value,
+            costs, col_lower, col_upper, self.row_lower, self.row_upper, self.start, self.index, self.value,
             np.zeros(n_cols, dtype=np.int32),
         )  # fmt: skip
         if status.value != 0:  # highspy.HighsStatus.kOk
@@ -575,9 +575,8 @@ def _compact_pattern(n_k: int, t_len: int, h_len: int, first: int, tail: PooledT
     r_peak = r_block + h_len
     entries: list[tuple[IntArray, IntArray, IntArray]] = []  # (row, column, source)
 
-    def put(row: Any, col: Any, source: Any) -> None:
-        row, col = np.broadcast_arrays(np.asarray(row, dtype=np.int64), np.asarray(col, dtype=np.int64))
-        source = np.broadcast_to(np.asarray(source, dtype=np.int64), row.shape)
+    def put(row: Any, col: Any, source: Any) -> None:  # integer arrays or numbers, broadcast
+        row, col, source = np.broadcast_arrays(row, col, source)
         entries.append((row.ravel(), col.ravel(), source.ravel()))
 
     def chain(x: IntArray, row0: int, hour0: int, s_decay: IntArray, s_inverse: IntArray, s_decayed: IntArray) -> None:
@@ -604,11 +603,11 @@ def _compact_pattern(n_k: int, t_len: int, h_len: int, first: int, tail: PooledT
         put(r_pool + tail.pool * n_p, last, s_pool_a + tail.pool)
         put(r_e + t_len, last, s_link + tail.pool)
     hrs = np.arange(h_len)
-    for row, h, sign in [(r_e + hrs, hrs, 1), (r_ramp + hrs[first:] - first, hrs[first:], 1),
-                         (r_ramp + hrs[max(first, 1):] - first, hrs[max(first, 1):] - 1, -1),
-                         (r_day + hrs, hrs, -1), (r_block + hrs, hrs, -1)]:  # fmt: skip
-        put(row, cols.pos + h, one if sign > 0 else minus)  # sign * e[h] = sign * (pos[h] - neg[h])
-        put(row, cols.neg + h, minus if sign > 0 else one)
+    for row, h, plus in [(r_e + hrs, hrs, True), (r_ramp + hrs[first:] - first, hrs[first:], True),
+                         (r_ramp + hrs[max(first, 1):] - first, hrs[max(first, 1):] - 1, False),
+                         (r_day + hrs, hrs, False), (r_block + hrs, hrs, False)]:  # fmt: skip
+        put(row, cols.pos + h, one if plus else minus)  # +-e[h] = +-(pos[h] - neg[h])
+        put(row, cols.neg + h, minus if plus else one)
     ramps = np.arange(h_len - first)
     put(r_ramp + ramps, cols.rp + ramps, minus)  # e[h] - e[h-1] - rp[h] + rn[h] = 0
     put(r_ramp + ramps, cols.rn + ramps, one)
@@ -617,7 +616,7 @@ def _compact_pattern(n_k: int, t_len: int, h_len: int, first: int, tail: PooledT
     days = np.arange(n_days)
     put(r_peak + days, cols.p, one)  # P >= d[j]
     put(r_peak + days, cols.d + days, minus)
-    row, col, source = (np.concatenate(parts) for parts in zip(*entries, strict=True))
+    row, col, source = (np.concatenate([entry[j] for entry in entries]) for j in range(3))
     order = np.lexsort((row, col))  # column-major, rows ascending within each column
     start = np.searchsorted(col[order], np.arange(cols.size + 1)).astype(np.int32)
     return _Pattern(cols, start, row[order].astype(np.int32), source[order])

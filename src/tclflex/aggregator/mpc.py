@@ -85,7 +85,6 @@ def _optimal_statuses(highs: Any, bounds: tuple[FloatArray, FloatArray, FloatArr
     lower, upper = np.concatenate([col_lower, row_lower]), np.concatenate([col_upper, row_upper])
     value = np.concatenate([solution.col_value, solution.row_value])
     status = np.where(value == lower, _LOWER, np.where(value == upper, _UPPER, _ZERO))
-    basic = np.asarray(basic, dtype=np.int64)
     status[np.where(basic >= 0, basic, n_cols - 1 - basic)] = _BASIC
     return status[:n_cols], status[n_cols:]
 
