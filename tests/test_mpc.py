@@ -225,15 +225,13 @@ def test_window_lp_stays_feasible_when_a_forecast_exceeds_the_device(zone1) -> N
 def test_basis_carry_maps_by_meaning_and_fills_the_new_hour() -> None:
     """The warm start's mapping, by hand: a window of a tank's hours 10-12 moved on to 11-13 keeps each hour's
     status, hour 13 takes hour 12's; kinds do not mix; nonbasic statuses follow the bounds."""
-    from tclflex.aggregator.mpc import _BASIC, _LOWER, _UPPER, _ZERO, _carry, _keys, _nonbasic_at_bounds
+    from tclflex.aggregator.mpc import _BASIC, _LOWER, _UPPER, _ZERO, _carry_index, _keys, _nonbasic_at_bounds
 
-    old = np.concatenate([_keys(0, 2, np.array([10, 11, 12])), _keys(1, 0, np.array([10, 11, 12]))])
-    status = np.array([_LOWER, _BASIC, _UPPER, _BASIC, _UPPER, _LOWER])
+    old = np.concatenate([_keys(0, 2, np.array([10, 12, 11])), _keys(1, 0, np.array([10, 11, 12]))])  # any order
     new = np.concatenate([_keys(0, 2, np.array([11, 12, 13])), _keys(1, 0, np.array([11, 12, 13])),
                           _keys(0, 3, np.array([11]))])  # fmt: skip
-    np.testing.assert_array_equal(
-        _carry(old, status, new, missing=_ZERO), [_BASIC, _UPPER, _UPPER, _UPPER, _LOWER, _LOWER, _ZERO]
-    )
+    np.testing.assert_array_equal(_carry_index(old, new), [2, 1, 1, 4, 5, 5, -1])
+    assert _carry_index(old[:0], new).tolist() == [-1] * 7  # nothing to carry from
     inf = np.inf
     fixed = _nonbasic_at_bounds(
         np.array([_LOWER, _UPPER, _ZERO, _BASIC, _ZERO, _UPPER, _LOWER, _BASIC]),
@@ -285,7 +283,7 @@ def test_the_kept_basis_is_highs_own_but_at_its_fixed_variables(zone1) -> None: 
         plans = [planner.plan(j, *window) for planner in (kept, listed)]
         assert plans[0] is not None and plans[1] is not None
         assert plans[0].tobytes() == plans[1].tobytes()
-        keys, cols, rows = listed._basis  # type: ignore[misc]
+        laid_out, cols, rows = listed._basis  # type: ignore[misc]
         basis = listed._highs.getBasis()
         own = [np.array([int(x) for x in status]) for status in (basis.col_status, basis.row_status)]
         np.testing.assert_array_equal(cols, own[0])
@@ -294,7 +292,7 @@ def test_the_kept_basis_is_highs_own_but_at_its_fixed_variables(zone1) -> None: 
         n_upper += int(at_upper.sum())
         np.testing.assert_array_equal(rows, np.where(at_upper, _LOWER, own[1]))
         assert (rows == _BASIC).sum() == (own[1] == _BASIC).sum() > 0
-        listed._basis = (keys, own[0], own[1])  # getBasis's own statuses carried
+        listed._basis = (laid_out, own[0], own[1])  # getBasis's own statuses carried
         for planner in (kept, listed):
             planner.record(float(window[1][0]))
     assert n_upper > 0  # the case the statuses differ in is met
@@ -335,7 +333,8 @@ def test_lp_columns_and_rows_each_stand_for_one_thing(zone1) -> None:  # type: i
             vb, idle = _batteries(district, np.full((district.n_buildings, 2), 0.2), HOUR + i)
             assert planner.plan(i, vb, idle) is not None
             assert planner._basis is not None
-            (cols, rows), col_status, row_status = planner._basis
+            window, col_status, row_status = planner._basis
+            cols, rows = window.keys()
             assert np.unique(cols).size == cols.size == col_status.size == planner._highs.getNumCol()
             assert np.unique(rows).size == rows.size == row_status.size == planner._highs.getNumRow()
             planner.record(float(i))

@@ -89,19 +89,19 @@ def _optimal_statuses(highs: Any, bounds: tuple[FloatArray, FloatArray, FloatArr
     return status[:n_cols], status[n_cols:]
 
 
-def _carry(old_keys: IntArray, old_status: IntArray, new_keys: IntArray, missing: int) -> IntArray:
-    """The old status of each new key; a key the old LP lacks (the window's new last hour, a new day or block)
-    takes the status of the same kind's hour (day, block) before it, else ``missing``."""
+def _carry_index(old_keys: IntArray, new_keys: IntArray) -> IntArray:
+    """For each new key, the index of the old key whose status it takes: its own, or where the old LP lacks it (the
+    window's new last hour, a new day or block) the same kind's hour (day, block) before it; -1 where neither."""
     order = np.argsort(old_keys)
     ordered = old_keys[order]
-    out = np.full(new_keys.size, missing, dtype=np.int64)
+    out = np.full(new_keys.size, -1, dtype=np.int64)
     if not ordered.size:
         return out
-    for offset in (1, 0):  # the predecessor's status first, then the key's own where it has one
+    for offset in (1, 0):  # the predecessor first, then the key's own where it has one
         key = new_keys - offset
         at = np.minimum(np.searchsorted(ordered, key), ordered.size - 1)
         hit = ordered[at] == key
-        out[hit] = old_status[order[at[hit]]]
+        out[hit] = order[at[hit]]
     return out
 
 
@@ -118,17 +118,45 @@ def _nonbasic_at_bounds(status: IntArray, lower: FloatArray, upper: FloatArray) 
     return out
 
 
-def _carried_basis(previous: tuple[tuple[IntArray, IntArray], IntArray, IntArray], keys: tuple[IntArray, IntArray],
-                   bounds: tuple[FloatArray, FloatArray, FloatArray, FloatArray]) -> Any:  # fmt: skip
-    """The previous hour's optimal basis mapped onto this hour's LP (its column and row ``bounds``) by what its
-    columns and rows stand for: an
+@dataclass(frozen=True)
+class _Window:
+    """What an hour's LP is laid out by, for the warm start: its ``shape`` (the tanks, the hours tank by tank, the
+    window's hours, the pools' slots, the first ramp's hour, the days and blocks it reaches) and where it starts in
+    the run (its ``hour``, ``day`` and ``block``)."""
+
+    shape: tuple[int, int, int, tuple[int, ...], int, int, int]
+    hour: int
+    day: int
+    block: int
+
+    def keys(self) -> tuple[IntArray, IntArray]:
+        """What each column and each row stands for (a kind, a tank or pool, a run hour, day or block)."""
+        n_k, t_len, h_len, kinds_t, ramp_from, n_days, n_blocks = self.shape
+        kinds = np.array(kinds_t, dtype=np.int64)
+        run_hour = self.hour + np.arange(h_len)
+        days, blocks = self.day + np.arange(n_days), self.block + np.arange(n_blocks)
+        tank_h = (np.repeat(np.arange(n_k), t_len), np.tile(run_hour[:t_len], n_k))
+        pool_h = (np.repeat(kinds, h_len - t_len), np.tile(run_hour[t_len:], kinds.size))
+        ramped = run_hour[ramp_from:]
+        col_keys = np.concatenate([
+            _keys(0, *tank_h), _keys(7, *pool_h), _keys(1, 0, run_hour), _keys(9, 0, run_hour),
+            _keys(2, 0, ramped), _keys(10, 0, ramped), _keys(4, 0, days),
+            _keys(5, 0, np.zeros(1, dtype=np.int64)), _keys(6, 0, blocks),
+        ])  # fmt: skip
+        row_keys = np.concatenate([
+            _keys(0, *tank_h), _keys(8, *pool_h), _keys(1, 0, run_hour), _keys(2, 0, ramped),
+            _keys(4, 0, run_hour), _keys(7, 0, run_hour), _keys(5, 0, days),
+        ])  # fmt: skip
+        return col_keys, row_keys
+
+
+def _carried_basis(cols: IntArray, rows: IntArray, bounds: tuple[FloatArray, FloatArray, FloatArray, FloatArray]
+                   ) -> Any:  # fmt: skip
+    """The previous hour's optimal statuses carried onto this hour's LP (its column and row ``bounds``) as an
     'alien' basis, which HiGHS repairs into a valid one (its count of basic variables may be off by the hours
     that left and entered the window)."""
     import highspy
 
-    (old_cols, old_rows), old_col_status, old_row_status = previous
-    cols = _carry(old_cols, old_col_status, keys[0], _LOWER)
-    rows = _carry(old_rows, old_row_status, keys[1], _BASIC)
     col_lower, col_upper, row_lower, row_upper = bounds
     cols = _nonbasic_at_bounds(cols, col_lower, col_upper)
     rows = _nonbasic_at_bounds(rows, row_lower, row_upper)
@@ -196,7 +224,8 @@ class RecedingHorizonPlanner:
         self.objective = float("nan")  # the last optimum's window cost (the module docstring's objective)
         self.simplex_iterations = 0  # over the run so far
         self.warm_start = warm_start
-        self._basis: tuple[tuple[IntArray, IntArray], IntArray, IntArray] | None = None  # last optimum's
+        self._basis: tuple[_Window, IntArray, IntArray] | None = None  # the last optimum's window and statuses
+        self._carries: dict[tuple[Any, ...], tuple[IntArray, IntArray]] = {}  # _carry_index's of window pairs
         self._patterns = CompactPatterns()  # the LP's sparsity patterns of the last window shapes
 
     def record(self, district_net_kwh: float) -> None:
@@ -205,6 +234,24 @@ class RecedingHorizonPlanner:
             raise ConfigError(f"a run of {self.n_hours} hours has no hour {self.n_hours + 1} to record")
         self._realised[self._n_realised] = float(district_net_kwh)
         self._n_realised += 1
+
+    def _carried(self, window: _Window, bounds: tuple[FloatArray, FloatArray, FloatArray, FloatArray]) -> Any:
+        """The last optimum's statuses carried onto ``window``'s LP by what its columns and rows stand for
+        (``_carry_index``); the mapping depends only on the two windows' shapes and how far apart they start, so it
+        is kept for the pairs met (at most 256, then forgotten)."""
+        assert self._basis is not None
+        old, col_status, row_status = self._basis
+        pair = (old.shape, window.shape, window.hour - old.hour, window.day - old.day, window.block - old.block)
+        index = self._carries.get(pair)
+        if index is None:
+            (old_cols, old_rows), (new_cols, new_rows) = old.keys(), window.keys()
+            index = (_carry_index(old_cols, new_cols), _carry_index(old_rows, new_rows))
+            if len(self._carries) >= 256:
+                self._carries.clear()
+            self._carries[pair] = index
+        cols = np.where(index[0] >= 0, col_status[index[0]], _LOWER)  # a new hour's column without one: nonbasic
+        rows = np.where(index[1] >= 0, row_status[index[1]], _BASIC)  # a new row without one: its slack basic
+        return _carried_basis(cols, rows, bounds)
 
     def plan(self, i: int, batteries: TrackingProblem, idle_forecast_kwh: FloatArray) -> FloatArray | None:
         """(B, H, 2) the planned net thermal energy into every tank at run hour i (H = the batteries' horizon),
@@ -238,8 +285,8 @@ class RecedingHorizonPlanner:
         run_hour = i + hrs
         day = run_hour // cost.DAY_HOURS
         block = run_hour // cost.LOAD_FACTOR_BLOCK_HOURS
-        days = np.unique(day)
-        blocks = np.unique(block)
+        days = np.arange(day[0], day[-1] + 1)  # the window's days and blocks, each hour's consecutive
+        blocks = np.arange(block[0], block[-1] + 1)
         prev = float(self._realised[i - 1]) if i else None
         tail, pool_cap, kinds = None, np.zeros(0), np.zeros(0, dtype=np.int64)
         if t_len < h_len:  # the hours past tank_hours: each slot's tanks pooled (lp.PooledTail)
@@ -247,22 +294,11 @@ class RecedingHorizonPlanner:
             tail = PooledTail.of(t_len, pool, eff, u_lo, u_hi, decay, cap)
             pool_cap = np.bincount(pool, cap).astype(np.float64)
         lp, cols = self._patterns.build(
-            eff[:, :t_len], u_lo[:, :t_len], u_hi[:, :t_len], decay, idle_forecast_kwh, np.searchsorted(days, day),
-            np.searchsorted(blocks, block), x0_kwh=x0, previous_net_kwh=prev, tail=tail,
+            eff[:, :t_len], u_lo[:, :t_len], u_hi[:, :t_len], decay, idle_forecast_kwh, day - days[0],
+            block - blocks[0], x0_kwh=x0, previous_net_kwh=prev, tail=tail,
         )  # fmt: skip
-        # what each column and row stands for (a kind, a tank or pool, a run hour, day or block)
-        tank_h = (np.repeat(np.arange(n_k), t_len), np.tile(run_hour[:t_len], n_k))
-        pool_h = (np.repeat(kinds, h_len - t_len), np.tile(run_hour[t_len:], kinds.size))
-        hh = hrs[cols.ramp_from :]
-        col_keys = np.concatenate([
-            _keys(0, *tank_h), _keys(7, *pool_h), _keys(1, 0, run_hour), _keys(9, 0, run_hour),
-            _keys(2, 0, run_hour[hh]), _keys(10, 0, run_hour[hh]), _keys(4, 0, days),
-            _keys(5, 0, np.zeros(1, dtype=np.int64)), _keys(6, 0, blocks),
-        ])  # fmt: skip
-        row_keys = np.concatenate([
-            _keys(0, *tank_h), _keys(8, *pool_h), _keys(1, 0, run_hour), _keys(2, 0, run_hour[hh]),
-            _keys(4, 0, run_hour), _keys(7, 0, run_hour), _keys(5, 0, days),
-        ])  # fmt: skip
+        window = _Window((n_k, t_len, h_len, tuple(kinds.tolist()), cols.ramp_from, days.size, blocks.size), i,
+                         int(days[0]), int(blocks[0]))  # fmt: skip
 
         realised = self._realised[:i]
         col_lo, col_hi = compact_bounds(cols, cap, pool_cap)
@@ -312,9 +348,8 @@ class RecedingHorizonPlanner:
         if not hasattr(self, "_highs"):
             self._highs = quiet_highs()
         h = self._highs
-        keys = (col_keys, row_keys)
         bounds = (col_lo, col_hi, lp.row_lower, lp.row_upper)
-        starts = [_carried_basis(self._basis, keys, bounds), None] if self._basis is not None else [None]
+        starts = [self._carried(window, bounds), None] if self._basis is not None else [None]
         for start in starts:  # warm from the last hour's basis, carried over to this window; else from scratch
             h.clearModel()
             lp.pass_model(h, costs / scale, col_lo, col_hi)  # the same optimum, costs of order 1
@@ -333,7 +368,7 @@ class RecedingHorizonPlanner:
             return None
         self.objective = float(h.getInfo().objective_function_value) * scale
         if self.warm_start:
-            self._basis = (keys, *_optimal_statuses(h, bounds))
+            self._basis = (window, *_optimal_statuses(h, bounds))
         u = np.zeros((n_b, h_len, 2))
         solution = np.asarray(h.getSolution().col_value)
         x = solution[: cols.pooled].reshape(n_k, t_len)
