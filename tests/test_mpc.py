@@ -298,6 +298,46 @@ def test_the_kept_basis_is_highs_own_but_at_its_fixed_variables(zone1) -> None: 
     assert n_upper > 0  # the case the statuses differ in is met
 
 
+def test_the_carried_statuses_and_the_mapping_kept_for_a_pair_of_windows() -> None:
+    """RecedingHorizonPlanner._carried by hand: two tanks' windows of hours 10-11 carried onto a window of the same
+    hours with a third tank: each column and row its own status (the first ones included), the third tank's columns
+    nonbasic at their lower bound and its rows' slacks basic; the mapping is kept for the pair of shapes and their
+    offsets, and reused for another pair of windows as far apart (the same hour, day and block later on)."""
+    from tclflex.aggregator.mpc import _BASIC, _LOWER, _UPPER, _Window
+
+    planner = RecedingHorizonPlanner(100, CostReference(1.0, 1.0, 1.0, 1.0, 1.0))
+    old_shape, new_shape = (2, 2, 2, (), 0, 1, 1), (3, 2, 2, (), 0, 1, 1)  # tanks, hours, no pools, 1 day, 1 block
+    n_old_cols, n_old_rows = 4 + 2 * 4 + 3, 4 + 2 * 4 + 1  # tanks' states, pos, neg, rp, rn, d, P, M; their rows
+    old_cols = np.array([_UPPER, _BASIC, _LOWER, _UPPER] + [_BASIC] * (n_old_cols - 4))
+    old_rows = np.array([_LOWER, _BASIC, _UPPER, _BASIC] + [_BASIC] * (n_old_rows - 4))
+    bounds = (np.r_[np.zeros(6), np.zeros(8), -np.inf * np.ones(3)], np.r_[np.ones(6), np.full(11, np.inf)],
+              np.r_[-np.ones(6), np.zeros(9)], np.r_[np.ones(6), np.zeros(4), np.full(5, np.inf)])  # fmt: skip
+    kept = []
+    for hour, day, block in [(10, 0, 0), (40, 1, 0), (740, 30, 1)]:
+        planner._basis = (_Window(old_shape, hour, day, block), old_cols, old_rows)
+        basis = planner._carried(_Window(new_shape, hour, day, block), bounds)
+        cols = [int(x) for x in basis.col_status]
+        rows = [int(x) for x in basis.row_status]
+        assert cols[:6] == [_UPPER, _BASIC, _LOWER, _UPPER, _LOWER, _LOWER]  # the third tank's: none to carry
+        assert rows[:6] == [_LOWER, _BASIC, _UPPER, _BASIC, _BASIC, _BASIC]
+        assert cols[6:] == [_BASIC] * 11 and rows[6:] == [_BASIC] * 9
+        assert len(planner._carries) == 1
+        kept.append(next(iter(planner._carries.values())))
+    assert kept[0] is not None and kept[0] is kept[1] is kept[2]
+    # a window an hour on, into the next day and block: each day's and block's peak column takes its own day's or
+    # block's status, a new one its predecessor's
+    shape = (2, 2, 2, (), 0, 2, 2)  # two days, two blocks: d at columns 12-13, P 14, M 15-16
+    old_cols = np.array([_BASIC] * 12 + [_LOWER, _BASIC, _BASIC, _LOWER, _BASIC])
+    bounds = (np.zeros(17), np.r_[np.ones(4), np.full(13, np.inf)], np.r_[-np.ones(4), np.zeros(10)],
+              np.r_[np.ones(4), np.zeros(4), np.full(6, np.inf)])  # fmt: skip
+    planner._basis = (_Window(shape, 10, 0, 0), old_cols, np.full(14, _BASIC))
+    cols = [int(x) for x in planner._carried(_Window(shape, 11, 1, 1), bounds).col_status]
+    assert cols[12:] == [_BASIC, _BASIC, _BASIC, _BASIC, _BASIC]  # days 1, 2 from day 1; blocks 1, 2 from block 1
+    planner._basis = (_Window(shape, 10, 0, 0), old_cols, np.full(14, _BASIC))
+    cols = [int(x) for x in planner._carried(_Window(shape, 10, 0, 0), bounds).col_status]
+    assert cols[12:] == [_LOWER, _BASIC, _BASIC, _LOWER, _BASIC]  # the same window: its own
+
+
 def test_mpc_pass_reports_its_lps_in_result_json(tmp_path) -> None:  # type: ignore[no-untyped-def]
     """A pass's result.json says how many hours' LPs failed and how many simplex iterations they took; only an
     mpc pass has the entry."""

@@ -82,8 +82,9 @@ def _objective(e: Any, xs: Any, vb: Any, tanks: list[tuple[int, int]], idle: np.
 CASES = [  # (run hour, seed, the last metered hour's excess over the first planned hour's no-storage demand, history)
     (700, 1, 0.0, "walk"), (712, 2, 60.0, "walk"), (729, 3, -40.0, "walk"), (745, 4, 80.0, "walk"),
     (30, 5, 50.0, "walk"), (30, 6, 0.0, "low"), (745, 7, 0.0, "low"), (720, 8, 0.0, "negative"),
-    (720, 9, 0.0, "small"), (720, 10, 0.0, "zero"), (745, 11, 0.0, "high"),
+    (720, 9, 0.0, "small"), (720, 10, 0.0, "zero"), (745, 11, 0.0, "high"), (719, 12, 30.0, "walk"),
 ]  # fmt: skip
+# (719: a window from a day's last hour, over a load-factor block's end)
 # "walk": a random walk around the forecast's mean; "low": far below the forecasts, so that the peaks' terms are the
 # plan's own; "negative": the first block's metered hours and its forecast hours below 0 (its load-factor term is
 # left out) and the second block's as forecast; "small": the same with the first block's maximum 0.5 kWh (its term
