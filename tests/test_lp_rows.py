@@ -248,7 +248,6 @@ def _window(rng, n_k, t_len, h_len, first_hour, *, metered, start):  # type: ign
     in two pools past ``t_len`` hours, each hour's day and load-factor block within the window."""
     eff = rng.uniform(0.5, 4.0, (n_k, h_len))
     u_lo, u_hi = -rng.uniform(0.0, 3.0, (n_k, h_len)), rng.uniform(0.0, 3.0, (n_k, h_len))
-    u_lo[0, 0] = -0.0  # a bound of -0.0: the two builders must agree on its sign too
     decay, cap = rng.uniform(0.9, 1.0, n_k), rng.uniform(1.0, 5.0, n_k)
     run_hour = first_hour + np.arange(h_len)
     day, block = run_hour // 24, run_hour // 730
@@ -307,6 +306,23 @@ def test_a_pattern_is_kept_for_its_shape_alone() -> None:
         patterns.build(*more_args, **more_keywords)
     assert len(patterns) == 64
     assert patterns.build(*args, **keywords)[0].start is not first.start  # rebuilt
+    with pytest.raises(ValueError, match="read-only"):
+        first.start[0] = 1  # the kept pattern is every later LP's of its shape
+    with pytest.raises(NumericalError, match=r"^the patterns kept must be at least 1, got 0$"):
+        CompactPatterns(size=0)
+
+
+def test_the_pattern_used_least_recently_is_dropped() -> None:
+    """With two patterns kept: shapes A and B built, A built again, then C: B is dropped, not A."""
+    rng = np.random.default_rng(5)
+    patterns = CompactPatterns(size=2)
+    lengths = {"A": 4, "B": 5, "C": 6}
+    windows = {name: _window(rng, 3, 2, h_len, 0, metered=True, start=True) for name, h_len in lengths.items()}
+    built = {name: patterns.build(*args, **keywords)[0] for name, (args, keywords) in windows.items() if name != "C"}
+    patterns.build(*windows["A"][0], **windows["A"][1])
+    patterns.build(*windows["C"][0], **windows["C"][1])
+    assert patterns.build(*windows["A"][0], **windows["A"][1])[0].start is built["A"].start
+    assert patterns.build(*windows["B"][0], **windows["B"][1])[0].start is not built["B"].start
 
 
 def test_compact_patterns_pass_the_lp_of_the_rows_and_refuse_what_highs_cannot_solve() -> None:

@@ -267,14 +267,16 @@ def test_the_optimal_statuses_by_hand() -> None:
     assert listed[1][0] == _LOWER and cols.dtype.kind == rows.dtype.kind == "i"
 
 
-def test_the_kept_basis_is_highs_own_but_at_its_fixed_variables(zone1) -> None:  # type: ignore[no-untyped-def]
+@pytest.mark.parametrize("tank_hours", [None, 12])
+def test_the_kept_basis_is_highs_own_but_at_its_fixed_variables(zone1, tank_hours) -> None:  # type: ignore[no-untyped-def]
     """The statuses kept for the next hour's warm start, read from the basic variables and the solution, are the
-    ones HiGHS's getBasis lists, but that an equality row getBasis says is at its upper bound is at its lower one;
-    the next hours' plans from them and from getBasis's own statuses are the same bit for bit."""
+    ones HiGHS's getBasis lists, but that an equality row getBasis says is at its upper bound is at its lower one
+    (the rows that are equalities in one hour's LP are in the next's); the next hours' plans from them and from
+    getBasis's own statuses are the same bit for bit, tank by tank and with the tanks pooled past 12 hours."""
     from tclflex.aggregator.mpc import _BASIC, _LOWER, _UPPER
 
     _, district, ref = zone1
-    kept, listed = RecedingHorizonPlanner(24 * 10, ref), RecedingHorizonPlanner(24 * 10, ref)
+    kept, listed = (RecedingHorizonPlanner(24 * 10, ref, tank_hours=tank_hours) for _ in range(2))
     rng = np.random.default_rng(3)
     n_upper = 0
     for j in range(8):

@@ -486,6 +486,10 @@ class CompactPatterns:
     (the decays and the inverse efficiencies) and its bounds."""
 
     def __init__(self, size: int = 64) -> None:
+        # 64: a window of 36 hours meets 24 shapes (the hours of the day) and, where a load-factor block ends in
+        # it, up to 36 more at once
+        if size < 1:
+            raise NumericalError(f"the patterns kept must be at least 1, got {size}")
         self.size = size
         self._kept: dict[tuple[Any, ...], _Pattern] = {}
 
@@ -513,8 +517,8 @@ class CompactPatterns:
         if (tail is None) != (t_len == h_len) or (tail is not None and tail.start != t_len):
             raise NumericalError(f"the tanks' {t_len} hours need a pooled tail from hour {t_len} of the {h_len}")
         first = 0 if previous_net_kwh is not None else 1
-        key = (n_k, t_len, h_len, first, None if tail is None else tail.pool.tobytes(), day_index.tobytes(),
-               block_index.tobytes())  # fmt: skip
+        pools = None if tail is None else (tail.decay.shape[0], tail.pool.tobytes())
+        key = (n_k, t_len, h_len, first, pools, day_index.tobytes(), block_index.tobytes())
         pattern = self._kept.pop(key, None)
         if pattern is None:
             pattern = _compact_pattern(n_k, t_len, h_len, first, tail, day_index, block_index)
@@ -596,11 +600,11 @@ def _compact_pattern(n_k: int, t_len: int, h_len: int, first: int, tail: PooledT
           s_a_inv + np.arange(n_k * (t_len - 1)).reshape(n_k, t_len - 1))  # fmt: skip
     if tail is not None:
         pools = np.arange(n_g)
-        chain(r_pool + np.arange(n_g * n_p).reshape(n_g, n_p), r_pool, t_len, s_pool_a + pools,
+        chain(cols.pooled + np.arange(n_g * n_p).reshape(n_g, n_p), r_pool, t_len, s_pool_a + pools,
               s_pool_inv + np.arange(n_g * n_p).reshape(n_g, n_p),
               s_pool_a_inv + np.arange(n_g * (n_p - 1)).reshape(n_g, n_p - 1))  # fmt: skip
         last = tanks * t_len + t_len - 1  # each tank's last state starts its pool's first balance
-        put(r_pool + tail.pool * n_p, last, s_pool_a + tail.pool)
+        put(r_pool + tail.pool * n_p, last, s_pool_a + tail.pool)  # the pools' first balance rows
         put(r_e + t_len, last, s_link + tail.pool)
     hrs = np.arange(h_len)
     for row, h, plus in [(r_e + hrs, hrs, True), (r_ramp + hrs[first:] - first, hrs[first:], True),
@@ -619,4 +623,7 @@ def _compact_pattern(n_k: int, t_len: int, h_len: int, first: int, tail: PooledT
     row, col, source = (np.concatenate([entry[j] for entry in entries]) for j in range(3))
     order = np.lexsort((row, col))  # column-major, rows ascending within each column
     start = np.searchsorted(col[order], np.arange(cols.size + 1)).astype(np.int32)
-    return _Pattern(cols, start, row[order].astype(np.int32), source[order])
+    index = row[order].astype(np.int32)
+    for kept in (start, index):  # shared by every LP of the shape
+        kept.flags.writeable = False
+    return _Pattern(cols, start, index, source[order])

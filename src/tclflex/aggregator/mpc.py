@@ -76,8 +76,9 @@ def _optimal_statuses(highs: Any, bounds: tuple[FloatArray, FloatArray, FloatArr
                       ) -> tuple[IntArray, IntArray]:  # fmt: skip
     """The optimal basis's statuses of the columns and of the rows (their ``bounds``), from the basic variables'
     indices and the solution (the lists of ``getBasis`` take 10x the time): a nonbasic variable is at the bound its
-    value equals, a free one at zero. A fixed one (an equality row) is at its lower bound, where ``getBasis`` may say
-    upper: HiGHS moves a fixed variable nowhere, and the next hour's solves are the same bit for bit."""
+    value equals, a free one at zero. A fixed one (an equality row) is at its lower bound, where ``getBasis`` says
+    upper if its dual is positive: HiGHS moves a fixed variable nowhere, and a row that is an equality in one hour's
+    LP is one in the next's, so the next hour's solve is the same bit for bit."""
     col_lower, col_upper, row_lower, row_upper = bounds
     solution = highs.getSolution()
     _, basic = highs.getBasicVariables()  # a column's index, or -1 - a row's
