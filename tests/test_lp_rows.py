@@ -310,6 +310,8 @@ def test_a_pattern_is_kept_for_its_shape_alone() -> None:
         first.start[0] = 1  # the kept pattern is every later LP's of its shape
     with pytest.raises(NumericalError, match=r"^the patterns kept must be at least 1, got 0$"):
         CompactPatterns(size=0)
+    one = CompactPatterns(size=1)  # the least that works: each shape built anew after another
+    assert one.build(*args, **keywords)[0].start is not first.start and len(one) == 1
 
 
 def test_the_pattern_used_least_recently_is_dropped() -> None:
