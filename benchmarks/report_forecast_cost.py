@@ -16,7 +16,9 @@ Runs ``configs/mpc_weekly.toml`` (the receding-horizon LP over 36 h) once per zo
 The three variants are forecasters of this script, registered by name (``tclflex.forecast.registry.register_model``),
 the way a user adds one. Prints each run's score and the zones' means. ``--errors``: instead, the district
 forecast's bias and mean absolute error by lead (odd and even months), of ``seq2seq+weekly`` and of
-``seq2seq+district+weekly`` (its district total at leads 1-12 corrected), and, per lead 1-12, the least-squares
+``seq2seq+district+weekly`` (its district total at leads 1-12 corrected) and ``seq2seq+district+schedule+weekly``
+(averaged with the schedule forecast), lead 1's error of the non-shiftable and hot-water loads as the seq2seq
+implies them and as the schedule forecast takes them, and, per lead 1-12, the least-squares
 blend of the seq2seq with persistence fitted on the odd months, with its error on the even ones.
 """
 
@@ -133,6 +135,39 @@ def _debiased(data: DistrictData, full: DistrictData, spec: ForecasterSpec) -> F
     return Debiased(data, full)
 
 
+def _component_errors(data: DistrictData, odd: np.ndarray) -> None:
+    """Lead 1's mean absolute error of the district's non-shiftable and hot-water electricity, even months: as the
+    seq2seq implies it (its total less its cooling over the COP and its hot water over the heater's efficiency) and
+    as the schedule forecast takes it (the same hour one and two weeks before)."""
+    from tclflex.core.physics import carnot_cop
+    from tclflex.data import schema
+    from tclflex.forecast.learned import predict_all_hours
+    from tclflex.forecast.schedule import SCHEDULE_LAGS_H, lagged_mean
+
+    pred = predict_all_hours(data)  # (H, B, 12, 4): total, cooling, hot water, solar
+    b = data.buildings
+    heater = np.array([x.heater_efficiency for x in b])
+    cop = carnot_cop(
+        data.weather_series(schema.OUTDOOR_TEMPERATURE)[:, None],
+        np.array([x.heat_pump_technical_efficiency for x in b])[None, :],
+        np.array([x.heat_pump_t_target_cooling_c for x in b])[None, :],
+    )
+    t = np.arange(24, data.n_hours - 36)[~odd]  # the origins of ``_errors``, even months
+    s = t + 1
+    ns, dhw = data.building_series(schema.NON_SHIFTABLE), data.building_series(schema.DHW_LOAD) / heater
+    cooling, hot_water = np.maximum(pred[t, :, 0, 1], 0.0) / cop[s], np.maximum(pred[t, :, 0, 2], 0.0) / heater
+    implied_ns = pred[t, :, 0, 0] - cooling - hot_water
+    lag_ns = lagged_mean(ns, t, 1, SCHEDULE_LAGS_H)[:, :, 0]
+    lag_dhw = lagged_mean(dhw, t, 1, SCHEDULE_LAGS_H)[:, :, 0]
+
+    def mae(forecast: np.ndarray, actual: np.ndarray) -> float:
+        return float(np.abs(forecast.sum(axis=1) - actual.sum(axis=1)).mean())
+
+    print(f"  lead 1, even months: non-shiftable {mae(implied_ns, ns[s]):.2f} kWh as seq2seq implies it, "
+          f"{mae(lag_ns, ns[s]):.2f} from lags {SCHEDULE_LAGS_H}; hot water {mae(hot_water, dhw[s]):.2f} and "
+          f"{mae(lag_dhw, dhw[s]):.2f}")  # fmt: skip
+
+
 def _errors(zone: int) -> None:
     from tclflex.data import load_zone
     from tclflex.forecast.registry import make_forecaster
@@ -145,7 +180,8 @@ def _errors(zone: int) -> None:
     odd = data.month[origins] % 2 == 1
     leads = [1, 2, 4, 8, 12, 13, 18, 24, 35]
     print(f"zone {zone}: the district's mean no-storage load {actual.mean():.1f} kWh")
-    for name in ("seq2seq+weekly", "seq2seq+district+weekly"):
+    _component_errors(data, odd)
+    for name in ("seq2seq+weekly", "seq2seq+district+weekly", "seq2seq+district+schedule+weekly"):
         forecaster = make_forecaster(name, data, data)
         forecast = np.stack([forecaster.net_demand_kwh(int(t), horizon).sum(axis=0) for t in origins])
         error = forecast - target

@@ -238,7 +238,7 @@ def test_shipped_configurations_load() -> None:
 
     rows = {m.name: m.config for m in default_methods(quick=True)}
     assert rows["mpc_seq2seq_weekly"] == weekly  # the report's rows are the files' configurations
-    best = weekly.replace(forecaster="seq2seq+district+weekly", buildings=dataclasses.replace(weekly.buildings,
+    best = weekly.replace(forecaster="seq2seq+district+schedule+weekly", buildings=dataclasses.replace(weekly.buildings,
                           early_parameter_fits=True))  # fmt: skip
     assert rows["mpc_seq2seq_district"] == configs["mpc_district"] == best
     assert rows["mpc_oracle"] == best.replace(forecaster="oracle")  # the best controller with oracle forecasts

@@ -31,6 +31,7 @@ from tclflex.forecast.features import (
     nearest_climate_zone,
     zone_series,
 )
+from tclflex.forecast.schedule import schedule_forecast
 from tclflex.forecast.weather import weather_forecast
 from tclflex.forecast.weights import shipped_weights_dir
 
@@ -143,7 +144,9 @@ def predict_all_hours(
 
 class Seq2SeqForecaster:
     """The learned forecasts for a district that is the full data or hours taken from it (the test split); with
-    ``boosted_dir``, the total load averaged with the boosted trees' (``+gbm``)."""
+    ``boosted_dir``, the total load averaged with the boosted trees' (``+gbm``); with ``schedule``, the model's
+    schedule forecast (``forecast.schedule``: its cooling and PV, the non-shiftable and hot-water loads of the
+    same hour one and two weeks before)."""
 
     def __init__(
         self,
@@ -152,6 +155,8 @@ class Seq2SeqForecaster:
         weights_dir: Path | None = None,
         stats: BuildingStats | None = None,
         boosted_dir: Path | None = None,
+        *,
+        schedule: bool = False,
     ) -> None:
         src = data.hours_in_source
         if full_data.n_hours <= int(src.max()):
@@ -168,6 +173,9 @@ class Seq2SeqForecaster:
         t_full = weather_forecast(full_data, src, 12)[..., 0]  # (H, 12) leads 1..12 from rows <= t
         t_now = data.weather_series(schema.OUTDOOR_TEMPERATURE)
         self._t_out = np.concatenate([t_now[:, None], t_full], axis=1)  # (H, 13)
+        if schedule:
+            solar = pred[..., 3]  # (H, B, 12) W per kW installed
+            self._net, self._loads = schedule_forecast(data, full_data, self._net, self._loads, solar, self._t_out)
 
     def _lead_block(self, table: FloatArray, hour: int, horizon: int) -> FloatArray:
         row = window(table, hour, 1)[0]  # (B, 13, ...) clamped at the data's ends

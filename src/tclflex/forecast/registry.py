@@ -4,10 +4,12 @@ a model, what its total load is blended with, what fills the leads past its hori
 The models registered here: ``oracle``, ``persistence`` and ``yesterday`` (computed from the data), and the
 shipped learned models ``seq2seq`` (the paper's loss) and ``seq2seq-mape`` (fine-tuned on the MAPE, beyond the
 paper). A learned model may be blended with the shipped boosted trees (``gbm``), its district total at leads 1..12
-corrected (``district``: ``forecast.correction``, fitted on the full data's training months) and filled past its 12
-hours (``yesterday``: the same hour the day before; ``weekly``: the mean of the same hour a day and a week before,
-looked up in the full data). A configuration names a forecaster by its spec's name,
-``model[+gbm][+district][+filler]`` (``seq2seq+district+weekly``). ``register_model`` adds a user's model.
+corrected (``district``: ``forecast.correction``, fitted on the full data's training months), averaged with its
+schedule forecast (``schedule``, the shipped seq2seq models only: ``forecast.schedule``, the non-shiftable and
+hot-water loads from the same hour one and two weeks before) and filled past its 12 hours (``yesterday``: the same
+hour the day before; ``weekly``: the mean of the same hour a day and a week before, looked up in the full data). A
+configuration names a forecaster by its spec's name, ``model[+gbm][+district][+schedule][+filler]``
+(``seq2seq+district+schedule+weekly``). ``register_model`` adds a user's model.
 """
 
 from __future__ import annotations
@@ -25,9 +27,11 @@ from tclflex.forecast.weights import SEQ2SEQ_MODELS
 
 Blend = Literal["", "gbm"]
 Correction = Literal["", "district"]
+Schedule = Literal["", "schedule"]
 Filler = Literal["", "yesterday", "weekly"]
 BLENDS: tuple[str, ...] = get_args(Blend)
 CORRECTIONS: tuple[str, ...] = get_args(Correction)
+SCHEDULES: tuple[str, ...] = get_args(Schedule)
 FILLERS: tuple[str, ...] = get_args(Filler)
 
 ModelFactory = Callable[[DistrictData, DistrictData, "ForecasterSpec"], Forecaster]
@@ -61,6 +65,8 @@ class ForecasterSpec:
             the paper).
         filler: what fills the net demand and loads past the model's horizon: ``yesterday`` or ``weekly``.
         weights: a learned model's weights folder (``tclflex forecast train --out``); empty: the shipped ones.
+        schedule: ``schedule``: the (corrected) forecast averaged with the model's schedule forecast
+            (``forecast.schedule``; a seq2seq model only; beyond the paper).
     """
 
     model: str
@@ -68,30 +74,39 @@ class ForecasterSpec:
     filler: Filler = ""
     weights: str = ""
     correction: Correction = ""
+    schedule: Schedule = ""
 
     def __post_init__(self) -> None:
         if self.model not in _MODELS:
             raise ConfigError(f"forecasting model must be one of {', '.join(model_names())}; got {self.model!r}")
-        if self.blend not in BLENDS or self.filler not in FILLERS or self.correction not in CORRECTIONS:
+        options_known = self.blend in BLENDS and self.correction in CORRECTIONS and self.schedule in SCHEDULES
+        if not options_known or self.filler not in FILLERS:
             raise ConfigError(f"forecaster {self.name!r}: blend must be one of {BLENDS}, correction one of "
-                              f"{CORRECTIONS}, filler one of {FILLERS}")  # fmt: skip
-        if (self.blend or self.correction or self.filler or self.weights) and not _MODELS[self.model].composable:
-            raise ConfigError(f"forecaster {self.name!r}: {self.model} takes no blend, correction, filler or weights")
+                              f"{CORRECTIONS}, schedule one of {SCHEDULES}, filler one of {FILLERS}")  # fmt: skip
+        options = self.blend or self.correction or self.schedule or self.filler or self.weights
+        if options and not _MODELS[self.model].composable:
+            raise ConfigError(f"forecaster {self.name!r}: {self.model} takes no blend, correction, schedule, filler "
+                              "or weights")  # fmt: skip
+        if self.schedule and self.model not in SEQ2SEQ_MODELS:
+            raise ConfigError(f"forecaster {self.name!r}: only the seq2seq models ({', '.join(SEQ2SEQ_MODELS)}) "
+                              "take a schedule")  # fmt: skip
 
     @property
     def name(self) -> str:
-        """``model[+gbm][+district][+filler]``, as a configuration names it."""
-        return "+".join(p for p in (self.model, self.blend, self.correction, self.filler) if p)
+        """``model[+gbm][+district][+schedule][+filler]``, as a configuration names it."""
+        return "+".join(p for p in (self.model, self.blend, self.correction, self.schedule, self.filler) if p)
 
     @classmethod
     def parse(cls, name: str) -> ForecasterSpec:
-        """The spec a name stands for (``seq2seq-mape+gbm+district+weekly``)."""
+        """The spec a name stands for (``seq2seq-mape+gbm+district+schedule+weekly``)."""
         model, *options = name.split("+")
         blend = "gbm" if "gbm" in options else ""
         correction = "district" if "district" in options else ""
-        filler = next((o for o in options if o not in ("gbm", "district")), "")
+        schedule = "schedule" if "schedule" in options else ""
+        filler = next((o for o in options if o not in ("gbm", "district", "schedule")), "")
         known = model in _MODELS and blend in BLENDS and filler in FILLERS
-        spec = cls(model, blend, filler, correction=correction) if known else None  # type: ignore[arg-type]
+        known = known and (not schedule or model in SEQ2SEQ_MODELS)
+        spec = cls(model, blend, filler, correction=correction, schedule=schedule) if known else None  # type: ignore[arg-type]
         if spec is None or spec.name != name:  # unknown, or options repeated or misordered
             raise ConfigError(f"forecaster must be {forecaster_grammar()}; got {name!r}")
         return spec
@@ -108,16 +123,20 @@ def forecaster_grammar() -> str:
     plain = [m for m, entry in _MODELS.items() if not entry.composable]
     learned = [m for m, entry in _MODELS.items() if entry.composable]
     options = [f"[+{b}]" for b in BLENDS if b] + [f"[+{c}]" for c in CORRECTIONS if c]
+    options += [f"[+{s}]" for s in SCHEDULES if s]
     fillers = "|".join(f"+{f}" for f in FILLERS if f)
-    return f"{', '.join(plain)}, or ({'|'.join(learned)}){''.join(options)}[{fillers}] (e.g. seq2seq+district+weekly)"
+    example = "seq2seq+district+schedule+weekly"
+    return f"{', '.join(plain)}, or ({'|'.join(learned)}){''.join(options)}[{fillers}] (e.g. {example})"
 
 
 def forecaster_names() -> tuple[str, ...]:
-    """Every forecaster name the closed loop accepts (each model with each blend and filler it takes)."""
+    """Every forecaster name the closed loop accepts (each model with each option and filler it takes)."""
     names: list[str] = []
     for model, entry in _MODELS.items():
-        options = [(b, c, f) for b in BLENDS for c in CORRECTIONS for f in FILLERS] if entry.composable else []
-        names += [ForecasterSpec(model, b, f, correction=c).name for b, c, f in options or [("", "", "")]]  # type: ignore[arg-type]
+        schedules = SCHEDULES if model in SEQ2SEQ_MODELS else ("",)
+        grid = [(b, c, s, f) for b in BLENDS for c in CORRECTIONS for s in schedules for f in FILLERS]
+        for b, c, s, f in grid if entry.composable else [("", "", "", "")]:
+            names.append(ForecasterSpec(model, b, f, correction=c, schedule=s).name)  # type: ignore[arg-type]
     return tuple(names)
 
 
@@ -138,6 +157,10 @@ def make_forecaster(
 
         on_full = forecaster if data is full else factory(full, full, spec)
         forecaster = DistrictCorrected(forecaster, data, full, on_full, _training_months(spec))
+    if spec.schedule == "schedule":
+        from tclflex.forecast.schedule import MeanOf
+
+        forecaster = MeanOf(forecaster, _learned_model(spec.model, schedule=True)(data, full, spec))
     if spec.filler == "weekly":
         return LaggedBeyondHorizon(forecaster, data, full, WEEKLY_LAGS_H)
     if spec.filler == "yesterday":
@@ -168,13 +191,15 @@ def _data_model(name: str) -> ModelFactory:
     return factory
 
 
-def _learned_model(name: str) -> ModelFactory:
+def _learned_model(name: str, *, schedule: bool = False) -> ModelFactory:
+    """A seq2seq model's factory; ``schedule``: its schedule forecast (``forecast.schedule``)."""
+
     def factory(data: DistrictData, full: DistrictData, spec: ForecasterSpec) -> Forecaster:
         from tclflex.forecast.boosted import shipped_boosted_dir
         from tclflex.forecast.learned import Seq2SeqForecaster
 
         boosted = shipped_boosted_dir() if spec.blend == "gbm" else None
-        return Seq2SeqForecaster(data, full, _weights_dir(spec), boosted_dir=boosted)
+        return Seq2SeqForecaster(data, full, _weights_dir(spec), boosted_dir=boosted, schedule=schedule)
 
     return factory
 
