@@ -6,8 +6,8 @@ The paper's configuration (ES on, kappa learned from a perturbed start), oracle 
 the seconds of one pass and their split (simulator, forecasts, QPs, aggregator, parameter learning), then the
 wall time of 4 zones x 5 seeds run in one worker process per core. ``--mpc``: instead, full-year passes of zone 1
 side by side with learned forecasts: the paper's scheme (configs/paper.toml), the best controller
-(configs/mpc_district.toml), configs/mpc_weekly.toml (the same without the district correction) and it tank by
-tank; ``--cold`` adds its hourly LPs from scratch.
+(configs/mpc_district.toml), configs/mpc_weekly.toml (the same without the district correction and the schedule
+forecast) and it tank by tank; ``--cold`` adds its hourly LPs from scratch.
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ def _mpc(cold: bool) -> None:
     paper, best = load_config(folder / "paper.toml"), load_config(folder / "mpc_district.toml")
     weekly = load_config(folder / "mpc_weekly.toml")
     runs = [("the paper's scheme (paper.toml)", paper), ("the best controller (mpc_district.toml)", best),
-            ("mpc_weekly.toml (no district correction)", weekly),
+            ("mpc_weekly.toml (no district correction, no schedule)", weekly),
             ("mpc_weekly tank by tank over 36 h (mpc_tank_hours = 0)", weekly.replace(mpc_tank_hours=0))]  # fmt: skip
     if cold:
         runs.append(("mpc_weekly, LPs from scratch (mpc_warm_start = false)", weekly.replace(mpc_warm_start=False)))

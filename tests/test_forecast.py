@@ -142,6 +142,41 @@ def test_learned_forecaster_has_no_leakage(tiny_weights: Path, tmp_path: Path, m
     assert np.isfinite(net[:, :13]).all() and np.isnan(net[:, 13:]).all()  # 12 model leads, then truncation
 
 
+def test_the_schedule_forecast_is_made_of_the_models_own_and_averaged_after_the_correction(
+    tiny_weights: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``Seq2SeqForecaster(schedule=True)`` is ``schedule_forecast`` of the plain model's tables and its solar
+    forecast; ``+district+schedule`` is the mean of the corrected model and that, both halves on the weights asked
+    for."""
+    from helpers import tiny_folder
+    from tclflex.data import load_folder
+    from tclflex.forecast.learned import predict_all_hours
+    from tclflex.forecast.schedule import schedule_forecast
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    data = load_folder(tiny_folder(tmp_path / "district", 1, 3, 70, 0))  # January (fits the correction) to 11 March
+    hours = range(data.n_hours)
+    plain = Seq2SeqForecaster(data, data, tiny_weights)
+    scheduled = Seq2SeqForecaster(data, data, tiny_weights, schedule=True)
+    net = np.stack([plain.net_demand_kwh(t, 13) for t in hours])
+    loads = np.stack([plain.thermal_loads_kwh(t, 13) for t in hours])
+    temperature = np.stack([plain.outdoor_temperature_c(t, 13) for t in hours])
+    solar = predict_all_hours(data, tiny_weights)[..., 3]
+    want_net, want_loads = schedule_forecast(data, data, net, loads, solar, temperature)
+    np.testing.assert_array_equal(np.stack([scheduled.net_demand_kwh(t, 13) for t in hours]), want_net)
+    np.testing.assert_array_equal(np.stack([scheduled.thermal_loads_kwh(t, 13) for t in hours]), want_loads)
+    assert not np.allclose(want_net[400:, :, 1:], net[400:, :, 1:])
+    combined = make_forecaster("seq2seq+district+schedule+weekly", data, data, weights=str(tiny_weights))
+    corrected = make_forecaster("seq2seq+district", data, data, weights=str(tiny_weights))
+    for t in (300, 1000, data.n_hours - 5):
+        assert not np.allclose(corrected.net_demand_kwh(t, 13), plain.net_demand_kwh(t, 13))  # the correction acts
+        mean = 0.5 * (corrected.net_demand_kwh(t, 36) + scheduled.net_demand_kwh(t, 36))
+        np.testing.assert_allclose(combined.net_demand_kwh(t, 36)[:, :13], mean[:, :13], rtol=1e-12)
+        assert np.isfinite(combined.net_demand_kwh(t, 36)).all()  # the weekly filler past lead 12
+        thermal = 0.5 * (plain.thermal_loads_kwh(t, 12) + scheduled.thermal_loads_kwh(t, 12))
+        np.testing.assert_allclose(combined.thermal_loads_kwh(t, 12), thermal, rtol=1e-12)
+
+
 def test_forecasts_do_not_depend_on_the_process_thread_count(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """torch's float32 sums depend on its thread count (3 threads against 1 move this district's forecasts by about
     3e-5 kWh): the learned forecasts are made on a fixed count, and the caller's count is restored after."""

@@ -62,8 +62,7 @@ def test_eq_3_composed_hour_by_hour_and_the_test_splits_past() -> None:
         expected -= building.pv_installed_kw * solar[t, b, k - 1] / 1000
         assert got_net[t, b, k] == pytest.approx(expected, rel=1e-12), (t, b, k)
         assert got_loads[t, b, k, 1] == pytest.approx(dhw_kwh, rel=1e-12)
-    # the first hour of the test split (1 February 00:00) reads January, which the district does not hold
-    assert district.hours_in_source[0] == 744 and 744 + 1 - 336 > 0
+    assert district.hours_in_source[0] == 744  # (0, 0, 1) read January, which the district does not hold
 
 
 def test_the_first_hours_of_a_year_keep_the_models_values() -> None:
@@ -71,7 +70,14 @@ def test_the_first_hours_of_a_year_keep_the_models_values() -> None:
     net, loads, solar, temperature = _model_arrays(data.n_hours, data.n_buildings, 4)
     got_net, got_loads = schedule_forecast(data, data, net, loads, solar, temperature)
     t = 200  # hour 201: a week before metered (hour 33), two weeks not: that lag alone
-    assert not np.allclose(got_net[t, :, 1], net[t, :, 1])
+    b = 1
+    building = data.buildings[b]
+    tt = building.heat_pump_t_target_cooling_c
+    cop = building.heat_pump_technical_efficiency * (tt + 273.15) / (temperature[t, 1] - tt)
+    cop = 20.0 if cop < 0 or cop > 20 else cop
+    expected = loads[t, b, 1, 0] / cop + data.building_series(schema.DHW_LOAD)[33, b] / building.heater_efficiency
+    expected += data.building_series(schema.NON_SHIFTABLE)[33, b] - building.pv_installed_kw * solar[t, b, 0] / 1000
+    assert got_net[t, b, 1] == pytest.approx(expected, rel=1e-12)
     np.testing.assert_array_equal(got_loads[t, :, 1, 1], data.building_series(schema.DHW_LOAD)[t + 1 - 168])
     last_blind = 168 - 12 - 1  # origin 155: its lead 12 is hour 167, a week after hour -1: no lag at any lead
     np.testing.assert_array_equal(got_net[: last_blind + 1], net[: last_blind + 1])

@@ -380,6 +380,6 @@ def test_tclflex_run_without_a_configuration_runs_the_best_one(tmp_path: Path) -
     out = run_cli("run", "--forecaster", "seq2seq+weekly+district", "--seeds", "1")  # options out of order
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert "forecaster must be oracle, persistence, yesterday, or (seq2seq|seq2seq-mape)" in out.stderr.splitlines()[-1]
-    # the forecasters by how their names are made, not the 27 names
+    # the forecasters by how their names are made, not the 51 names
     grammar = "(seq2seq|seq2seq-mape)[+gbm][+district][+schedule][+yesterday|+weekly]"
     assert "[--forecaster NAME]" in text and grammar in "".join(text.split())

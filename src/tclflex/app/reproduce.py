@@ -151,7 +151,8 @@ def default_methods(quick: bool, weights: str = "") -> tuple[Method, ...]:
         ),
         Method(
             "mpc_seq2seq_district",
-            "Receding-horizon LP aggregator, 36 h (learned forecasts, district-corrected, weekly beyond 12 h)",
+            "Receding-horizon LP aggregator, 36 h (learned forecasts, district-corrected and averaged with their "
+            "schedule forecast, weekly beyond 12 h)",
             "scheme",
             mpc_district,
         ),

@@ -42,8 +42,8 @@ def lagged_mean(series: FloatArray, source_hours: IntArray, leads: int, lags_h: 
         ok = past >= 0
         total += np.where(ok[..., None], series[np.maximum(past, 0)], 0.0)
         count += ok[..., None]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = np.where(count > 0, total / count, np.nan)
+    with np.errstate(invalid="ignore"):
+        mean = total / count  # 0 / 0: NaN where no lag is metered
     return np.ascontiguousarray(np.moveaxis(mean, 2, 1))
 
 
