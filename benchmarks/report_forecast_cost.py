@@ -17,9 +17,11 @@ The three variants are forecasters of this script, registered by name (``tclflex
 the way a user adds one. Prints each run's score and the zones' means. ``--errors``: instead, the district
 forecast's bias and mean absolute error by lead (odd and even months), of ``seq2seq+weekly`` and of
 ``seq2seq+district+weekly`` (its district total at leads 1-12 corrected) and ``seq2seq+district+schedule+weekly``
-(averaged with the schedule forecast), lead 1's error of the non-shiftable and hot-water loads as the seq2seq
-implies them and as the schedule forecast takes them, and, per lead 1-12, the least-squares
-blend of the seq2seq with persistence fitted on the odd months, with its error on the even ones.
+(averaged with the schedule forecast) and ``seq2seq+district+schedule+cooling+weekly`` (that forecast's cooling
+from the cooling trees), lead 1's error of the non-shiftable and hot-water loads as the seq2seq implies them and as
+the schedule forecast takes them, of the cooling electricity as the seq2seq and the cooling trees forecast it,
+and, per lead 1-12, the least-squares blend of the seq2seq with persistence fitted on the odd months, with its error
+on the even ones.
 """
 
 from __future__ import annotations
@@ -166,6 +168,21 @@ def _component_errors(data: DistrictData, odd: np.ndarray) -> None:
     print(f"  lead 1, even months: non-shiftable {mae(implied_ns, ns[s]):.2f} kWh as seq2seq implies it, "
           f"{mae(lag_ns, ns[s]):.2f} from lags {SCHEDULE_LAGS_H}; hot water {mae(hot_water, dhw[s]):.2f} and "
           f"{mae(lag_dhw, dhw[s]):.2f}")  # fmt: skip
+    from tclflex.forecast.learned import cooling_trees_all_hours, training_months
+    from tclflex.forecast.weights import shipped_weights_dir
+
+    trees = cooling_trees_all_hours(data, pred, training_months(shipped_weights_dir()))
+    actual = data.building_series(schema.COOLING_LOAD)[s] / cop[s]
+    top = actual.sum(axis=1) >= np.quantile(actual.sum(axis=1), 0.95)  # the 5 % of hours with most cooling
+    for name, forecast in (
+        ("seq2seq", cooling),
+        ("the cooling trees", None if trees is None else trees[t, :, 0] / cop[s]),
+    ):
+        if forecast is None:
+            continue
+        error = forecast.sum(axis=1) - actual.sum(axis=1)
+        print(f"  lead 1, even months, the district's cooling electricity, {name}: MAE {np.abs(error).mean():.2f} kWh; "
+              f"the top 5 % of hours: MAE {np.abs(error[top]).mean():.2f}, bias {error[top].mean():+.2f}")  # fmt: skip
 
 
 def _errors(zone: int) -> None:
@@ -181,7 +198,8 @@ def _errors(zone: int) -> None:
     leads = [1, 2, 4, 8, 12, 13, 18, 24, 35]
     print(f"zone {zone}: the district's mean no-storage load {actual.mean():.1f} kWh")
     _component_errors(data, odd)
-    for name in ("seq2seq+weekly", "seq2seq+district+weekly", "seq2seq+district+schedule+weekly"):
+    names = ("seq2seq+weekly", "seq2seq+district+weekly", "seq2seq+district+schedule+weekly")
+    for name in (*names, "seq2seq+district+schedule+cooling+weekly"):
         forecaster = make_forecaster(name, data, data)
         forecast = np.stack([forecaster.net_demand_kwh(int(t), horizon).sum(axis=0) for t in origins])
         error = forecast - target

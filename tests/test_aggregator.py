@@ -238,8 +238,8 @@ def test_shipped_configurations_load() -> None:
 
     rows = {m.name: m.config for m in default_methods(quick=True)}
     assert rows["mpc_seq2seq_weekly"] == weekly  # the report's rows are the files' configurations
-    best = weekly.replace(forecaster="seq2seq+district+schedule+weekly", buildings=dataclasses.replace(weekly.buildings,
-                          early_parameter_fits=True))  # fmt: skip
+    early = dataclasses.replace(weekly.buildings, early_parameter_fits=True)
+    best = weekly.replace(forecaster="seq2seq+district+schedule+cooling+weekly", buildings=early)
     assert rows["mpc_seq2seq_district"] == configs["mpc_district"] == best
     assert rows["mpc_oracle"] == best.replace(forecaster="oracle")  # the best controller with oracle forecasts
     assert rows["ours_seq2seq"] == configs["paper"] == RunConfig(forecaster="seq2seq")  # the paper's defaults

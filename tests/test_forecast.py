@@ -177,6 +177,38 @@ def test_the_schedule_forecast_is_made_of_the_models_own_and_averaged_after_the_
         np.testing.assert_allclose(combined.thermal_loads_kwh(t, 12), thermal, rtol=1e-12)
 
 
+def test_the_cooling_trees_replace_the_schedule_forecasts_cooling(
+    tiny_weights: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``cooling_trees``: the schedule forecast made of the trees' cooling (fitted on the weights' training months,
+    cached: the second forecaster reads the first one's trees), the model's half left as it is."""
+    from helpers import tiny_folder
+    from tclflex.data import load_folder
+    from tclflex.forecast.learned import cooling_trees_all_hours, predict_all_hours, training_months
+    from tclflex.forecast.schedule import schedule_forecast
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    data = load_folder(tiny_folder(tmp_path / "district", 1, 3, 70, 0))
+    hours = range(data.n_hours)
+    plain = Seq2SeqForecaster(data, data, tiny_weights)
+    trees = Seq2SeqForecaster(data, data, tiny_weights, schedule=True, cooling_trees=True)
+    pred = predict_all_hours(data, tiny_weights)
+    cooling = cooling_trees_all_hours(data, pred, training_months(tiny_weights))
+    assert cooling is not None
+    loads = np.stack([plain.thermal_loads_kwh(t, 13) for t in hours])
+    loads[:, :, 1:, 0] = cooling
+    net = np.stack([plain.net_demand_kwh(t, 13) for t in hours])
+    temperature = np.stack([plain.outdoor_temperature_c(t, 13) for t in hours])
+    want_net, want_loads = schedule_forecast(data, data, net, loads, pred[..., 3], temperature)
+    np.testing.assert_array_equal(np.stack([trees.net_demand_kwh(t, 13) for t in hours]), want_net)
+    np.testing.assert_array_equal(np.stack([trees.thermal_loads_kwh(t, 13) for t in hours]), want_loads)
+    assert not np.allclose(cooling, np.maximum(pred[..., 1], 0.0))
+    combined = make_forecaster("seq2seq+schedule+cooling", data, data, weights=str(tiny_weights))
+    for t in (500, 1500):
+        mean = 0.5 * (plain.net_demand_kwh(t, 13) + trees.net_demand_kwh(t, 13))
+        np.testing.assert_allclose(combined.net_demand_kwh(t, 13), mean, rtol=1e-12)
+
+
 def test_forecasts_do_not_depend_on_the_process_thread_count(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """torch's float32 sums depend on its thread count (3 threads against 1 move this district's forecasts by about
     3e-5 kWh): the learned forecasts are made on a fixed count, and the caller's count is restored after."""

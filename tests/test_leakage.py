@@ -85,7 +85,7 @@ CASES = [
     ("flexibility", "seq2seq+weekly"),
     ("flexibility_hourly_gain", "persistence"),
     ("mpc_weekly", "seq2seq+weekly"),
-    ("mpc_weekly", "seq2seq+district+schedule+weekly"),
+    ("mpc_weekly", "seq2seq+district+schedule+cooling+weekly"),
     ("mpc", "seq2seq+yesterday"),
 ]
 

@@ -116,7 +116,7 @@ def test_the_schedule_forecasters_of_the_registry(monkeypatch: pytest.MonkeyPatc
     assert spec == ForecasterSpec("seq2seq-mape", "gbm", "weekly", correction="district", schedule="schedule")
     assert spec.name == "seq2seq-mape+gbm+district+schedule+weekly"
     assert {"seq2seq+schedule", "seq2seq+district+schedule+weekly"} <= set(registry.FORECASTER_NAMES)
-    assert "[+schedule]" in registry.forecaster_grammar()
+    assert "[+schedule[+cooling]]" in registry.forecaster_grammar()
     for bad in ("seq2seq+schedule+district", "seq2seq+weekly+schedule", "seq2seq+schedule+schedule", "oracle+schedule"):
         with pytest.raises(ConfigError, match="forecaster must be"):
             ForecasterSpec.parse(bad)

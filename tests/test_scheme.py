@@ -360,7 +360,8 @@ def test_confirmed_steps_by_hand() -> None:
 
 
 def test_tclflex_run_without_a_configuration_runs_the_best_one(tmp_path: Path) -> None:
-    """No --config: mpc_district (the receding-horizon LP with the learned seq2seq+district+schedule+weekly forecasts),
+    """No --config: mpc_district (the receding-horizon LP with the learned seq2seq+district+schedule+cooling+weekly
+    forecasts),
     written as the run's resolved configuration; --config paper: the paper's scheme as published. --help names both."""
     from tclflex.app.cli import main
     from tclflex.scheme.config import load_config
@@ -373,13 +374,13 @@ def test_tclflex_run_without_a_configuration_runs_the_best_one(tmp_path: Path) -
         written = json.loads((out / "config.json").read_text())["config"]
         assert written == json.loads(json.dumps(load_config(name).to_dict()))
     best = load_config("mpc_district")
-    assert best.aggregator == "mpc" and best.forecaster == "seq2seq+district+schedule+weekly"
+    assert best.aggregator == "mpc" and best.forecaster == "seq2seq+district+schedule+cooling+weekly"
     assert load_config("paper").aggregator == "filter" and load_config("paper").es_enabled
     text = run_cli("run", "--help").stdout
     assert "Without --config: mpc_district" in " ".join(text.split()) and "--config paper" in text
     out = run_cli("run", "--forecaster", "seq2seq+weekly+district", "--seeds", "1")  # options out of order
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert "forecaster must be oracle, persistence, yesterday, or (seq2seq|seq2seq-mape)" in out.stderr.splitlines()[-1]
-    # the forecasters by how their names are made, not the 51 names
-    grammar = "(seq2seq|seq2seq-mape)[+gbm][+district][+schedule][+yesterday|+weekly]"
+    # the forecasters by how their names are made, not the 75 names
+    grammar = "(seq2seq|seq2seq-mape)[+gbm][+district][+schedule[+cooling]][+yesterday|+weekly]"
     assert "[--forecaster NAME]" in text and grammar in "".join(text.split())

@@ -152,7 +152,7 @@ def default_methods(quick: bool, weights: str = "") -> tuple[Method, ...]:
         Method(
             "mpc_seq2seq_district",
             "Receding-horizon LP aggregator, 36 h (learned forecasts, district-corrected and averaged with their "
-            "schedule forecast, weekly beyond 12 h)",
+            "schedule forecast with boosted cooling, weekly beyond 12 h)",
             "scheme",
             mpc_district,
         ),

@@ -142,11 +142,37 @@ def predict_all_hours(
     return out
 
 
+COOLING_CACHE_KIND = "cooling-trees"
+
+
+def cooling_trees_all_hours(
+    full_data: DistrictData, full_pred: FloatArray, months: tuple[int, ...]
+) -> FloatArray | None:
+    """(H, B, 12) ``forecast.cooling``'s corrected cooling forecasts at every hour of the full data, from the
+    model's (``full_pred``: ``predict_all_hours``), fitted on ``months``; cached, keyed by the data, the model's
+    forecasts and the months. None where the data has too few training hours (``corrected_cooling_kwh``)."""
+    from tclflex.forecast import cooling
+
+    digest = hashlib.sha256(f"cooling trees {cooling.ROUNDS} {cooling.PARAMS} {months}".encode())
+    for arr in (full_pred, full_data.weather, full_data.series, full_data.month, full_data.hour, full_data.day_type):
+        digest.update(np.ascontiguousarray(arr).tobytes())
+    key = digest.hexdigest()[:24]
+    shape = (full_data.n_hours, full_data.n_buildings, cooling.LEADS)
+    cached = load_array(COOLING_CACHE_KIND, key, shape)
+    if cached is not None:
+        return cached
+    out = cooling.corrected_cooling_kwh(full_data, np.maximum(full_pred[..., 1], 0.0), months)
+    if out is not None:
+        store_array(COOLING_CACHE_KIND, key, out)
+    return out
+
+
 class Seq2SeqForecaster:
     """The learned forecasts for a district that is the full data or hours taken from it (the test split); with
     ``boosted_dir``, the total load averaged with the boosted trees' (``+gbm``); with ``schedule``, the model's
     schedule forecast (``forecast.schedule``: its cooling and PV, the non-shiftable and hot-water loads of the
-    same hour one and two weeks before)."""
+    same hour one and two weeks before), its cooling corrected by ``forecast.cooling``'s trees with
+    ``cooling_trees`` (fitted on the weights' training months of the full data, cached beside the forecasts)."""
 
     def __init__(
         self,
@@ -157,13 +183,15 @@ class Seq2SeqForecaster:
         boosted_dir: Path | None = None,
         *,
         schedule: bool = False,
+        cooling_trees: bool = False,
     ) -> None:
         src = data.hours_in_source
         if full_data.n_hours <= int(src.max()):
             raise ConfigError("the seq2seq forecaster needs the full data the district was taken from")
         if data.source_hour is not None and full_data.source_hour is None and full_data.n_hours == data.n_hours:
             raise ConfigError("the seq2seq forecaster needs the full data the district was taken from")
-        pred = predict_all_hours(full_data, weights_dir, stats, boosted_dir)[src]  # (H, B, 12, 4)
+        full_pred = predict_all_hours(full_data, weights_dir, stats, boosted_dir)  # (H_full, B, 12, 4)
+        pred = full_pred[src]
         pv_kw = np.array([x.pv_installed_kw for x in data.buildings])
         actual_net = no_storage_net_kwh(data)  # (H, B)
         net_pred = pred[..., 0] - pv_kw[None, :, None] * pred[..., 3] / 1000.0  # (H, B, 12), Eq. (3)
@@ -173,6 +201,11 @@ class Seq2SeqForecaster:
         t_full = weather_forecast(full_data, src, 12)[..., 0]  # (H, 12) leads 1..12 from rows <= t
         t_now = data.weather_series(schema.OUTDOOR_TEMPERATURE)
         self._t_out = np.concatenate([t_now[:, None], t_full], axis=1)  # (H, 13)
+        if schedule and cooling_trees:
+            months = training_months(weights_dir or shipped_weights_dir())
+            trees = cooling_trees_all_hours(full_data, full_pred, months)
+            if trees is not None:
+                self._loads[:, :, 1:, 0] = trees[src]
         if schedule:
             solar = pred[..., 3]  # (H, B, 12) W per kW installed
             self._net, self._loads = schedule_forecast(data, full_data, self._net, self._loads, solar, self._t_out)

@@ -5,11 +5,12 @@ The models registered here: ``oracle``, ``persistence`` and ``yesterday`` (compu
 shipped learned models ``seq2seq`` (the paper's loss) and ``seq2seq-mape`` (fine-tuned on the MAPE, beyond the
 paper). A learned model may be blended with the shipped boosted trees (``gbm``), its district total at leads 1..12
 corrected (``district``: ``forecast.correction``, fitted on the full data's training months), averaged with its
-schedule forecast (``schedule``, the shipped seq2seq models only: ``forecast.schedule``, the non-shiftable and
-hot-water loads from the same hour one and two weeks before) and filled past its 12 hours (``yesterday``: the same
+schedule forecast (``schedule``, the seq2seq models only: ``forecast.schedule``, the non-shiftable and hot-water
+loads from the same hour one and two weeks before), that forecast's cooling corrected by boosted trees (``cooling``,
+with ``schedule`` only: ``forecast.cooling``) and filled past its 12 hours (``yesterday``: the same
 hour the day before; ``weekly``: the mean of the same hour a day and a week before, looked up in the full data). A
-configuration names a forecaster by its spec's name, ``model[+gbm][+district][+schedule][+filler]``
-(``seq2seq+district+schedule+weekly``). ``register_model`` adds a user's model.
+configuration names a forecaster by its spec's name, ``model[+gbm][+district][+schedule[+cooling]][+filler]``
+(``seq2seq+district+schedule+cooling+weekly``). ``register_model`` adds a user's model.
 """
 
 from __future__ import annotations
@@ -28,10 +29,12 @@ from tclflex.forecast.weights import SEQ2SEQ_MODELS
 Blend = Literal["", "gbm"]
 Correction = Literal["", "district"]
 Schedule = Literal["", "schedule"]
+Cooling = Literal["", "cooling"]
 Filler = Literal["", "yesterday", "weekly"]
 BLENDS: tuple[str, ...] = get_args(Blend)
 CORRECTIONS: tuple[str, ...] = get_args(Correction)
 SCHEDULES: tuple[str, ...] = get_args(Schedule)
+COOLINGS: tuple[str, ...] = get_args(Cooling)
 FILLERS: tuple[str, ...] = get_args(Filler)
 
 ModelFactory = Callable[[DistrictData, DistrictData, "ForecasterSpec"], Forecaster]
@@ -67,6 +70,8 @@ class ForecasterSpec:
         weights: a learned model's weights folder (``tclflex forecast train --out``); empty: the shipped ones.
         schedule: ``schedule``: the (corrected) forecast averaged with the model's schedule forecast
             (``forecast.schedule``; a seq2seq model only; beyond the paper).
+        cooling: ``cooling``: the schedule forecast's cooling load corrected by boosted trees (``forecast.cooling``;
+            with ``schedule`` only; beyond the paper).
     """
 
     model: str
@@ -75,14 +80,19 @@ class ForecasterSpec:
     weights: str = ""
     correction: Correction = ""
     schedule: Schedule = ""
+    cooling: Cooling = ""
 
     def __post_init__(self) -> None:
         if self.model not in _MODELS:
             raise ConfigError(f"forecasting model must be one of {', '.join(model_names())}; got {self.model!r}")
         options_known = self.blend in BLENDS and self.correction in CORRECTIONS and self.schedule in SCHEDULES
-        if not options_known or self.filler not in FILLERS:
+        if not options_known or self.cooling not in COOLINGS or self.filler not in FILLERS:
             raise ConfigError(f"forecaster {self.name!r}: blend must be one of {BLENDS}, correction one of "
-                              f"{CORRECTIONS}, schedule one of {SCHEDULES}, filler one of {FILLERS}")  # fmt: skip
+                              f"{CORRECTIONS}, schedule one of {SCHEDULES}, cooling one of {COOLINGS}, filler one "
+                              f"of {FILLERS}")  # fmt: skip
+        if self.cooling and not self.schedule:
+            raise ConfigError(f"forecaster {self.name!r}: +cooling corrects the schedule forecast's cooling: it "
+                              "needs +schedule")  # fmt: skip
         options = self.blend or self.correction or self.schedule or self.filler or self.weights
         if options and not _MODELS[self.model].composable:
             raise ConfigError(f"forecaster {self.name!r}: {self.model} takes no blend, correction, schedule, filler "
@@ -93,20 +103,26 @@ class ForecasterSpec:
 
     @property
     def name(self) -> str:
-        """``model[+gbm][+district][+schedule][+filler]``, as a configuration names it."""
-        return "+".join(p for p in (self.model, self.blend, self.correction, self.schedule, self.filler) if p)
+        """``model[+gbm][+district][+schedule[+cooling]][+filler]``, as a configuration names it."""
+        parts = (self.model, self.blend, self.correction, self.schedule, self.cooling, self.filler)
+        return "+".join(p for p in parts if p)
 
     @classmethod
     def parse(cls, name: str) -> ForecasterSpec:
-        """The spec a name stands for (``seq2seq-mape+gbm+district+schedule+weekly``)."""
+        """The spec a name stands for (``seq2seq-mape+gbm+district+schedule+cooling+weekly``)."""
         model, *options = name.split("+")
         blend = "gbm" if "gbm" in options else ""
         correction = "district" if "district" in options else ""
         schedule = "schedule" if "schedule" in options else ""
-        filler = next((o for o in options if o not in ("gbm", "district", "schedule")), "")
+        cooling = "cooling" if "cooling" in options else ""
+        filler = next((o for o in options if o not in ("gbm", "district", "schedule", "cooling")), "")
         known = model in _MODELS and blend in BLENDS and filler in FILLERS
-        known = known and (not schedule or model in SEQ2SEQ_MODELS)
-        spec = cls(model, blend, filler, correction=correction, schedule=schedule) if known else None  # type: ignore[arg-type]
+        known = known and (not schedule or model in SEQ2SEQ_MODELS) and (not cooling or bool(schedule))
+        spec = (
+            cls(model, blend, filler, correction=correction, schedule=schedule, cooling=cooling)  # type: ignore[arg-type]
+            if known
+            else None
+        )
         if spec is None or spec.name != name:  # unknown, or options repeated or misordered
             raise ConfigError(f"forecaster must be {forecaster_grammar()}; got {name!r}")
         return spec
@@ -123,9 +139,9 @@ def forecaster_grammar() -> str:
     plain = [m for m, entry in _MODELS.items() if not entry.composable]
     learned = [m for m, entry in _MODELS.items() if entry.composable]
     options = [f"[+{b}]" for b in BLENDS if b] + [f"[+{c}]" for c in CORRECTIONS if c]
-    options += [f"[+{s}]" for s in SCHEDULES if s]
+    options += [f"[+{s}[+{c}]]" for s in SCHEDULES if s for c in COOLINGS if c]
     fillers = "|".join(f"+{f}" for f in FILLERS if f)
-    example = "seq2seq+district+schedule+weekly"
+    example = "seq2seq+district+schedule+cooling+weekly"
     return f"{', '.join(plain)}, or ({'|'.join(learned)}){''.join(options)}[{fillers}] (e.g. {example})"
 
 
@@ -133,10 +149,12 @@ def forecaster_names() -> tuple[str, ...]:
     """Every forecaster name the closed loop accepts (each model with each option and filler it takes)."""
     names: list[str] = []
     for model, entry in _MODELS.items():
-        schedules = SCHEDULES if model in SEQ2SEQ_MODELS else ("",)
+        schedules = (
+            [(s, c) for s in SCHEDULES for c in COOLINGS if s or not c] if model in SEQ2SEQ_MODELS else [("", "")]
+        )
         grid = [(b, c, s, f) for b in BLENDS for c in CORRECTIONS for s in schedules for f in FILLERS]
-        for b, c, s, f in grid if entry.composable else [("", "", "", "")]:
-            names.append(ForecasterSpec(model, b, f, correction=c, schedule=s).name)  # type: ignore[arg-type]
+        for b, c, (s, k), f in grid if entry.composable else [("", "", ("", ""), "")]:
+            names.append(ForecasterSpec(model, b, f, correction=c, schedule=s, cooling=k).name)  # type: ignore[arg-type]
     return tuple(names)
 
 
@@ -160,7 +178,8 @@ def make_forecaster(
     if spec.schedule == "schedule":
         from tclflex.forecast.schedule import MeanOf
 
-        forecaster = MeanOf(forecaster, _learned_model(spec.model, schedule=True)(data, full, spec))
+        schedule = _learned_model(spec.model, schedule=True, cooling_trees=spec.cooling == "cooling")
+        forecaster = MeanOf(forecaster, schedule(data, full, spec))
     if spec.filler == "weekly":
         return LaggedBeyondHorizon(forecaster, data, full, WEEKLY_LAGS_H)
     if spec.filler == "yesterday":
@@ -191,15 +210,18 @@ def _data_model(name: str) -> ModelFactory:
     return factory
 
 
-def _learned_model(name: str, *, schedule: bool = False) -> ModelFactory:
-    """A seq2seq model's factory; ``schedule``: its schedule forecast (``forecast.schedule``)."""
+def _learned_model(name: str, *, schedule: bool = False, cooling_trees: bool = False) -> ModelFactory:
+    """A seq2seq model's factory; ``schedule``: its schedule forecast (``forecast.schedule``), with
+    ``cooling_trees`` its cooling corrected (``forecast.cooling``)."""
 
     def factory(data: DistrictData, full: DistrictData, spec: ForecasterSpec) -> Forecaster:
         from tclflex.forecast.boosted import shipped_boosted_dir
         from tclflex.forecast.learned import Seq2SeqForecaster
 
         boosted = shipped_boosted_dir() if spec.blend == "gbm" else None
-        return Seq2SeqForecaster(data, full, _weights_dir(spec), boosted_dir=boosted, schedule=schedule)
+        return Seq2SeqForecaster(
+            data, full, _weights_dir(spec), boosted_dir=boosted, schedule=schedule, cooling_trees=cooling_trees
+        )
 
     return factory
 

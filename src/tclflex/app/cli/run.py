@@ -65,9 +65,9 @@ def add_parsers(sub: Any) -> None:
         f"configuration measured, {DEFAULT_CONFIG}; --config paper: the paper's scheme)",
         description="Run an aggregator and the building controllers (tracking QP, parameter learning) online over "
         f"one pass, for each seed. Without --config: {DEFAULT_CONFIG}, the best online configuration measured (the "
-        "receding-horizon LP aggregator over 36 h with the learned seq2seq+district+schedule+weekly forecasts). "
-        "--config paper: the paper's scheme as published (the filter and apportioning trained by the evolution "
-        "strategy, seq2seq forecasts).",
+        "receding-horizon LP aggregator over 36 h with the learned seq2seq+district+schedule+cooling+weekly "
+        "forecasts). --config paper: the paper's scheme as published (the filter and apportioning trained by the "
+        "evolution strategy, seq2seq forecasts).",
     )
     _add_pass_options(run)
     run.add_argument("--forecaster", type=_forecaster_name, metavar="NAME",
