@@ -106,6 +106,21 @@ def test_too_few_training_hours_fall_back_with_a_warning(caplog: pytest.LogCaptu
     assert "the cooling trees need at least 336 hours t with t and t + 1 in the training months [6]" in caplog.text
 
 
+def test_a_district_without_cooling_keeps_the_models(caplog: pytest.LogCaptureFixture) -> None:
+    from tclflex.data.district_data import make_district_data
+
+    data = _district(0, 60)
+    series = np.array(data.series)
+    series[schema.BUILDING_SERIES.index(schema.COOLING_LOAD)] = 0.0
+    none = make_district_data(name="no cooling", buildings=data.buildings, month=data.month, hour=data.hour,
+                              day_type=data.day_type, daylight_savings=data.daylight_savings, series=series,
+                              weather=data.weather)  # fmt: skip
+    model = np.ones((none.n_hours, none.n_buildings, LEADS))
+    with caplog.at_level(logging.INFO, logger="tclflex.forecast.cooling"):
+        assert corrected_cooling_kwh(none, model, (1,)) is None
+    assert "no cooling load in the training months" in caplog.text
+
+
 def test_the_cooling_forecasters_of_the_registry() -> None:
     spec = ForecasterSpec.parse("seq2seq+district+schedule+cooling+weekly")
     assert spec.cooling == "cooling" and spec.schedule == "schedule" and spec.name.endswith("schedule+cooling+weekly")

@@ -195,6 +195,11 @@ def test_the_cooling_trees_replace_the_schedule_forecasts_cooling(
     pred = predict_all_hours(data, tiny_weights)
     cooling = cooling_trees_all_hours(data, pred, training_months(tiny_weights))
     assert cooling is not None
+    assert len(list((tmp_path / "tclflex" / "cooling-trees").glob("*.npy"))) == 1  # kept for the next forecaster
+    from tclflex.forecast.cooling import corrected_cooling_kwh
+
+    refit = corrected_cooling_kwh(data, np.maximum(pred[..., 1], 0.0), training_months(tiny_weights))
+    np.testing.assert_array_equal(cooling, refit)  # the model's cooling channel, clipped at zero
     loads = np.stack([plain.thermal_loads_kwh(t, 13) for t in hours])
     loads[:, :, 1:, 0] = cooling
     net = np.stack([plain.net_demand_kwh(t, 13) for t in hours])
@@ -207,6 +212,8 @@ def test_the_cooling_trees_replace_the_schedule_forecasts_cooling(
     for t in (500, 1500):
         mean = 0.5 * (plain.net_demand_kwh(t, 13) + trees.net_demand_kwh(t, 13))
         np.testing.assert_allclose(combined.net_demand_kwh(t, 13), mean, rtol=1e-12)
+        thermal = 0.5 * (plain.thermal_loads_kwh(t, 12) + trees.thermal_loads_kwh(t, 12))  # the model's half its own
+        np.testing.assert_allclose(combined.thermal_loads_kwh(t, 12), thermal, rtol=1e-12)
 
 
 def test_forecasts_do_not_depend_on_the_process_thread_count(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

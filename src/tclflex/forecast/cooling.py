@@ -2,7 +2,7 @@
 
 The cooling load follows the weather, which the data's published predictions give nearly exactly, yet the seq2seq
 models forecast it low where it is highest: on zone 1's even months, at the 5 % of hours with the district's highest
-cooling electricity, the model's lead-1 forecast of it is 10.7 kWh off on average and 9.2 kWh low. Tree models see
+cooling electricity, the model's lead-1 forecast of it is 10.7 kWh off on average and 9.3 kWh low. Tree models see
 the load's turn at high temperatures that a forecast from each building's own past smooths over.
 
 One LightGBM regression per lead k = 1..12, over every building of the district, on the rows of the training months
@@ -44,6 +44,7 @@ PARAMS: dict[str, object] = {
     "num_threads": 1, "seed": 0, "deterministic": True, "force_col_wise": True,
 }  # fmt: skip
 ROUNDS = 400
+FORMAT = 1  #: the cached forecasts' version: raised when the features or the fit change (``learned``'s cache key)
 MIN_FIT_ROWS = 24 * 14  #: the fewest training-month origins a lead's fit accepts (two weeks)
 _WEEK_H = 168
 
@@ -87,7 +88,7 @@ def corrected_cooling_kwh(
 ) -> FloatArray | None:
     """(H, B, LEADS) the trees' cooling forecasts made at every hour of ``data`` (the full data a district is taken
     from), fitted on ``train_months`` with ``rounds`` trees a lead; None (with a warning) where a lead has fewer
-    than ``MIN_FIT_ROWS`` origins."""
+    than ``MIN_FIT_ROWS`` origins, and where the training months have no cooling load at all."""
     import lightgbm as lgb
 
     n = data.n_hours
@@ -104,6 +105,9 @@ def corrected_cooling_kwh(
             return None
         x = cooling_features(data, model_cooling_kwh, fit, lead)
         y = data.building_series(schema.COOLING_LOAD)[fit + lead]
+        if not y.any():
+            log.info(f"{data.name}: no cooling load in the training months; forecasting with the model's cooling")
+            return None
         dataset = lgb.Dataset(x.reshape(-1, len(FEATURES)), y.reshape(-1), free_raw_data=True)
         booster = lgb.train(PARAMS, dataset, num_boost_round=rounds)
         x_all = cooling_features(data, model_cooling_kwh, every, lead)

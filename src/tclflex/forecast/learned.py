@@ -151,9 +151,12 @@ def cooling_trees_all_hours(
     """(H, B, 12) ``forecast.cooling``'s corrected cooling forecasts at every hour of the full data, from the
     model's (``full_pred``: ``predict_all_hours``), fitted on ``months``; cached, keyed by the data, the model's
     forecasts and the months. None where the data has too few training hours (``corrected_cooling_kwh``)."""
+    import lightgbm
+
     from tclflex.forecast import cooling
 
-    digest = hashlib.sha256(f"cooling trees {cooling.ROUNDS} {cooling.PARAMS} {months}".encode())
+    about = f"cooling trees {cooling.FORMAT} {cooling.FEATURES} {cooling.ROUNDS} {cooling.PARAMS} {months}"
+    digest = hashlib.sha256(f"{about} lightgbm {lightgbm.__version__}".encode())
     for arr in (full_pred, full_data.weather, full_data.series, full_data.month, full_data.hour, full_data.day_type):
         digest.update(np.ascontiguousarray(arr).tobytes())
     key = digest.hexdigest()[:24]
