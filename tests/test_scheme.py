@@ -361,16 +361,18 @@ def test_confirmed_steps_by_hand() -> None:
 
 def test_tclflex_run_without_a_configuration_runs_the_best_one(tmp_path: Path) -> None:
     """No --config: mpc_district (the receding-horizon LP with the learned seq2seq+district+schedule+cooling+weekly
-    forecasts),
-    written as the run's resolved configuration; --config paper: the paper's scheme as published. --help names both."""
+    forecasts), written as the run's resolved configuration; --config paper: the paper's scheme as published. --help
+    names both. On a district of 40 days from 1 July (its forecasts, correction and cooling trees made in seconds,
+    whatever the cache holds)."""
+    from helpers import tiny_folder
     from tclflex.app.cli import main
     from tclflex.scheme.config import load_config
 
+    folder = tiny_folder(tmp_path / "district", 1, 3, 40, 181)
     for extra, name in (([], "mpc_district"), (["--config", "paper"], "paper")):
         out = tmp_path / name
-        assert (
-            main(["run", "--zone", "1", "--seeds", "1", "--hours", "4344:4368", "--out", str(out), "-q", *extra]) == 0
-        )
+        args = ["run", "--data", str(folder), "--seeds", "1", "--hours", "0:24", "--out", str(out), "-q", *extra]
+        assert main(args) == 0
         written = json.loads((out / "config.json").read_text())["config"]
         assert written == json.loads(json.dumps(load_config(name).to_dict()))
     best = load_config("mpc_district")
