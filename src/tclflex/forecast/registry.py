@@ -116,13 +116,11 @@ class ForecasterSpec:
         schedule = "schedule" if "schedule" in options else ""
         cooling = "cooling" if "cooling" in options else ""
         filler = next((o for o in options if o not in ("gbm", "district", "schedule", "cooling")), "")
-        known = model in _MODELS and blend in BLENDS and filler in FILLERS
-        known = known and (not schedule or model in SEQ2SEQ_MODELS) and (not cooling or bool(schedule))
-        spec = (
-            cls(model, blend, filler, correction=correction, schedule=schedule, cooling=cooling)  # type: ignore[arg-type]
-            if known
-            else None
-        )
+        try:  # the spec's own checks refuse what no name may stand for
+            named = {"correction": correction, "schedule": schedule, "cooling": cooling}
+            spec: ForecasterSpec | None = cls(model, blend, filler, **named)  # type: ignore[arg-type]
+        except ConfigError:
+            spec = None
         if spec is None or spec.name != name:  # unknown, or options repeated or misordered
             raise ConfigError(f"forecaster must be {forecaster_grammar()}; got {name!r}")
         return spec
